@@ -1,0 +1,1 @@
+"""Configuration analysis: contact networks, Z and rattlers, rigidity, nonaffine fields, pictures."""

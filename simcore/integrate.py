@@ -1,0 +1,750 @@
+"""Time integration of Eq. 3, with the whole time loop inside numba.
+
+Equation of motion (b = 1): ``A v = F + beta v_aff + w`` over the bulk bubbles,
+with ``v_aff = rate (y - H/2) x_hat`` the imposed affine flow and the walls
+moving rigidly at ``+-rate H / 2`` (prescribed).  The drag closures differ in
+``A`` and ``beta`` (MODEL.md "Equation of motion"):
+
+``mean-field`` (the paper's):  ``A = I``, ``beta = 1``, ``w = 0``: ``v = F + v_aff``.
+``contact``:  ``A = beta I + Lap``, where ``Lap`` is the graph Laplacian of the
+    contacts (``(Lap v)_i = sum_{j in contacts} (v_i - v_j)``, wall partners
+    entering through ``w_i = sum_{wall j} v_j``).  That is the *unnormalised*
+    form ``b sum_j (v_i - v_j) = F_i`` plus a small background drag
+    ``beta (v_i - v_aff)``: exactly the 1-D chain of paper Eq. 4 with
+    ``beta1 = b`` and ``beta2 = beta b`` (default ``beta = 1e-3``; 0 is allowed
+    when every cluster touches a wall).  The unnormalised form was chosen over
+    ``v_i - <v_j> = F_i`` because its right-hand side sums to zero over any
+    cluster (Newton's third law), so the linear system stays consistent for
+    floating clusters, and its matrix is symmetric.  A bubble without
+    contacts falls back to the mean-field background (``v = v_aff``).
+
+Integrators (``h`` fixed unless adaptive):
+
+``euler``            ``dr = h v``
+``trapezoid-block``  paper's semi-implicit trapezoid with the per-bubble d x d
+                     diagonal blocks of ``J``: ``(I - h/2 J_ii) dr_i = h v_i + h/2 c_i``
+                     (mean-field only)
+``trapezoid``        the same with the full sparse ``J``, solved by conjugate
+                     gradients (block-Jacobi preconditioner, warm start from the
+                     previous step):  ``(A - h/2 J) dr = h (F + beta v_aff + w) + h/2 c``
+``adaptive``         the full trapezoid step with the embedded explicit-Euler
+                     estimate ``err = |dr - h v|`` (a linearly implicit 2(1)
+                     pair); the user sets ``tol`` (length units, max-norm per
+                     bubble), the step follows ``h *= clip(0.9 (tol/err)**0.5, 0.2, 5)``.
+
+``J`` is the Jacobian of the forces over bulk bubbles; ``c_i = h_w``-terms
+``sum_{wall j} (-K_ij) dr_j / h`` carry the prescribed wall motion across the
+step.  The affine term's ``d v_x / d y = beta rate`` enters with the previous
+step's ``dr_y`` (lagged, a third-order local term at the shear rates used).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .cells import build_pairs, max_displacement2, wrap
+from .config import jit
+from .forces import forces_and_stiffness
+
+EULER, TRAP_BLOCK, TRAP_FULL, ADAPTIVE = 0, 1, 2, 3
+INTEGRATORS = {"euler": EULER, "trapezoid-block": TRAP_BLOCK, "trapezoid": TRAP_FULL, "adaptive": ADAPTIVE}
+MEAN_FIELD, CONTACT = 0, 1
+CLOSURES = {"mean-field": MEAN_FIELD, "contact": CONTACT}
+
+# status codes of run_chunk
+RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED = 0, 1, 2, 3, 4
+
+#: blow-up bound: an overlap beyond this fraction of R_i + R_j is not a foam any more.
+MAX_RELATIVE_OVERLAP = 0.5
+
+# layout of the float parameter vector
+FP_L, FP_H, FP_ALPHA, FP_SKIN, FP_RATE, FP_BETA, FP_H0, FP_TOL, FP_HMAX, FP_TEND, FP_EWALL, FP_CGTOL = range(12)
+N_FP = 12
+# integer parameter vector
+IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX = range(8)
+N_IP = 8
+# float state vector: time, strain, step size, and the previous sample (t, strain, E, sigma, P)
+FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P = range(8)
+N_FS = 8
+# int state vector: step, rebuilds, last emitted step, dirE, dirS, have_prev, grid index, rejected steps, CG iterations
+IS_STEP, IS_REBUILDS, IS_LAST, IS_DIRE, IS_DIRS, IS_PREV, IS_GRID, IS_REJECT, IS_CGIT = range(9)
+N_IS = 9
+
+
+@jit
+def _solve_small(M, b, x):
+    """x = M^-1 b for a 2x2 or 3x3 block (Cramer's rule)."""
+    d = b.size
+    if d == 2:
+        det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+        x[0] = (M[1, 1] * b[0] - M[0, 1] * b[1]) / det
+        x[1] = (M[0, 0] * b[1] - M[1, 0] * b[0]) / det
+        return
+    c00 = M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]
+    c01 = M[1, 2] * M[2, 0] - M[1, 0] * M[2, 2]
+    c02 = M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0]
+    det = M[0, 0] * c00 + M[0, 1] * c01 + M[0, 2] * c02
+    c10 = M[0, 2] * M[2, 1] - M[0, 1] * M[2, 2]
+    c11 = M[0, 0] * M[2, 2] - M[0, 2] * M[2, 0]
+    c12 = M[0, 1] * M[2, 0] - M[0, 0] * M[2, 1]
+    c20 = M[0, 1] * M[1, 2] - M[0, 2] * M[1, 1]
+    c21 = M[0, 2] * M[1, 0] - M[0, 0] * M[1, 2]
+    c22 = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+    x[0] = (c00 * b[0] + c10 * b[1] + c20 * b[2]) / det
+    x[1] = (c01 * b[0] + c11 * b[1] + c21 * b[2]) / det
+    x[2] = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+
+
+@jit
+def _matvec(x, y, pi, pj, kb, contact, nb, beta, lap, hh):
+    """y = (beta I + lap * Lap - hh * J) x over the bulk unknowns (walls held at 0)."""
+    d = x.shape[1]
+    for i in range(nb):
+        for a in range(d):
+            y[i, a] = beta * x[i, a]
+    for k in range(pi.size):
+        if not contact[k]:
+            continue
+        i, j = pi[k], pj[k]
+        jb = j < nb
+        for a in range(d):
+            xj = x[j, a] if jb else 0.0
+            s = 0.0
+            for b in range(d):
+                xjb = x[j, b] if jb else 0.0
+                s += kb[k, a, b] * (x[i, b] - xjb)
+            t = lap * (x[i, a] - xj) - hh * s
+            y[i, a] += t
+            if jb:
+                y[j, a] -= t
+
+
+@jit
+def _precond(pi, pj, kb, contact, nb, beta, lap, hh, pinv):
+    """Block-Jacobi preconditioner: inverse diagonal blocks of the CG matrix."""
+    d = kb.shape[1]
+    blocks = np.zeros((nb, d, d))
+    for i in range(nb):
+        for a in range(d):
+            blocks[i, a, a] = beta
+    for k in range(pi.size):
+        if not contact[k]:
+            continue
+        i, j = pi[k], pj[k]
+        for a in range(d):
+            blocks[i, a, a] += lap
+            for b in range(d):
+                blocks[i, a, b] -= hh * kb[k, a, b]
+        if j < nb:
+            for a in range(d):
+                blocks[j, a, a] += lap
+                for b in range(d):
+                    blocks[j, a, b] -= hh * kb[k, a, b]
+    e = np.zeros(d)
+    col = np.zeros(d)
+    for i in range(nb):
+        if blocks[i, 0, 0] == 0.0:  # a rattler in the contact closure with beta = 0
+            for a in range(d):
+                blocks[i, a, a] = 1.0
+        for b in range(d):
+            e[:] = 0.0
+            e[b] = 1.0
+            _solve_small(blocks[i], e, col)
+            for a in range(d):
+                pinv[i, a, b] = col[a]
+
+
+@jit
+def cg_solve(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, rtol, maxit):
+    """Preconditioned CG for ``(beta I + lap Lap - hh J) x = rhs`` (bulk rows); x is the warm start.
+
+    Returns the iteration count, or -1 if it did not converge.
+    """
+    d = x.shape[1]
+    pinv = np.empty((nb, d, d))
+    _precond(pi, pj, kb, contact, nb, beta, lap, hh, pinv)
+    n = x.shape[0]
+    r = np.zeros((n, d))
+    z = np.zeros((n, d))
+    p = np.zeros((n, d))
+    q = np.zeros((n, d))
+    _matvec(x, q, pi, pj, kb, contact, nb, beta, lap, hh)
+    bnorm = 0.0
+    rz = 0.0
+    for i in range(nb):
+        for a in range(d):
+            r[i, a] = rhs[i, a] - q[i, a]
+            bnorm += rhs[i, a] * rhs[i, a]
+    if bnorm == 0.0:
+        bnorm = 1.0
+    for i in range(nb):
+        for a in range(d):
+            s = 0.0
+            for b in range(d):
+                s += pinv[i, a, b] * r[i, b]
+            z[i, a] = s
+            p[i, a] = s
+            rz += r[i, a] * s
+    for it in range(maxit + 1):
+        rr = 0.0
+        for i in range(nb):
+            for a in range(d):
+                rr += r[i, a] * r[i, a]
+        if rr <= rtol * rtol * bnorm:
+            return it
+        if it == maxit:
+            break
+        _matvec(p, q, pi, pj, kb, contact, nb, beta, lap, hh)
+        pq = 0.0
+        for i in range(nb):
+            for a in range(d):
+                pq += p[i, a] * q[i, a]
+        if pq == 0.0:
+            return -1
+        al = rz / pq
+        rz_new = 0.0
+        for i in range(nb):
+            for a in range(d):
+                x[i, a] += al * p[i, a]
+                r[i, a] -= al * q[i, a]
+        for i in range(nb):
+            for a in range(d):
+                s = 0.0
+                for b in range(d):
+                    s += pinv[i, a, b] * r[i, b]
+                z[i, a] = s
+                rz_new += r[i, a] * s
+        be = rz_new / rz
+        rz = rz_new
+        for i in range(nb):
+            for a in range(d):
+                p[i, a] = z[i, a] + be * p[i, a]
+    return -1
+
+
+@jit
+def _emit(step, t, strain, e, sig, P, rec_step, rec_val, m):
+    rec_step[m] = step
+    rec_val[m, 0] = t
+    rec_val[m, 1] = strain
+    rec_val[m, 2] = e
+    rec_val[m, 3] = sig
+    rec_val[m, 4] = P
+    return m + 1
+
+
+@jit
+def wall_observables(f, nb, nw):
+    """Shear stress and pressure per wall bubble from the forces on the walls."""
+    n = f.shape[0]
+    sig = 0.0
+    P = 0.0
+    for i in range(nb, nb + nw):
+        sig += f[i, 0]
+        P -= f[i, 1]
+    for i in range(nb + nw, n):
+        sig -= f[i, 0]
+        P += f[i, 1]
+    if nw == 0:
+        return 0.0, 0.0
+    return sig / (2 * nw), P / (2 * nw)
+
+
+@jit
+def _velocities(pos, f, pi, pj, kb, contact, vel, nb, H, rate, bet, lap, vw_top, cgtol, cgmax, rhs):
+    """Bulk velocities at the current positions (Eq. 3); returns CG iterations (0 for mean-field)."""
+    n, d = pos.shape
+    for i in range(nb, n):
+        for a in range(d):
+            vel[i, a] = 0.0
+        vel[i, 0] = -vw_top if i < n - (n - nb) // 2 else vw_top
+    if lap == 0.0:
+        for i in range(nb):
+            for a in range(d):
+                vel[i, a] = f[i, a]
+            vel[i, 0] += rate * (pos[i, 1] - 0.5 * H)
+        return 0
+    for i in range(nb):
+        for a in range(d):
+            rhs[i, a] = f[i, a]
+        rhs[i, 0] += bet * rate * (pos[i, 1] - 0.5 * H)
+    for k in range(pi.size):
+        if contact[k] and pj[k] >= nb:
+            for a in range(d):
+                rhs[pi[k], a] += vel[pj[k], a]
+    return cg_solve(vel, rhs, pi, pj, kb, contact, nb, bet, lap, 0.0, cgtol, cgmax)
+
+
+@jit
+def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, istate,
+              grid, rec_step, rec_val, frame_step, frame_time, frames, counts):
+    """Advance the system until the step budget, the end time or a full buffer.
+
+    Parameters (arrays are updated in place; state survives across chunks)
+    -----------------------------------------------------------------------
+    pos, image, ref : (n, d) positions (periodic axes wrapped at rebuilds), images, list reference
+    radius : (n,)
+    group : (n,) int8 roles, used to leave the frozen wall-internal springs out of the list
+    pi, pj : Verlet list (returned, possibly rebuilt)
+    vel : (n, d) velocities of the last step (warm start of the contact solve)
+    drprev : (n, d) last step's displacement (warm start and lagged affine term)
+    fp, ip : float / int parameters (``FP_*`` and ``IP_*`` layouts)
+    fs, istate : float / int state (``FS_*``, ``IS_*``)
+    grid : (g,) sorted times at which a sample is forced (log grids), may be empty
+    rec_step (M,), rec_val (M, 5) : samples of t, strain, E, sigma, P
+    frame_step (F,), frame_time (F,), frames (F, n, d) : unwrapped positions
+    counts : (2,) int64, samples and frames written so far in the buffers
+
+    Recording rule: a step is written when it is a strict local extremum of E
+    or of sigma (equal neighbours do not change the direction), a multiple of
+    ``stride``, the first step, the first step at or after each ``grid`` time,
+    or the last step.  So every extremum of the full-resolution series is kept.
+
+    Returns
+    -------
+    status, pi, pj
+        ``DONE``, ``BUFFER_FULL`` (flush and call again), ``BLOWUP`` or
+        ``SOLVER_FAILED``; the state is that of the step that failed, not yet advanced.
+    """
+    n, d = pos.shape
+    L, H, alpha, skin = fp[FP_L], fp[FP_H], fp[FP_ALPHA], fp[FP_SKIN]
+    rate, beta, tol, hmax = fp[FP_RATE], fp[FP_BETA], fp[FP_TOL], fp[FP_HMAX]
+    t_end, e_wall, cgtol = fp[FP_TEND], fp[FP_EWALL], fp[FP_CGTOL]
+    nb, nw, closure, integ = ip[IP_NBULK], ip[IP_NWALL], ip[IP_CLOSURE], ip[IP_INTEG]
+    step_end, stride, frame_every, cgmax = ip[IP_STEP_END], ip[IP_STRIDE], ip[IP_FRAME_EVERY], ip[IP_CGMAX]
+    lap = 1.0 if closure == CONTACT else 0.0
+    bet = beta if closure == CONTACT else 1.0
+    M = rec_step.size
+    F = frame_step.size
+    m = counts[0]
+    nf = counts[1]
+    f = np.zeros((n, d))
+    kb = np.zeros((pi.size, d, d))
+    contact = np.zeros(pi.size, np.bool_)
+    rhs = np.zeros((n, d))
+    dr = np.zeros((n, d))
+    Mi = np.zeros((d, d))
+    bi = np.zeros(d)
+    xs = np.zeros(d)
+    blocks = np.zeros((nb, d, d))
+    vw_top = 0.5 * rate * H
+    status = RUNNING
+    while True:
+        if m >= M - 3 or (frame_every > 0 and nf >= F):
+            status = BUFFER_FULL
+            break
+        step = istate[IS_STEP]
+        t = fs[FS_T]
+        strain = fs[FS_STRAIN]
+        # --- neighbour list, valid at every force evaluation
+        if max_displacement2(pos, ref) > 0.25 * skin * skin:
+            wrap(pos, image, L)
+            pi, pj = build_pairs(pos, radius, L, skin, group)
+            ref[:] = pos
+            istate[IS_REBUILDS] += 1
+        if kb.shape[0] != pi.size:
+            kb = np.zeros((pi.size, d, d))
+            contact = np.zeros(pi.size, np.bool_)
+        # --- forces, energy and wall stresses at t
+        e, worst = forces_and_stiffness(pos, radius, pi, pj, L, alpha, f, kb, contact)
+        e += e_wall
+        if not np.isfinite(e) or worst > MAX_RELATIVE_OVERLAP:
+            status = BLOWUP
+            break
+        sig, P = wall_observables(f, nb, nw)
+        done = step >= step_end or t >= t_end
+        # --- recording
+        if istate[IS_PREV] == 0:
+            forced = True
+            istate[IS_PREV] = 1
+        else:
+            ext = False
+            de = e - fs[FS_E]
+            if de != 0.0:
+                dn = 1 if de > 0 else -1
+                if istate[IS_DIRE] != 0 and dn != istate[IS_DIRE]:
+                    ext = True
+                istate[IS_DIRE] = dn
+            ds = sig - fs[FS_SIG]
+            if ds != 0.0:
+                dn = 1 if ds > 0 else -1
+                if istate[IS_DIRS] != 0 and dn != istate[IS_DIRS]:
+                    ext = True
+                istate[IS_DIRS] = dn
+            if ext and istate[IS_LAST] != step - 1:
+                m = _emit(step - 1, fs[FS_PT], fs[FS_PSTRAIN], fs[FS_E], fs[FS_SIG], fs[FS_P], rec_step, rec_val, m)
+                istate[IS_LAST] = step - 1
+            forced = done or (stride > 0 and step % stride == 0)
+            g = istate[IS_GRID]
+            while g < grid.size and grid[g] <= t:
+                forced = True
+                g += 1
+            istate[IS_GRID] = g
+        if forced:
+            m = _emit(step, t, strain, e, sig, P, rec_step, rec_val, m)
+            istate[IS_LAST] = step
+        fs[FS_PT] = t
+        fs[FS_PSTRAIN] = strain
+        fs[FS_E] = e
+        fs[FS_SIG] = sig
+        fs[FS_P] = P
+        if frame_every > 0 and (step % frame_every == 0 or done):
+            frame_step[nf] = step
+            frame_time[nf] = t
+            for i in range(n):
+                for a in range(d):
+                    frames[nf, i, a] = pos[i, a] + (image[i, a] * L if a != 1 else 0.0)
+            nf += 1
+        if done:
+            status = DONE
+            break
+        # --- one step
+        h = fs[FS_H]
+        clipped = t + h > t_end
+        if clipped:
+            h = t_end - t
+        if integ == EULER or integ == ADAPTIVE:
+            it = _velocities(pos, f, pi, pj, kb, contact, vel, nb, H, rate, bet, lap, vw_top, cgtol, cgmax, rhs)
+            if it < 0:
+                status = SOLVER_FAILED
+                break
+            istate[IS_CGIT] += it
+        if integ == EULER:
+            for i in range(nb):
+                for a in range(d):
+                    dr[i, a] = h * vel[i, a]
+        elif integ == TRAP_BLOCK:
+            # diagonal blocks of J, and h/2 c_i: the prescribed wall motion across the step
+            blocks[:] = 0.0
+            for i in range(nb):
+                for a in range(d):
+                    rhs[i, a] = 0.0
+            for k in range(pi.size):
+                if contact[k]:
+                    i, j = pi[k], pj[k]
+                    blocks[i] += kb[k]
+                    if j < nb:
+                        blocks[j] += kb[k]
+                    else:
+                        sgn = -1.0 if j < nb + nw else 1.0
+                        for a in range(d):
+                            rhs[i, a] -= 0.5 * h * kb[k, a, 0] * sgn * vw_top * h
+            for i in range(nb):
+                for a in range(d):
+                    for b in range(d):
+                        Mi[a, b] = -0.5 * h * blocks[i, a, b]
+                    Mi[a, a] += 1.0
+                    bi[a] = h * f[i, a] + rhs[i, a]
+                bi[0] += h * rate * (pos[i, 1] - 0.5 * H)
+                Mi[0, 1] -= 0.5 * h * rate
+                _solve_small(Mi, bi, xs)
+                for a in range(d):
+                    dr[i, a] = xs[a]
+        else:
+            while True:
+                for i in range(nb):
+                    for a in range(d):
+                        rhs[i, a] = h * f[i, a]
+                    rhs[i, 0] += h * bet * rate * ((pos[i, 1] - 0.5 * H) + 0.5 * drprev[i, 1])
+                for k in range(pi.size):
+                    if contact[k] and pj[k] >= nb:
+                        i, j = pi[k], pj[k]
+                        sgn = -1.0 if j < nb + nw else 1.0
+                        for a in range(d):
+                            rhs[i, a] -= 0.5 * h * kb[k, a, 0] * sgn * vw_top * h
+                        if lap != 0.0:
+                            rhs[i, 0] += h * sgn * vw_top
+                for i in range(nb):
+                    for a in range(d):
+                        dr[i, a] = drprev[i, a]
+                it = cg_solve(dr, rhs, pi, pj, kb, contact, nb, bet, lap, 0.5 * h, cgtol, cgmax)
+                if it < 0:
+                    status = SOLVER_FAILED
+                    break
+                istate[IS_CGIT] += it
+                if integ != ADAPTIVE:
+                    break
+                err = 0.0
+                for i in range(nb):
+                    s = 0.0
+                    for a in range(d):
+                        u = dr[i, a] - h * vel[i, a]
+                        s += u * u
+                    err = max(err, s)
+                err = np.sqrt(err)
+                fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * np.sqrt(tol / err)))
+                if err <= tol:
+                    if not clipped:
+                        fs[FS_H] = min(hmax, h * fac)
+                    break
+                istate[IS_REJECT] += 1
+                h *= fac
+                fs[FS_H] = h
+                clipped = False
+            if status != RUNNING:
+                break
+        finite = True
+        for i in range(nb):
+            for a in range(d):
+                if not np.isfinite(dr[i, a]):
+                    finite = False
+        if not finite:
+            status = BLOWUP
+            break
+        for i in range(nb):
+            for a in range(d):
+                pos[i, a] += dr[i, a]
+                drprev[i, a] = dr[i, a]
+        for i in range(nb, nb + nw):
+            pos[i, 0] -= vw_top * h
+        for i in range(nb + nw, n):
+            pos[i, 0] += vw_top * h
+        fs[FS_T] = t + h
+        fs[FS_STRAIN] = strain + rate * h
+        istate[IS_STEP] = step + 1
+    counts[0] = m
+    counts[1] = nf
+    return status, pi, pj
+
+
+# ----------------------------------------------------------------------------
+# Python layer: validated settings and the owner of the state
+# ----------------------------------------------------------------------------
+import dataclasses  # noqa: E402
+import math  # noqa: E402
+
+
+class BlowUpError(RuntimeError):
+    """The integration produced NaN/inf or an impossible overlap.
+
+    Attributes ``step``, ``time``, ``integrator``, ``h`` and ``h_stable`` name
+    where it happened and a step size that the stiffness allows.
+    """
+
+    def __init__(self, step, time, integrator, h, h_stable, reason):
+        self.step, self.time, self.integrator, self.h, self.h_stable = step, time, integrator, h, h_stable
+        super().__init__(f"{reason} at step {step} (t = {time:.6g} tau_d) with integrator '{integrator}' "
+                         f"and h = {h:.3g}; a step of h <= {h_stable:.3g} is stable for this packing")
+
+
+@dataclasses.dataclass(frozen=True)
+class IntegratorSettings:
+    """How Eq. 3 is integrated.
+
+    Parameters
+    ----------
+    integrator : {'euler', 'trapezoid-block', 'trapezoid', 'adaptive'}
+    dt : float
+        Step size (tau_d); the first step for 'adaptive'.
+    tol : float
+        Local error tolerance of 'adaptive' (length units, max over bubbles).
+    dt_max : float
+        Largest step 'adaptive' may take.
+    drag : {'mean-field', 'contact'}
+    beta : float
+        Background drag of the contact closure (Eq. 4's beta2 / b), > 0.
+    skin : float
+        Verlet skin (length units).
+    cg_tol, cg_maxit : float, int
+        Relative residual and iteration cap of the sparse solves.
+    """
+
+    integrator: str = "trapezoid-block"
+    dt: float = 0.1
+    tol: float = 1e-6
+    dt_max: float = 50.0
+    drag: str = "mean-field"
+    beta: float = 1e-3
+    skin: float = 0.3
+    cg_tol: float = 1e-13
+    cg_maxit: int = 2000
+
+    def __post_init__(self):
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {sorted(INTEGRATORS)}, got {self.integrator!r}")
+        if self.drag not in CLOSURES:
+            raise ValueError(f"drag must be one of {sorted(CLOSURES)}, got {self.drag!r}")
+        if self.drag == "contact" and self.integrator == "trapezoid-block":
+            raise ValueError("the block trapezoid is defined for the mean-field drag only; "
+                             "use integrator='trapezoid' (full sparse Jacobian) with drag='contact'")
+        for name in ("dt", "tol", "dt_max", "skin", "cg_tol", "beta"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+
+
+def stable_step(pos, radius, pi, pj, L, alpha):
+    """Largest explicit-Euler step the stiffness allows, ``2 / lambda_max``.
+
+    ``lambda_max`` is bounded by Gershgorin: ``max_i 2 sum_j ||K_ij||_1``.
+    """
+    from .forces import forces_and_stiffness as fk
+
+    n, d = pos.shape
+    kb = np.zeros((pi.size, d, d))
+    c = np.zeros(pi.size, np.bool_)
+    fk(pos, radius, pi, pj, L, alpha, np.zeros((n, d)), kb, c)
+    row = np.zeros(n)
+    norms = np.abs(kb).sum(axis=2).max(axis=1)
+    np.add.at(row, pi, 2 * norms)
+    np.add.at(row, pj, 2 * norms)
+    lam = row.max() if row.size else 0.0
+    return 2.0 / lam if lam > 0 else math.inf
+
+
+@dataclasses.dataclass(frozen=True)
+class Geometry:
+    """What the time loop needs to know of a system's layout (bulk first, then walls)."""
+
+    L: float
+    H: float
+    alpha: float
+    n_bulk: int
+    n_wall: int
+
+    @classmethod
+    def of(cls, system) -> "Geometry":
+        p = system.params
+        return cls(p.L, p.H, p.alpha, p.n_bulk, p.n_wall)
+
+
+class Runner:
+    """Owns the dynamical state of one system and advances it chunk by chunk.
+
+    Everything the kernel needs to continue is held in arrays (positions,
+    images, list, warm starts, the recorder's state), so a run written to
+    disk and read back continues bit for bit (see :mod:`simcore.runfile`).
+
+    Parameters
+    ----------
+    system : simcore.system.System
+        An equilibrated system (its ``pos`` is copied).
+    settings : IntegratorSettings
+    rate : float
+        Imposed strain rate (Deborah number); walls move at ``+-rate H / 2``.
+    e_wall : float
+        Energy of the frozen springs inside the walls (added to E).
+    strain0 : float
+        Strain at t = 0 (the step of a step-strain run).
+    """
+
+    def __init__(self, system, settings: IntegratorSettings, rate: float = 0.0, e_wall: float = 0.0,
+                 strain0: float = 0.0, stride: int = 0, frame_every: int = 0, grid=None,
+                 buffer: int = 65536, frame_buffer: int = 64, geometry: Geometry | None = None):
+        if not math.isfinite(rate) or rate < 0:
+            raise ValueError(f"rate must be a finite number >= 0, got {rate!r}")
+        p = geometry or Geometry.of(system)
+        self.geometry = p
+        self.system = system
+        self.settings = settings
+        self.rate = float(rate)
+        self.pos = np.ascontiguousarray(system.pos, dtype=np.float64).copy()
+        n, d = self.pos.shape
+        self.radius = system.radius
+        self.group = system.role.astype(np.int8)
+        self.image = np.zeros((n, d), np.int64)
+        self.ref = self.pos.copy()
+        self.pi, self.pj = build_pairs(self.pos, self.radius, p.L, settings.skin, self.group)
+        self.vel = np.zeros((n, d))
+        self.drprev = np.zeros((n, d))
+        self.fp = np.zeros(N_FP)
+        self.fp[[FP_L, FP_H, FP_ALPHA, FP_SKIN, FP_RATE, FP_BETA, FP_H0, FP_TOL, FP_HMAX, FP_TEND, FP_EWALL, FP_CGTOL]] = [
+            p.L, p.H, p.alpha, settings.skin, rate, settings.beta, settings.dt, settings.tol, settings.dt_max,
+            math.inf, e_wall, settings.cg_tol]
+        self.ip = np.zeros(N_IP, np.int64)
+        self.ip[[IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX]] = [
+            p.n_bulk, p.n_wall, CLOSURES[settings.drag], INTEGRATORS[settings.integrator], 0, stride, frame_every,
+            settings.cg_maxit]
+        self.fs = np.zeros(N_FS)
+        self.fs[FS_H] = settings.dt
+        self.fs[FS_STRAIN] = strain0
+        self.istate = np.zeros(N_IS, np.int64)
+        self.istate[IS_LAST] = -1
+        self.istate[IS_REBUILDS] = 1
+        self.grid = np.zeros(0) if grid is None else np.asarray(grid, np.float64)
+        self.rec_step = np.zeros(buffer, np.int64)
+        self.rec_val = np.zeros((buffer, 5))
+        self.frame_step = np.zeros(frame_buffer, np.int64)
+        self.frame_time = np.zeros(frame_buffer)
+        self.frames = np.zeros((frame_buffer if frame_every else 0, n, d))
+        if not frame_every:
+            self.frame_step = np.zeros(0, np.int64)
+            self.frame_time = np.zeros(0)
+        self.counts = np.zeros(2, np.int64)
+
+    # -- state access
+    @property
+    def step(self) -> int:
+        return int(self.istate[IS_STEP])
+
+    @property
+    def time(self) -> float:
+        return float(self.fs[FS_T])
+
+    @property
+    def strain(self) -> float:
+        return float(self.fs[FS_STRAIN])
+
+    @property
+    def rebuilds(self) -> int:
+        return int(self.istate[IS_REBUILDS])
+
+    def unwrapped(self) -> np.ndarray:
+        """Positions with the periodic images added back, (n, d)."""
+        out = self.pos + self.image * self.geometry.L
+        out[:, 1] = self.pos[:, 1]
+        return out
+
+    def advance(self, steps: int | None = None, until: float | None = None, on_chunk=None):
+        """Run ``steps`` more steps or up to time ``until``, whichever comes first.
+
+        ``on_chunk(samples, frames)`` receives each flushed buffer:
+        ``samples = (step (m,), values (m, 5): t, strain, E, sigma, P)`` and
+        ``frames = (step (k,), time (k,), positions (k, n, d))``.  Without it the
+        samples are returned concatenated.
+
+        Raises
+        ------
+        BlowUpError
+            After flushing everything recorded up to the failing step.
+        """
+        if steps is None and until is None:
+            raise ValueError("give steps or until")
+        self.ip[IP_STEP_END] = self.step + steps if steps is not None else np.iinfo(np.int64).max
+        self.fp[FP_TEND] = until if until is not None else math.inf
+        kept = []
+        while True:
+            status, self.pi, self.pj = run_chunk(
+                self.pos, self.image, self.ref, self.radius, self.group, self.pi, self.pj, self.vel, self.drprev,
+                self.fp, self.ip, self.fs, self.istate, self.grid, self.rec_step, self.rec_val,
+                self.frame_step, self.frame_time, self.frames, self.counts)
+            m, k = int(self.counts[0]), int(self.counts[1])
+            samples = (self.rec_step[:m].copy(), self.rec_val[:m].copy())
+            frames = (self.frame_step[:k].copy(), self.frame_time[:k].copy(), self.frames[:k].copy())
+            self.counts[:] = 0
+            if on_chunk is not None:
+                on_chunk(samples, frames)
+            else:
+                kept.append((samples, frames))
+            if status == BUFFER_FULL:
+                continue
+            if status in (BLOWUP, SOLVER_FAILED):
+                p = self.geometry
+                reason = "non-finite positions or an overlap beyond %g (R_i + R_j)" % MAX_RELATIVE_OVERLAP \
+                    if status == BLOWUP else "the sparse solve did not converge"
+                h_st = stable_step(self.pos, self.radius, self.pi, self.pj, p.L, p.alpha)
+                raise BlowUpError(self.step, self.time, self.settings.integrator, float(self.fs[FS_H]), h_st, reason)
+            break
+        if on_chunk is None:
+            return _concat(kept)
+        return None
+
+
+def _concat(kept):
+    steps = np.concatenate([s[0][0] for s in kept]) if kept else np.zeros(0, np.int64)
+    vals = np.concatenate([s[0][1] for s in kept]) if kept else np.zeros((0, 5))
+    fstep = np.concatenate([s[1][0] for s in kept]) if kept else np.zeros(0, np.int64)
+    ftime = np.concatenate([s[1][1] for s in kept]) if kept else np.zeros(0)
+    frames = np.concatenate([s[1][2] for s in kept]) if kept else np.zeros((0, 0, 0))
+    return {"step": steps, "time": vals[:, 0], "strain": vals[:, 1], "energy": vals[:, 2],
+            "stress": vals[:, 3], "pressure": vals[:, 4],
+            "frame_step": fstep, "frame_time": ftime, "frames": frames}
