@@ -126,7 +126,9 @@ def draw_group_radii(m: int, w: float, dim: int, rng: np.random.Generator,
     so the result depends on the seed only.
     """
     target = m * radius_moment(w, dim)
-    if w == 0.0:
+    if w < 1e-9:
+        # below this the triangular distribution is a point to double precision (and
+        # numpy's sampler refuses it); the group is monodisperse
         return np.ones(m)
     expected_std = w / math.sqrt(6.0)
     for _ in range(max_batches):
