@@ -275,6 +275,96 @@ def _velocities(pos, f, pi, pj, kb, contact, vel, nb, H, rate, bet, lap, vw_top,
 
 
 @jit
+def inverse_contact_distance(radius, pi, pj):
+    """``1 / (R_i + R_j)`` for every listed pair (computed once per rebuild)."""
+    out = np.empty(pi.size)
+    for k in range(pi.size):
+        out[k] = 1.0 / (radius[pi[k]] + radius[pj[k]])
+    return out
+
+
+@jit
+def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hc, f, bxx, bxy, byy, cx, cy):
+    """Fused 2-D pass for the mean-field explicit and block schemes.
+
+    One sweep over the list gives the forces (into ``f``), the energy, the
+    largest relative overlap and, with ``want_blocks``, the symmetric diagonal
+    blocks ``dF_i/dr_i = [[bxx, bxy], [bxy, byy]]`` of the bulk bubbles and the
+    wall-motion terms ``c_i = -K_ij dr_j`` (``hc`` = the top wall's
+    x-displacement over the step; the bottom moves by ``-hc``).  Scalar code
+    with one square root and one division per contact (``sinv = 1/S`` is kept
+    per pair): this is the hot loop of the paper's protocols.
+    """
+    n = pos.shape[0]
+    for i in range(n):
+        f[i, 0] = 0.0
+        f[i, 1] = 0.0
+    if want_blocks:
+        for i in range(nb):
+            bxx[i] = 0.0
+            bxy[i] = 0.0
+            byy[i] = 0.0
+            cx[i] = 0.0
+            cy[i] = 0.0
+    e = 0.0
+    worst = 0.0
+    halfL = 0.5 * L
+    harmonic = alpha == 2.0
+    for k in range(pi.size):
+        i = pi[k]
+        j = pj[k]
+        dx = pos[i, 0] - pos[j, 0]
+        if dx > halfL:
+            dx -= L
+        elif dx < -halfL:
+            dx += L
+        dy = pos[i, 1] - pos[j, 1]
+        S = radius[i] + radius[j]
+        r2 = dx * dx + dy * dy
+        if r2 >= S * S:
+            continue
+        ir = 1.0 / np.sqrt(r2)
+        iS = sinv[k]
+        xi = S - r2 * ir
+        q = xi * iS
+        if harmonic:
+            e += 0.5 * xi * q
+            g = ir - iS
+        else:
+            p = q ** (alpha - 1.0)
+            e += S * p * q / alpha
+            g = p * ir
+        if q > worst:
+            worst = q
+        fx = g * dx
+        fy = g * dy
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[j, 0] -= fx
+        f[j, 1] -= fy
+        if want_blocks:
+            if harmonic:
+                c = ir * ir * ir
+            else:
+                c = (g + (alpha - 1.0) * iS * q ** (alpha - 2.0)) * ir * ir
+            kxx = g - c * dx * dx
+            kxy = -c * dx * dy
+            kyy = g - c * dy * dy
+            bxx[i] += kxx
+            bxy[i] += kxy
+            byy[i] += kyy
+            if j < nb:
+                bxx[j] += kxx
+                bxy[j] += kxy
+                byy[j] += kyy
+            else:
+                w = -hc if j < nb + nw else hc
+                cx[i] -= kxx * w
+                cy[i] -= kxy * w
+    return e, worst
+
+
+@jit
 def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, istate,
               grid, rec_step, rec_val, frame_step, frame_time, frames, counts):
     """Advance the system until the step budget, the end time or a full buffer.
@@ -327,6 +417,13 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     xs = np.zeros(d)
     blocks = np.zeros((nb, d, d))
     vw_top = 0.5 * rate * H
+    sinv = inverse_contact_distance(radius, pi, pj)
+    fused = d == 2 and closure == MEAN_FIELD and (integ == EULER or integ == TRAP_BLOCK)
+    bxx = np.zeros(nb)
+    bxy = np.zeros(nb)
+    byy = np.zeros(nb)
+    cx = np.zeros(nb)
+    cy = np.zeros(nb)
     status = RUNNING
     while True:
         if m >= M - 3 or (frame_every > 0 and nf >= F):
@@ -341,11 +438,20 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             pi, pj = build_pairs(pos, radius, L, skin, group)
             ref[:] = pos
             istate[IS_REBUILDS] += 1
+            sinv = inverse_contact_distance(radius, pi, pj)
         if kb.shape[0] != pi.size:
             kb = np.zeros((pi.size, d, d))
             contact = np.zeros(pi.size, np.bool_)
         # --- forces, energy and wall stresses at t
-        e, worst = forces_and_stiffness(pos, radius, pi, pj, L, alpha, f, kb, contact)
+        h = fs[FS_H]
+        clipped = t + h > t_end
+        if clipped:
+            h = t_end - t
+        if fused:
+            e, worst = mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, integ == TRAP_BLOCK, vw_top * h,
+                                  f, bxx, bxy, byy, cx, cy)
+        else:
+            e, worst = forces_and_stiffness(pos, radius, pi, pj, L, alpha, f, kb, contact)
         e += e_wall
         if not np.isfinite(e) or worst > MAX_RELATIVE_OVERLAP:
             status = BLOWUP
@@ -398,17 +504,33 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             status = DONE
             break
         # --- one step
-        h = fs[FS_H]
-        clipped = t + h > t_end
-        if clipped:
-            h = t_end - t
-        if integ == EULER or integ == ADAPTIVE:
+        if fused:
+            hh = 0.5 * h
+            if integ == EULER:
+                for i in range(nb):
+                    dr[i, 0] = h * (f[i, 0] + rate * (pos[i, 1] - 0.5 * H))
+                    dr[i, 1] = h * f[i, 1]
+            else:
+                for i in range(nb):
+                    # (I - h/2 D_i) dr_i = h v_i + h/2 c_i, with d v_x / d y = rate in D_i
+                    m00 = 1.0 - hh * bxx[i]
+                    m01 = -hh * (bxy[i] + rate)
+                    m10 = -hh * bxy[i]
+                    m11 = 1.0 - hh * byy[i]
+                    b0 = h * (f[i, 0] + rate * (pos[i, 1] - 0.5 * H)) + hh * cx[i]
+                    b1 = h * f[i, 1] + hh * cy[i]
+                    det = m00 * m11 - m01 * m10
+                    dr[i, 0] = (m11 * b0 - m01 * b1) / det
+                    dr[i, 1] = (m00 * b1 - m10 * b0) / det
+        elif integ == EULER or integ == ADAPTIVE:
             it = _velocities(pos, f, pi, pj, kb, contact, vel, nb, H, rate, bet, lap, vw_top, cgtol, cgmax, rhs)
             if it < 0:
                 status = SOLVER_FAILED
                 break
             istate[IS_CGIT] += it
-        if integ == EULER:
+        if fused:
+            pass
+        elif integ == EULER:
             for i in range(nb):
                 for a in range(d):
                     dr[i, a] = h * vel[i, a]

@@ -142,3 +142,40 @@ def test_wall_stress_matches_naive(dim):
     assert sigma == pytest.approx((fb_ref[0] - ft_ref[0]) / (2 * s.n_wall), rel=1e-12)
     assert P == pytest.approx((ft_ref[1] - fb_ref[1]) / (2 * s.n_wall), rel=1e-12)
     assert P > 0  # compressed bulk pushes the walls apart
+
+
+@pytest.mark.parametrize("alpha", [2.0, 2.5])
+def test_fused_2d_pass_matches_generic_kernels(alpha):
+    from simcore.integrate import mf_pass_2d, inverse_contact_distance
+    from simcore.system import SystemParams, build_system
+
+    s = build_system(SystemParams(n=10, phi=1.05, w=0.75, seed=9))
+    s.pos[: s.n_bulk] += np.random.default_rng(2).normal(0, 0.15, size=(s.n_bulk, 2))
+    nb, nw = s.n_bulk, s.n_wall
+    pi, pj = build_pairs(s.pos, s.radius, s.L, 0.3, s.role)
+    n = s.pos.shape[0]
+    f, f2 = np.zeros((n, 2)), np.zeros((n, 2))
+    kb = np.zeros((pi.size, 2, 2))
+    c = np.zeros(pi.size, bool)
+    e_ref, worst_ref = forces_and_stiffness(s.pos, s.radius, pi, pj, s.L, alpha, f2, kb, c)
+    blocks = np.zeros((n, 2, 2))
+    diagonal_blocks(pi, pj, kb, c, n, blocks)
+    arr = [np.zeros(nb) for _ in range(5)]
+    hc = 1e-3
+    e, worst = mf_pass_2d(s.pos, s.radius, inverse_contact_distance(s.radius, pi, pj), pi, pj, s.L, alpha, nb, nw,
+                          True, hc, f, *arr)
+    assert e == pytest.approx(e_ref, rel=1e-12) and worst == pytest.approx(worst_ref, rel=1e-12)
+    assert np.max(np.abs(f - f2)) <= 1e-12 * np.max(np.abs(f2))
+    bxx, bxy, byy, cx, cy = arr
+    scale = np.max(np.abs(blocks))
+    assert np.max(np.abs(bxx - blocks[:nb, 0, 0])) <= 1e-12 * scale
+    assert np.max(np.abs(bxy - blocks[:nb, 0, 1])) <= 1e-12 * scale
+    assert np.max(np.abs(byy - blocks[:nb, 1, 1])) <= 1e-12 * scale
+    # wall-motion term: -K_ij dr_j with dr_j = -+hc x_hat for bottom / top partners
+    cref = np.zeros((nb, 2))
+    for k in np.flatnonzero(c):
+        i, j = pi[k], pj[k]
+        if j >= nb:
+            drj = np.array([-hc if j < nb + nw else hc, 0.0])
+            cref[i] -= kb[k] @ drj
+    np.testing.assert_allclose(np.c_[cx, cy], cref, rtol=1e-12, atol=1e-17)

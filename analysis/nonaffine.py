@@ -1,0 +1,275 @@
+"""Nonaffine displacement fields between a reference and a current configuration.
+
+Simple shear along x with gradient along y, walls at ``y = 0`` and ``y = H``.
+The project's affine map is ``x -> x + gamma (y - H/2)`` (MODEL.md
+"Geometry": the walls move by ``-+gamma H / 2``), so the affine displacement
+of a bubble at reference height ``y`` is ``u_aff = gamma (y - H/2) x_hat``.
+
+Displacements are minimum images along the periodic axes (every axis but
+axis 1).  The minimum image is taken of the *nonaffine* residual
+``r - r_ref - u_aff``, so any strain is allowed as long as no bubble strays
+more than ``L/2`` from its affine position; the raw displacement is then
+``u = u_aff + u_na``.
+
+The paper's Fig. 3 draws ``(r_i - r_i^e) / (gamma y_i)`` with the map
+``x -> x + gamma y`` (bottom wall at rest).  The two maps differ by the uniform
+translation ``gamma H / 2 x_hat``; :attr:`NonaffineField.segments` adds it
+back before dividing, so an affine region has segments exactly ``x_hat``
+whatever convention produced the data.  A bubble at ``y = 0`` (the bottom
+wall line) is at rest in the paper's frame and gets the affine limit ``x_hat``.
+
+D2_min (Falk & Langer, Phys. Rev. E 57, 7192 (1998)): for bubble i with
+neighbours j, reference bonds ``d0_ij = r0_j - r0_i`` and current bonds
+``d_ij = r_j - r_i`` (minimum images), the best local deformation gradient is
+``J = X Y^-1`` with ``X = sum_j d_ij (x) d0_ij``, ``Y = sum_j d0_ij (x) d0_ij``,
+and ``D2_min = sum_j |d_ij - J d0_ij|**2`` (units ``<R>**2``).  Neighbourhood:
+the contacts of the reference configuration (default: the spring network that
+carries the stress), or all bubbles within a cutoff distance ``r_cut``.
+Bubbles with fewer than ``d`` neighbours, or a singular ``Y``, get NaN.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from simcore.cells import build_pairs, contact_pairs
+
+from .network import _validate, min_image
+
+
+def affine_displacement(pos_ref: np.ndarray, gamma: float, H: float) -> np.ndarray:
+    """``u_aff = gamma (y - H/2) x_hat`` at the reference positions, shape (n, d)."""
+    pos_ref = np.asarray(pos_ref, dtype=np.float64)
+    u = np.zeros_like(pos_ref)
+    u[:, 0] = gamma * (pos_ref[:, 1] - 0.5 * H)
+    return u
+
+
+def nonaffine_displacement(pos_ref: np.ndarray, pos: np.ndarray, L: float, H: float, gamma: float):
+    """Raw and nonaffine displacements, ``u = r - r_ref`` and ``u_na = u - u_aff``.
+
+    Parameters
+    ----------
+    pos_ref, pos : (n, d) float64
+        Reference and current centres (periodic coordinates may be wrapped).
+    L, H : float
+        Period and wall separation.
+    gamma : float
+        Strain between the two configurations.
+
+    Returns
+    -------
+    u, u_na : (n, d) float64
+        Units of mean radii.
+    """
+    pos_ref = np.asarray(pos_ref, dtype=np.float64)
+    pos = np.asarray(pos, dtype=np.float64)
+    if pos.shape != pos_ref.shape:
+        raise ValueError(f"pos and pos_ref differ in shape: {pos.shape} vs {pos_ref.shape}")
+    u_aff = affine_displacement(pos_ref, gamma, H)
+    u_na = min_image(pos - pos_ref - u_aff, L)
+    return u_aff + u_na, u_na
+
+
+def paper_segments(pos_ref: np.ndarray, u: np.ndarray, gamma: float, H: float) -> np.ndarray:
+    """The paper's Fig. 3 segments ``(r - r_e) / (gamma y)`` in the frame where the bottom wall rests.
+
+    Parameters
+    ----------
+    pos_ref : (n, d) float64
+    u : (n, d) float64
+        Raw displacement in the project's convention (affine part ``gamma (y - H/2)``).
+    gamma, H : float
+
+    Returns
+    -------
+    (n, d) float64
+        Dimensionless; ``x_hat`` for affine motion; ``x_hat`` at ``y = 0``.
+    """
+    if gamma == 0:
+        raise ValueError("segments are normalised by gamma: need gamma != 0")
+    y = np.asarray(pos_ref, float)[:, 1]
+    u_paper = np.array(u, dtype=np.float64, copy=True)
+    u_paper[:, 0] += 0.5 * gamma * H
+    seg = np.zeros_like(u_paper)
+    seg[:, 0] = 1.0
+    ok = y > 1e-12 * max(H, 1.0)
+    seg[ok] = u_paper[ok] / (gamma * y[ok, None])
+    return seg
+
+
+def neighbour_pairs(pos_ref: np.ndarray, radius: np.ndarray, L: float, r_cut: float | None = None):
+    """Neighbour pairs of the reference: contacts (``r_cut=None``) or centres closer than ``r_cut``.
+
+    Returns
+    -------
+    pi, pj : (m,) int64, ``pi < pj``
+    """
+    pos_ref, radius, _ = _validate(pos_ref, radius)
+    if r_cut is None:
+        pi, pj, _ = contact_pairs(pos_ref, radius, float(L))
+        return pi, pj
+    skin = max(float(r_cut) - 2.0 * float(radius.min()), 0.0)
+    pi, pj = build_pairs(pos_ref, radius, float(L), skin, np.zeros(radius.size, np.int8))
+    d = min_image(pos_ref[pi] - pos_ref[pj], L)
+    keep = np.einsum("ij,ij->i", d, d) < r_cut * r_cut
+    return pi[keep], pj[keep]
+
+
+def d2min(pos_ref: np.ndarray, pos: np.ndarray, pi: np.ndarray, pj: np.ndarray, L: float):
+    """Falk–Langer D2_min of every bubble over the neighbour pairs ``(pi, pj)``.
+
+    Parameters
+    ----------
+    pos_ref, pos : (n, d) float64
+    pi, pj : (m,) int
+        Neighbour pairs (each counts for both ends).
+    L : float
+
+    Returns
+    -------
+    D2 : (n,) float64
+        ``min_J sum_j |d_ij - J d0_ij|**2`` (units ``<R>**2``); NaN if undetermined.
+    J : (n, d, d) float64
+        Best local deformation gradient (identity plus strain for affine shear).
+    n_neighbours : (n,) int64
+    """
+    pos_ref = np.asarray(pos_ref, dtype=np.float64)
+    pos = np.asarray(pos, dtype=np.float64)
+    n, d = pos.shape
+    pi = np.asarray(pi, np.int64)
+    pj = np.asarray(pj, np.int64)
+    d0 = min_image(pos_ref[pj] - pos_ref[pi], L)
+    d1 = min_image(pos[pj] - pos[pi], L)
+    # each pair seen from both ends: bonds from j are the negatives, outer products equal
+    ends = np.concatenate([pi, pj])
+    D0 = np.concatenate([d0, -d0])
+    D1 = np.concatenate([d1, -d1])
+    X = np.zeros((n, d, d))
+    Y = np.zeros((n, d, d))
+    np.add.at(X, ends, D1[:, :, None] * D0[:, None, :])
+    np.add.at(Y, ends, D0[:, :, None] * D0[:, None, :])
+    nn = np.bincount(ends, minlength=n)
+    J = np.full((n, d, d), np.nan)
+    ok = nn >= d
+    with np.errstate(invalid="ignore"):
+        ok &= np.abs(np.linalg.det(np.where(ok[:, None, None], Y, np.eye(d)))) > 1e-12 * np.maximum(
+            np.einsum("nii->n", Y), 1e-300) ** d
+    J[ok] = X[ok] @ np.linalg.inv(Y[ok])
+    res = D1 - np.einsum("kab,kb->ka", J[ends], D0)
+    D2 = np.zeros(n)
+    np.add.at(D2, ends, np.einsum("ka,ka->k", res, res))
+    D2[~ok] = np.nan
+    return D2, J, nn
+
+
+class NonaffineField:
+    """Nonaffine displacement field, D2_min and a global nonaffinity.
+
+    Parameters
+    ----------
+    r_cut : float or None
+        D2_min neighbourhood: None (default) uses the reference contacts,
+        a number uses all centres closer than ``r_cut`` (in mean radii).
+
+    Attributes (after :meth:`compute`)
+    ----------------------------------
+    displacement, nonaffine : (n, d)
+        ``u`` and ``u_na``.
+    segments : (n, d)
+        Paper Fig. 3 segments.
+    d2min : (n,)
+    nonaffinity : float
+        ``sum_bulk |u_na|**2 / sum_bulk |u_aff|**2``: 0 for an affine map, of
+        order 1 when nonaffine and affine motions are alike (dimensionless).
+    nonaffine_msd : float
+        ``<|u_na|**2>_bulk / gamma**2`` (units ``<R>**2``), the usual
+        nonaffinity parameter (finite as gamma -> 0 in linear response).
+    """
+
+    def __init__(self, r_cut: float | None = None):
+        if r_cut is not None and not r_cut > 0:
+            raise ValueError(f"r_cut must be positive or None, got {r_cut}")
+        self.r_cut = r_cut
+        self._done = False
+
+    def compute(self, pos_ref: np.ndarray, pos: np.ndarray, radius: np.ndarray, role: np.ndarray,
+                L: float, H: float, gamma: float) -> "NonaffineField":
+        """Compare ``pos`` (after strain ``gamma``) to ``pos_ref``.
+
+        Parameters
+        ----------
+        pos_ref, pos : (n, d) float64
+        radius : (n,) float64
+        role : (n,) int8
+            Bulk (0) bubbles enter the global measures.
+        L, H, gamma : float
+        """
+        pos_ref, radius, role = _validate(pos_ref, radius, role)
+        pos = np.asarray(pos, dtype=np.float64)
+        u, u_na = nonaffine_displacement(pos_ref, pos, L, H, gamma)
+        pi, pj = neighbour_pairs(pos_ref, radius, L, self.r_cut)
+        D2, J, nn = d2min(pos_ref, pos, pi, pj, L)
+        bulk = role == 0
+        u_aff = u - u_na
+        aff2 = float(np.sum(u_aff[bulk] ** 2))
+        na2 = float(np.sum(u_na[bulk] ** 2))
+        self.pos_ref, self.pos, self.radius, self.role = pos_ref, pos, radius, role
+        self.L, self.H, self.gamma = float(L), float(H), float(gamma)
+        self._u, self._u_na, self._d2, self._J, self._nn = u, u_na, D2, J, nn
+        self._nonaffinity = na2 / aff2 if aff2 > 0 else float("nan")
+        self._msd = na2 / max(int(bulk.sum()), 1) / gamma**2 if gamma != 0 else float("nan")
+        self._done = True
+        return self
+
+    def _need(self):
+        if not self._done:
+            raise RuntimeError("call compute(...) first")
+
+    @property
+    def displacement(self) -> np.ndarray:
+        self._need()
+        return self._u
+
+    @property
+    def nonaffine(self) -> np.ndarray:
+        self._need()
+        return self._u_na
+
+    @property
+    def segments(self) -> np.ndarray:
+        self._need()
+        return paper_segments(self.pos_ref, self._u, self.gamma, self.H)
+
+    @property
+    def d2min(self) -> np.ndarray:
+        self._need()
+        return self._d2
+
+    @property
+    def local_gradient(self) -> np.ndarray:
+        """(n, d, d) best local deformation gradient J of each bubble."""
+        self._need()
+        return self._J
+
+    @property
+    def n_neighbours(self) -> np.ndarray:
+        self._need()
+        return self._nn
+
+    @property
+    def nonaffinity(self) -> float:
+        self._need()
+        return self._nonaffinity
+
+    @property
+    def nonaffine_msd(self) -> float:
+        self._need()
+        return self._msd
+
+    def plot(self, ax=None, **kwargs):
+        """Paper Fig. 3; see :func:`analysis.plotting.plot_nonaffine`."""
+        self._need()
+        from .plotting import plot_nonaffine
+
+        return plot_nonaffine(self.pos_ref, self.pos, self.role, self.L, self.H, self.gamma,
+                              radius=self.radius, ax=ax, **kwargs)

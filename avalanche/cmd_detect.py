@@ -1,0 +1,137 @@
+"""``avalanche detect``: events of one run and its Table I row.
+
+Example::
+
+    avalanche detect run.h5                       # the Table I row, with bootstrap errors
+    avalanche detect run.h5 --json -o events.csv  # machine-readable row + per-event table
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+
+import numpy as np
+import pandas as pd
+
+from .cli import UsageError
+from .events import DEFAULT_THRESHOLD_FACTOR, detect_events
+from .runio import read_parameters, read_series
+from .stats import table_row
+
+__all__ = ["register", "load_events", "skip_strain", "write_table"]
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "detect", help="detect rearrangement events in a run and print its Table I row",
+        description="Detect the energy-drop events of one run file and print N, gamma_m, N_e, "
+                    "R_e and the mean, standard deviation and median of dE/E_b, each with a "
+                    "bootstrap error (see docs/avalanches.md).")
+    p.add_argument("run", help="run file (.h5)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.add_argument("-o", "--output", metavar="EVENTS",
+                   help="write the per-event table (.csv, or .parquet if pyarrow is installed)")
+    p.add_argument("--threshold-factor", type=float, default=DEFAULT_THRESHOLD_FACTOR,
+                   metavar="F", help="noise floor factor c in c*eps*max|E|*sqrt(n_terms) "
+                                     f"(default {DEFAULT_THRESHOLD_FACTOR:g})")
+    p.add_argument("--skip-strain", type=float, default=0.0, metavar="S",
+                   help="discard the first S of strain (start-up transient; default 0)")
+    p.add_argument("--bootstrap", type=int, default=1000, metavar="B",
+                   help="bootstrap replicates for the error bars (default 1000; 0 = none)")
+    p.add_argument("--method", choices=("block", "events"), default="block",
+                   help="block bootstrap over strain (default) or plain bootstrap over events")
+    p.add_argument("--blocks", type=int, default=40, metavar="K",
+                   help="number of strain blocks for the block bootstrap (default 40)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the bootstrap")
+    p.set_defaults(func=run)
+
+
+def skip_strain(series: pd.DataFrame, strain: float) -> pd.DataFrame:
+    """The rows with ``strain >= strain[0] + S`` (the steady-state window)."""
+    if strain < 0:
+        raise UsageError(f"--skip-strain must be >= 0, got {strain}")
+    if strain == 0:
+        return series
+    g = series["strain"].to_numpy(np.float64)
+    keep = g >= g[0] + strain
+    if keep.sum() < 2:
+        raise UsageError(f"--skip-strain {strain} leaves no data (the run spans "
+                         f"{g.max() - g.min():g} of strain)")
+    return series.loc[keep].reset_index(drop=True)
+
+
+def load_events(path, *, threshold_factor: float, skip: float):
+    """Read a run, cut the transient and detect its events.
+
+    Returns
+    -------
+    params : dict
+    window : DataFrame
+        The analysed part of the series.
+    events : DataFrame
+        Per-event table, with an extra column ``n`` (bubbles per side).
+    """
+    params = read_parameters(path)
+    n = params["n"]
+    dim = int(params.get("dim", 2))
+    series = read_series(path)
+    if len(series) < 2:
+        raise UsageError(f"{os.fspath(path)} holds fewer than two samples")
+    window = skip_strain(series, skip)
+    events = detect_events(window, n=n, threshold_factor=threshold_factor, dim=dim)
+    attrs = dict(events.attrs)
+    events = events.assign(n=n)
+    events.attrs.update(attrs)
+    return params, window, events
+
+
+def write_table(df: pd.DataFrame, path: str) -> None:
+    """Write ``df`` as CSV or Parquet, chosen by the suffix of ``path``."""
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix == ".csv":
+        df.to_csv(path, index=False)
+    elif suffix in (".parquet", ".pq"):
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            raise UsageError("writing Parquet needs pyarrow (pip install pyarrow); "
+                             "or write .csv instead") from None
+        df.to_parquet(path, index=False)
+    else:
+        raise UsageError(f"unknown table format {suffix!r} for {path}; use .csv or .parquet")
+
+
+def _pm(v, e, fmt):
+    if e is None or not math.isfinite(e):
+        return format(v, fmt)
+    return f"{format(v, fmt)} ± {format(e, fmt)}"
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.bootstrap < 0:
+        raise UsageError("--bootstrap must be >= 0")
+    if args.threshold_factor < 0:
+        raise UsageError("--threshold-factor must be >= 0")
+    params, window, events = load_events(args.run, threshold_factor=args.threshold_factor,
+                                         skip=args.skip_strain)
+    n = params["n"]
+    if args.output:
+        write_table(events, args.output)
+    row = table_row(window, events, n=n, method=args.method, n_boot=args.bootstrap,
+                    n_blocks=args.blocks, rng=args.seed)
+    if args.json:
+        print(json.dumps(row.to_dict()))
+        return 0
+    print(f"{args.run}: threshold {events.attrs['threshold']:.3g} F0<R> "
+          f"(factor {args.threshold_factor:g}), E_b = {_pm(row.e_b, row.e_b_err, '.5g')}, "
+          f"errors: {row.method} bootstrap, {row.n_boot} replicates")
+    head = ["N", "gamma_m", "N_e", "R_e", "<dE>/E_b", "std", "median"]
+    vals = [str(row.n), f"{row.strain:.4g}", str(row.n_events),
+            _pm(row.rate, row.rate_err, ".3f"), _pm(row.mean, row.mean_err, ".3f"),
+            _pm(row.std, row.std_err, ".3f"), _pm(row.median, row.median_err, ".3f")]
+    widths = [max(len(h), len(v)) for h, v in zip(head, vals)]
+    print("  ".join(h.rjust(w) for h, w in zip(head, widths)))
+    print("  ".join(v.rjust(w) for v, w in zip(vals, widths)))
+    return 0

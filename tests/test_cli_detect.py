@@ -1,0 +1,231 @@
+"""Run-file reading and the ``avalanche detect`` / ``avalanche fit`` commands."""
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pandas as pd
+import pytest
+
+from avalanche.cli import main
+from avalanche.fits import sample_truncated_powerlaw
+from avalanche.runio import read_bubbles, read_parameters, read_series
+
+N = 6
+
+
+def synthetic_series(n_events, seed, *, e0=50.0, rate=1e-5):
+    """Sawtooth E(strain) with drop sizes from tau = 0.7, x_c = 5 (in units of E_b)."""
+    rng = np.random.default_rng(seed)
+    de = sample_truncated_powerlaw(n_events, 0.7, 5.0, 1e-7, rng) * e0 / N**2
+    e, g = [e0], [0.0]
+    for d in de:
+        gap = rng.exponential(0.05)
+        e += [e[-1] + 0.3 * d, e[-1] + d, e[-1]]
+        g += [g[-1] + 0.3 * gap, g[-1] + gap, g[-1] + gap + 1e-6]
+        e[-1] = e[-2] - d
+    e.append(e[-1] + 1.0)
+    g.append(g[-1] + 0.05)
+    g, e = np.asarray(g), np.asarray(e)
+    return pd.DataFrame({"step": np.arange(g.size, dtype=np.int64) * 50, "time": g / rate,
+                         "strain": g, "energy": e, "stress": 1e-3 * e,
+                         "pressure": 0.1 + 0 * e}), de
+
+
+def write_run(path, series, *, n=N, drop=(), pressure=True, params=None, positions=False):
+    """A run file following the project's H5MD-like contract (see avalanche/runio.py)."""
+    with h5py.File(path, "w") as f:
+        h = f.create_group("h5md")
+        h.attrs["version"] = np.array([1, 1])
+        p = f.create_group("parameters")
+        attrs = dict(n=n, phi=1.0, w=0.75, dim=2, alpha=2.0, seed=1, rate=1e-5,
+                     drag="mean-field", integrator="euler", protocol="steady-shear",
+                     H=10.0, L=12.0)
+        attrs.update(params or {})
+        for k, v in attrs.items():
+            p.attrs[k] = v
+        obs = f.create_group("observables")
+        names = {"elastic_energy": "energy", "shear_stress": "stress", "strain": "strain"}
+        if pressure:
+            names["pressure"] = "pressure"
+        for group, col in names.items():
+            if group in drop:
+                continue
+            g = obs.create_group(group)
+            g.create_dataset("step", data=series["step"].to_numpy(np.int64), maxshape=(None,))
+            g.create_dataset("time", data=series["time"].to_numpy(np.float64), maxshape=(None,))
+            v = g.create_dataset("value", data=series[col].to_numpy(np.float64),
+                                 maxshape=(None,))
+            v.attrs["unit"] = "F0 <R>" if col == "energy" else "F0"
+        b = f.create_group("particles/bubbles")
+        b.create_dataset("radius", data=np.linspace(0.3, 1.7, n * n))
+        role = np.zeros(n * n, np.int8)
+        role[:n], role[-n:] = -1, 1
+        b.create_dataset("role", data=role)
+        if positions:
+            pos = b.create_group("position")
+            pos.create_dataset("step", data=np.array([0, 50], np.int64))
+            pos.create_dataset("time", data=np.array([0.0, 1.0]))
+            pos.create_dataset("value", data=np.zeros((2, n * n, 2)))
+
+
+@pytest.fixture
+def run_file(tmp_path):
+    series, de = synthetic_series(400, seed=1)
+    path = tmp_path / "run.h5"
+    write_run(path, series, positions=True)
+    return path, series, de
+
+
+def test_read_run_file(run_file):
+    path, series, _ = run_file
+    got = read_series(path)
+    assert list(got.columns) == ["step", "time", "strain", "energy", "stress", "pressure"]
+    assert got["step"].dtype == np.int64
+    pd.testing.assert_frame_equal(got, series[got.columns], check_dtype=False)
+    par = read_parameters(path)
+    assert par["n"] == N and isinstance(par["n"], int)
+    assert par["drag"] == "mean-field" and par["phi"] == 1.0
+    bub = read_bubbles(path)
+    assert len(bub) == N * N and bub["role"].sum() == 0
+
+
+def test_read_errors(tmp_path):
+    series, _ = synthetic_series(20, seed=2)
+    with pytest.raises(FileNotFoundError):
+        read_series(tmp_path / "absent.h5")
+    txt = tmp_path / "notes.h5"
+    txt.write_text("not hdf5")
+    with pytest.raises(ValueError, match="not an HDF5 file"):
+        read_series(txt)
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f.create_dataset("x", data=[1, 2])
+    with pytest.raises(ValueError, match="not a bubble-model run file"):
+        read_series(foreign)
+    nostress = tmp_path / "nostress.h5"
+    write_run(nostress, series, drop=("shear_stress",))
+    with pytest.raises(ValueError, match="shear_stress"):
+        read_series(nostress)
+    nop = tmp_path / "nopressure.h5"
+    write_run(nop, series, pressure=False)
+    assert read_series(nop)["pressure"].isna().all()
+    bad_grid = tmp_path / "grid.h5"
+    write_run(bad_grid, series)
+    with h5py.File(bad_grid, "a") as f:
+        f["observables/strain/step"][0] = -7
+    with pytest.raises(ValueError, match="same step/time grid"):
+        read_series(bad_grid)
+
+
+def test_detect_text(run_file, capsys):
+    path, _, de = run_file
+    assert main(["detect", str(path), "--bootstrap", "50", "--seed", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "R_e" in out and "median" in out and "±" in out
+    assert f"  {de.size}  " in out.splitlines()[-1]
+
+
+def test_detect_json_and_table(run_file, tmp_path, capsys):
+    path, series, de = run_file
+    csv = tmp_path / "events.csv"
+    assert main(["detect", str(path), "--json", "-o", str(csv), "--bootstrap", "40",
+                 "--seed", "3"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    keys = {"n", "strain", "n_events", "rate", "mean", "std", "median", "e_b"}
+    assert keys | {k + "_err" for k in ("rate", "mean", "std", "median", "e_b")} == set(row)
+    assert row["n"] == N and row["n_events"] == de.size
+    gamma_m = series["strain"].iloc[-1]
+    assert row["rate"] == pytest.approx(de.size / ((N * N - 2 * N) * gamma_m))
+    assert all(row[k + "_err"] > 0 for k in ("rate", "mean", "std", "median", "e_b"))
+    ev = pd.read_csv(csv)
+    assert len(ev) == de.size and {"x", "dE", "n", "step_start"} <= set(ev.columns)
+    np.testing.assert_allclose(ev["dE"], de, rtol=1e-6, atol=1e-12)
+    # same seed, same numbers
+    assert main(["detect", str(path), "--json", "--bootstrap", "40", "--seed", "3"]) == 0
+    assert json.loads(capsys.readouterr().out) == row
+
+
+def test_detect_options(run_file, capsys):
+    path, _, de = run_file
+    assert main(["detect", str(path), "--json", "--bootstrap", "0", "--skip-strain", "5"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["n_events"] < de.size and row["mean_err"] is None
+    assert main(["detect", str(path), "--json", "--bootstrap", "20", "--method", "events"]) == 0
+    assert json.loads(capsys.readouterr().out)["e_b_err"] is None
+    # an absurd floor removes every event
+    assert main(["detect", str(path), "--json", "--bootstrap", "0",
+                 "--threshold-factor", "1e20"]) == 0
+    assert json.loads(capsys.readouterr().out)["n_events"] == 0
+
+
+@pytest.mark.parametrize("make", ["missing", "text", "foreign", "skip", "suffix", "parquet"])
+def test_detect_bad_input(make, run_file, tmp_path, capsys):
+    path, _, _ = run_file
+    args = ["detect", str(path), "--bootstrap", "0"]
+    if make == "missing":
+        args[1] = str(tmp_path / "nope.h5")
+    elif make == "text":
+        bad = tmp_path / "bad.h5"
+        bad.write_bytes(b"\x00\x01 definitely not HDF5")
+        args[1] = str(bad)
+    elif make == "foreign":
+        bad = tmp_path / "foreign.h5"
+        with h5py.File(bad, "w") as f:
+            f.create_group("data")
+        args[1] = str(bad)
+    elif make == "skip":
+        args += ["--skip-strain", "1e6"]
+    elif make == "suffix":
+        args += ["-o", str(tmp_path / "events.xlsx")]
+    else:
+        try:
+            import pyarrow  # noqa: F401
+            pytest.skip("pyarrow installed: parquet output works")
+        except ImportError:
+            pass
+        args += ["-o", str(tmp_path / "events.parquet")]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and len(err.strip().splitlines()) == 1
+
+
+def test_fit_command(run_file, tmp_path, capsys):
+    path, series, _ = run_file
+    other = tmp_path / "run12.h5"
+    s2, _ = synthetic_series(300, seed=5)
+    write_run(other, s2, n=12)
+    png = tmp_path / "fig9.png"
+    args = ["fit", str(path), str(other), "--bootstrap", "20", "--gof", "5", "--seed", "1",
+            "--figure", str(png)]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "== N = 6" in out and "== N = 12" in out and "== pooled" in out
+    assert "tau = " in out and "x_c = " in out and "alpha = " in out and "Vuong" in out
+    assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG"
+    # from an event table, as JSON
+    csv = tmp_path / "events.csv"
+    assert main(["detect", str(path), "--bootstrap", "0", "-o", str(csv)]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(csv), "--json", "--bootstrap", "20", "--gof", "0", "--seed", "2"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert len(res) == 1 and res[0]["label"] == "N = 6"
+    t = res[0]["truncated_power_law"]
+    assert t["tau_ci"][0] < t["tau"] < t["tau_ci"][1]
+    assert 0.5 < t["tau"] < 0.9 and 3.0 < t["x_c"] < 8.0
+
+
+def test_fit_bad_input(tmp_path, capsys):
+    bad = tmp_path / "events.csv"
+    bad.write_text("a,b\n1,2\n")
+    assert main(["fit", str(bad)]) == 2
+    assert "no column 'x'" in capsys.readouterr().err
+    assert main(["fit", str(tmp_path / "missing.csv")]) == 2
+    assert capsys.readouterr().err.startswith("error: ")
+    assert main(["fit", str(tmp_path / "missing.h5")]) == 2
+    assert capsys.readouterr().err.startswith("error: ")
+    few = tmp_path / "few.csv"
+    few.write_text("x\n1.0\n2.0\n")
+    assert main(["fit", str(few)]) == 2
+    assert "fewer than 10 events" in capsys.readouterr().err
