@@ -20,13 +20,20 @@ class UsageError(Exception):
     """A problem with the user's input, reported without a traceback."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the project's one-line errors (no usage dump)."""
+
+    def error(self, message):
+        self.exit(2, f"error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="avalanche",
         description="Durian's bubble model: simulate sheared foams, detect and fit avalanches.",
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name in COMMANDS:
         try:

@@ -4,7 +4,14 @@ A pair (i, j) enters the list when ``|r_ij| < R_i + R_j + skin`` (a cutoff per
 pair, so a list built for w = 0.75 does not carry 3.5 + skin for every pair of
 small bubbles).  The list stays valid while no bubble has moved more than
 ``skin / 2`` since it was built: two bubbles can then have closed their gap by
-at most ``skin``.  Cells have edge ``>= 2 R_max + skin``, so all partners of a
+at most ``skin``.  Under imposed shear the time loop measures displacements in
+the affine (co-moving) frame, ``u_i = dr_i - dgamma (y_i - H/2) x_hat``, and
+rebuilds when ``2 max|u_i| + |dgamma| (2 R_max + skin) > skin``: the first
+term bounds how much two bubbles closed their gap by their own motion, the
+second how much the strain increment ``dgamma`` did for a pair whose heights
+differ by less than the largest cutoff.  At zero rate this is exactly the
+half-skin rule, and it spares the rebuilds that pure advection would cause
+(walls of a 100 x 100 system at rate 1e-3 move a skin in a few steps).  Cells have edge ``>= 2 R_max + skin``, so all partners of a
 bubble lie in its own or an adjacent cell; with fewer than three cells along a
 periodic axis the adjacent cells are deduplicated, so small boxes stay exact.
 
@@ -30,14 +37,19 @@ def min_image(dx, L):
 
 
 @jit
-def _axis_offsets(nc, periodic):
-    """Distinct neighbour-cell offsets along one axis."""
-    if periodic:
-        if nc == 1:
-            return np.array([0])
-        if nc == 2:
-            return np.array([0, 1])
-    return np.array([-1, 0, 1])
+def _axis_offsets(nc, periodic, out):
+    """Distinct neighbour-cell offsets along one axis, into ``out``; returns how many."""
+    if periodic and nc == 1:
+        out[0] = 0
+        return 1
+    if periodic and nc == 2:
+        out[0] = 0
+        out[1] = 1
+        return 2
+    out[0] = -1
+    out[1] = 0
+    out[2] = 1
+    return 3
 
 
 @jit
@@ -59,7 +71,7 @@ def build_pairs(pos, radius, L, skin, exclude_group):
     Returns
     -------
     pi, pj : (m,) int64
-        ``pi < pj``, in the order the cells are swept (deterministic).
+        ``pi < pj``, sorted by ``pi`` (deterministic).
     """
     n, d = pos.shape
     rmax = 0.0
@@ -70,68 +82,104 @@ def build_pairs(pos, radius, L, skin, exclude_group):
     for i in range(n):
         ymin = min(ymin, pos[i, 1])
         ymax = max(ymax, pos[i, 1])
-    nc = np.ones(3, np.int64)
-    width = np.ones(3)
-    for a in range(d):
-        span = (ymax - ymin) if a == 1 else L
-        nc[a] = max(1, int(span / cell))
-        width[a] = span / nc[a] if span > 0 else 1.0
-    ncell = nc[0] * nc[1] * nc[2]
+    nc0 = max(1, int(L / cell))
+    nc1 = max(1, int((ymax - ymin) / cell))
+    nc2 = max(1, int(L / cell)) if d == 3 else 1
+    w0 = L / nc0
+    w1 = (ymax - ymin) / nc1 if ymax > ymin else 1.0
+    w2 = L / nc2
+    ncell = nc0 * nc1 * nc2
     head = -np.ones(ncell, np.int64)
     nxt = -np.ones(n, np.int64)
-    cidx = np.empty((n, 3), np.int64)
-    for i in range(n):
-        c = np.zeros(3, np.int64)
-        for a in range(d):
-            if a == 1:
-                u = (pos[i, 1] - ymin) / width[1]
-            else:
-                u = (pos[i, a] % L) / width[a]
-            k = int(u)
-            c[a] = min(max(k, 0), nc[a] - 1)
-        cidx[i, 0], cidx[i, 1], cidx[i, 2] = c[0], c[1], c[2]
-        flat = (c[0] * nc[1] + c[1]) * nc[2] + c[2]
+    c0 = np.empty(n, np.int64)
+    c1 = np.empty(n, np.int64)
+    c2 = np.zeros(n, np.int64)
+    # insert in reverse so that each cell's chain runs in increasing index order
+    for i in range(n - 1, -1, -1):
+        k0 = min(max(int((pos[i, 0] % L) / w0), 0), nc0 - 1)
+        k1 = min(max(int((pos[i, 1] - ymin) / w1), 0), nc1 - 1)
+        k2 = min(max(int((pos[i, 2] % L) / w2), 0), nc2 - 1) if d == 3 else 0
+        c0[i], c1[i], c2[i] = k0, k1, k2
+        flat = (k0 * nc1 + k1) * nc2 + k2
         nxt[i] = head[flat]
         head[flat] = i
-    offx = _axis_offsets(nc[0], True)
-    offy = _axis_offsets(nc[1], False)
-    offz = _axis_offsets(nc[2], True) if d == 3 else np.array([0])
+    offx = np.empty(3, np.int64)
+    offy = np.empty(3, np.int64)
+    offz = np.zeros(3, np.int64)
+    nox = _axis_offsets(nc0, True, offx)
+    noy = _axis_offsets(nc1, False, offy)
+    noz = _axis_offsets(nc2, True, offz) if d == 3 else 1
+    # Fill a buffer in a helper that never reassigns it: reassigning arrays
+    # inside the sweep made numba emit reference-count updates per visit (50 ns each).
     cap = 8 * n + 16
-    pi = np.empty(cap, np.int64)
-    pj = np.empty(cap, np.int64)
+    while True:
+        pi = np.empty(cap, np.int64)
+        pj = np.empty(cap, np.int64)
+        m = _sweep(pos, radius, L, skin, exclude_group, head, nxt, c0, c1, c2, nc0, nc1, nc2,
+                   offx, offy, offz, nox, noy, noz, pi, pj)
+        if m >= 0:
+            return pi[:m].copy(), pj[:m].copy()
+        cap *= 2
+
+
+@jit
+def _sweep(pos, radius, L, skin, exclude_group, head, nxt, c0, c1, c2, nc0, nc1, nc2,
+           offx, offy, offz, nox, noy, noz, pi, pj):
+    """Write the pairs into ``pi, pj``; return their number, or -1 if the buffers are too small."""
+    n, d = pos.shape
+    cap = pi.size
+    invL = 1.0 / L
     m = 0
     for i in range(n):
-        for ox in offx:
-            cx = (cidx[i, 0] + ox) % nc[0]
-            for oy in offy:
-                cy = cidx[i, 1] + oy
-                if cy < 0 or cy >= nc[1]:
+        gi = exclude_group[i]
+        ri = radius[i] + skin
+        for a0 in range(nox):
+            cx = (c0[i] + offx[a0]) % nc0
+            for a1 in range(noy):
+                cy = c1[i] + offy[a1]
+                if cy < 0 or cy >= nc1:
                     continue
-                for oz in offz:
-                    cz = (cidx[i, 2] + oz) % nc[2]
-                    j = head[(cx * nc[1] + cy) * nc[2] + cz]
+                for a2 in range(noz):
+                    cz = (c2[i] + offz[a2]) % nc2
+                    j = head[(cx * nc1 + cy) * nc2 + cz]
                     while j >= 0:
-                        if j > i and not (exclude_group[i] != 0 and exclude_group[i] == exclude_group[j]):
+                        if j > i and not (gi != 0 and gi == exclude_group[j]):
                             r2 = 0.0
                             for a in range(d):
-                                dx = pos[i, a] - pos[j, a]
+                                u = pos[i, a] - pos[j, a]
                                 if a != 1:
-                                    dx -= L * np.rint(dx / L)
-                                r2 += dx * dx
-                            cut = radius[i] + radius[j] + skin
+                                    u -= L * np.floor(u * invL + 0.5)
+                                r2 += u * u
+                            cut = ri + radius[j]
                             if r2 < cut * cut:
                                 if m == cap:
-                                    cap *= 2
-                                    pi2 = np.empty(cap, np.int64)
-                                    pj2 = np.empty(cap, np.int64)
-                                    pi2[:m] = pi[:m]
-                                    pj2[:m] = pj[:m]
-                                    pi, pj = pi2, pj2
+                                    return -1
                                 pi[m] = i
                                 pj[m] = j
                                 m += 1
                         j = nxt[j]
-    return pi[:m].copy(), pj[:m].copy()
+    return m
+
+
+@jit
+def comoving_displacement2(pos, ref, dgamma, H):
+    """Largest squared displacement since the build, measured in the affine frame.
+
+    ``u_i = r_i - r_i^ref - dgamma (y_i^ref - H/2) x_hat``: under imposed shear
+    the affine part moves neighbours together and does not close gaps except
+    through the strain itself, which the rebuild rule counts separately.
+    """
+    n, d = pos.shape
+    best = 0.0
+    for i in range(n):
+        s = 0.0
+        for a in range(d):
+            u = pos[i, a] - ref[i, a]
+            if a == 0:
+                u -= dgamma * (ref[i, 1] - 0.5 * H)
+            s += u * u
+        best = max(best, s)
+    return best
 
 
 @jit

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cells import build_pairs, max_displacement2, wrap
+from .cells import build_pairs, comoving_displacement2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
 
@@ -60,14 +60,14 @@ MAX_RELATIVE_OVERLAP = 0.5
 FP_L, FP_H, FP_ALPHA, FP_SKIN, FP_RATE, FP_BETA, FP_H0, FP_TOL, FP_HMAX, FP_TEND, FP_EWALL, FP_CGTOL = range(12)
 N_FP = 12
 # integer parameter vector
-IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX = range(8)
-N_IP = 8
-# float state vector: time, strain, step size, and the previous sample (t, strain, E, sigma, P)
-FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P = range(8)
-N_FS = 8
+IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL, IP_EXTREMA = range(10)
+N_IP = 10
+# float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build
+FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P, FS_SREF = range(9)
+N_FS = 9
 # int state vector: step, rebuilds, last emitted step, dirE, dirS, have_prev, grid index, rejected steps, CG iterations
-IS_STEP, IS_REBUILDS, IS_LAST, IS_DIRE, IS_DIRS, IS_PREV, IS_GRID, IS_REJECT, IS_CGIT = range(9)
-N_IS = 9
+IS_STEP, IS_REBUILDS, IS_LAST, IS_DIRE, IS_DIRS, IS_PREV, IS_GRID, IS_REJECT, IS_CGIT, IS_LASTFRAME = range(10)
+N_IS = 10
 
 
 @jit
@@ -387,7 +387,9 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     Recording rule: a step is written when it is a strict local extremum of E
     or of sigma (equal neighbours do not change the direction), a multiple of
     ``stride``, the first step, the first step at or after each ``grid`` time,
-    or the last step.  So every extremum of the full-resolution series is kept.
+    or the last step of the run (reaching ``t_end``, or the step budget when
+    ``ip[IP_FINAL]`` is set; any other chunk boundary writes nothing, so the
+    record does not depend on how the run was chunked).  So every extremum of the full-resolution series is kept.
 
     Returns
     -------
@@ -401,6 +403,8 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     t_end, e_wall, cgtol = fp[FP_TEND], fp[FP_EWALL], fp[FP_CGTOL]
     nb, nw, closure, integ = ip[IP_NBULK], ip[IP_NWALL], ip[IP_CLOSURE], ip[IP_INTEG]
     step_end, stride, frame_every, cgmax = ip[IP_STEP_END], ip[IP_STRIDE], ip[IP_FRAME_EVERY], ip[IP_CGMAX]
+    final = ip[IP_FINAL] != 0
+    extrema = ip[IP_EXTREMA] != 0
     lap = 1.0 if closure == CONTACT else 0.0
     bet = beta if closure == CONTACT else 1.0
     M = rec_step.size
@@ -418,6 +422,10 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     blocks = np.zeros((nb, d, d))
     vw_top = 0.5 * rate * H
     sinv = inverse_contact_distance(radius, pi, pj)
+    rmax = 0.0
+    for i in range(n):
+        rmax = max(rmax, radius[i])
+    ycut = 2.0 * rmax + skin
     fused = d == 2 and closure == MEAN_FIELD and (integ == EULER or integ == TRAP_BLOCK)
     bxx = np.zeros(nb)
     bxy = np.zeros(nb)
@@ -432,8 +440,10 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         step = istate[IS_STEP]
         t = fs[FS_T]
         strain = fs[FS_STRAIN]
-        # --- neighbour list, valid at every force evaluation
-        if max_displacement2(pos, ref) > 0.25 * skin * skin:
+        # --- neighbour list, valid at every force evaluation (co-moving half-skin rule, cells.py)
+        dgam = strain - fs[FS_SREF]
+        if 2.0 * np.sqrt(comoving_displacement2(pos, ref, dgam, H)) + abs(dgam) * ycut > skin:
+            fs[FS_SREF] = strain
             wrap(pos, image, L)
             pi, pj = build_pairs(pos, radius, L, skin, group)
             ref[:] = pos
@@ -476,16 +486,17 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
                 if istate[IS_DIRS] != 0 and dn != istate[IS_DIRS]:
                     ext = True
                 istate[IS_DIRS] = dn
-            if ext and istate[IS_LAST] != step - 1:
+            if ext and extrema and istate[IS_LAST] != step - 1:
                 m = _emit(step - 1, fs[FS_PT], fs[FS_PSTRAIN], fs[FS_E], fs[FS_SIG], fs[FS_P], rec_step, rec_val, m)
                 istate[IS_LAST] = step - 1
-            forced = done or (stride > 0 and step % stride == 0)
+            forced = (done and (final or t >= t_end)) or (stride > 0 and step % stride == 0)
             g = istate[IS_GRID]
             while g < grid.size and grid[g] <= t:
                 forced = True
                 g += 1
             istate[IS_GRID] = g
-        if forced:
+        # a chunk that ended on its step budget is re-entered at the same step: write it once
+        if forced and istate[IS_LAST] != step:
             m = _emit(step, t, strain, e, sig, P, rec_step, rec_val, m)
             istate[IS_LAST] = step
         fs[FS_PT] = t
@@ -493,7 +504,9 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         fs[FS_E] = e
         fs[FS_SIG] = sig
         fs[FS_P] = P
-        if frame_every > 0 and (step % frame_every == 0 or done):
+        if frame_every > 0 and istate[IS_LASTFRAME] != step and (
+                step % frame_every == 0 or (done and (final or t >= t_end))):
+            istate[IS_LASTFRAME] = step
             frame_step[nf] = step
             frame_time[nf] = t
             for i in range(n):
@@ -751,7 +764,8 @@ class Runner:
 
     def __init__(self, system, settings: IntegratorSettings, rate: float = 0.0, e_wall: float = 0.0,
                  strain0: float = 0.0, stride: int = 0, frame_every: int = 0, grid=None,
-                 buffer: int = 65536, frame_buffer: int = 64, geometry: Geometry | None = None):
+                 buffer: int = 65536, frame_buffer: int = 64, geometry: Geometry | None = None,
+                 extrema: bool = True):
         if not math.isfinite(rate) or rate < 0:
             raise ValueError(f"rate must be a finite number >= 0, got {rate!r}")
         p = geometry or Geometry.of(system)
@@ -773,14 +787,17 @@ class Runner:
             p.L, p.H, p.alpha, settings.skin, rate, settings.beta, settings.dt, settings.tol, settings.dt_max,
             math.inf, e_wall, settings.cg_tol]
         self.ip = np.zeros(N_IP, np.int64)
-        self.ip[[IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX]] = [
+        self.ip[[IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL,
+                 IP_EXTREMA]] = [
             p.n_bulk, p.n_wall, CLOSURES[settings.drag], INTEGRATORS[settings.integrator], 0, stride, frame_every,
-            settings.cg_maxit]
+            settings.cg_maxit, 1, int(extrema)]
         self.fs = np.zeros(N_FS)
         self.fs[FS_H] = settings.dt
         self.fs[FS_STRAIN] = strain0
+        self.fs[FS_SREF] = strain0
         self.istate = np.zeros(N_IS, np.int64)
         self.istate[IS_LAST] = -1
+        self.istate[IS_LASTFRAME] = -1
         self.istate[IS_REBUILDS] = 1
         self.grid = np.zeros(0) if grid is None else np.asarray(grid, np.float64)
         self.rec_step = np.zeros(buffer, np.int64)
@@ -816,13 +833,15 @@ class Runner:
         out[:, 1] = self.pos[:, 1]
         return out
 
-    def advance(self, steps: int | None = None, until: float | None = None, on_chunk=None):
+    def advance(self, steps: int | None = None, until: float | None = None, on_chunk=None, final: bool = True):
         """Run ``steps`` more steps or up to time ``until``, whichever comes first.
 
         ``on_chunk(samples, frames)`` receives each flushed buffer:
         ``samples = (step (m,), values (m, 5): t, strain, E, sigma, P)`` and
         ``frames = (step (k,), time (k,), positions (k, n, d))``.  Without it the
-        samples are returned concatenated.
+        samples are returned concatenated.  ``final=False`` marks the end of
+        this call as a chunk boundary, not the end of the run: its last step
+        is then not written unless the recording rule asks for it.
 
         Raises
         ------
@@ -833,6 +852,7 @@ class Runner:
             raise ValueError("give steps or until")
         self.ip[IP_STEP_END] = self.step + steps if steps is not None else np.iinfo(np.int64).max
         self.fp[FP_TEND] = until if until is not None else math.inf
+        self.ip[IP_FINAL] = int(final)
         kept = []
         while True:
             status, self.pi, self.pj = run_chunk(

@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from .cells import build_pairs, max_displacement2
+from .cells import build_pairs, max_displacement2, wrap
 from .config import jit
 from .forces import forces, energy
 
@@ -79,11 +79,13 @@ def relax(pos, radius, L, alpha, skin, exclude, group, free_axes, applied,
     ramp's wall forces).  When a group moves farther than ``strain_limit * H``
     from where it started, the run stops (the sample flows; status 2).
 
+    Periodic coordinates are wrapped into ``[0, L)`` at every list rebuild.
+
     Returns
     -------
-    iters, residual, energy, rebuilds, status
+    iters, residual, energy, rebuilds, status, shift
         status 0 converged, 1 ran out of iterations, 2 hit the strain limit,
-        3 a non-finite force.
+        3 a non-finite force; ``shift[g]`` is how far group g moved.
     """
     n, d = pos.shape
     ngroups = applied.shape[0]
@@ -96,6 +98,8 @@ def relax(pos, radius, L, alpha, skin, exclude, group, free_axes, applied,
     v = np.zeros((n, d))
     vg = np.zeros((max(ngroups, 1), d))
     gshift = np.zeros((max(ngroups, 1), d))
+    image = np.zeros((n, d), np.int64)
+    wrap(pos, image, L)
     pi, pj = build_pairs(pos, radius, L, skin, exclude)
     ref = pos.copy()
     rebuilds = 1
@@ -107,6 +111,7 @@ def relax(pos, radius, L, alpha, skin, exclude, group, free_axes, applied,
     it = 0
     for it in range(max_iter + 1):
         if max_displacement2(pos, ref) > 0.25 * skin * skin:
+            wrap(pos, image, L)
             pi, pj = build_pairs(pos, radius, L, skin, exclude)
             ref[:] = pos
             rebuilds += 1
@@ -196,7 +201,7 @@ def relax(pos, radius, L, alpha, skin, exclude, group, free_axes, applied,
             status = 2
             break
     e = energy(pos, radius, pi, pj, L, alpha)
-    return it, res, e, rebuilds, status
+    return it, res, e, rebuilds, status, gshift
 
 
 @dataclasses.dataclass(frozen=True)
@@ -230,6 +235,7 @@ class RelaxReport:
     energy: float
     rebuilds: int
     status: int
+    shift: np.ndarray | None = None
 
     @property
     def converged(self) -> bool:
@@ -239,14 +245,14 @@ class RelaxReport:
 def run_relax(pos, radius, L, H, alpha, exclude, group, free_axes, applied, settings: FireSettings,
               stage: str, strain_limit: float = math.inf) -> RelaxReport:
     s = settings
-    it, res, e, nb, status = relax(pos, radius, float(L), float(alpha), s.skin, exclude.astype(np.int8),
+    it, res, e, nb, status, shift = relax(pos, radius, float(L), float(alpha), s.skin, exclude.astype(np.int8),
                                    group.astype(np.int64), np.asarray(free_axes, np.bool_),
                                    np.asarray(applied, np.float64), s.ftol, s.max_iter, METHODS[s.method],
                                    s.dt0, s.dt_max, s.n_delay, s.f_inc, s.f_dec, s.alpha0, s.f_alpha,
                                    float(strain_limit), float(H))
     if status == 3:
         raise FloatingPointError(f"{stage}: non-finite force after {it} iterations of {s.method}")
-    return RelaxReport(stage, int(it), float(res), float(e), int(nb), int(status))
+    return RelaxReport(stage, int(it), float(res), float(e), int(nb), int(status), shift.copy())
 
 
 def equilibrate(system, settings: FireSettings | None = None, require: bool = True):

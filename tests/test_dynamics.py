@@ -162,11 +162,7 @@ def test_chunked_advance_equals_one_advance():
     a = Runner(s, IntegratorSettings(), rate=1e-3, stride=7)
     out_a = a.advance(steps=1000)
     b = Runner(s, IntegratorSettings(), rate=1e-3, stride=7, buffer=16)
-    parts = [b.advance(steps=250) for _ in range(4)]
+    parts = [b.advance(steps=250, final=(k == 3)) for k in range(4)]
     assert np.array_equal(a.pos, b.pos)
-    e_b = np.concatenate([p["energy"] for p in parts])
-    st_b = np.concatenate([p["step"] for p in parts])
-    # chunk ends write their final sample; drop the repeats before comparing
-    keep = np.r_[True, np.diff(st_b) > 0]
-    assert np.array_equal(out_a["step"], st_b[keep][: out_a["step"].size]) or set(out_a["step"]) <= set(st_b)
-    assert np.array_equal(out_a["energy"][-1], e_b[-1])
+    for key in ("step", "energy", "stress", "pressure", "strain", "time"):
+        assert np.array_equal(out_a[key], np.concatenate([p[key] for p in parts])), key

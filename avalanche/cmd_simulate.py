@@ -1,0 +1,170 @@
+"""``avalanche simulate {step-strain,stress-ramp,steady-shear}``: run a protocol into a run file."""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+
+from .cli import UsageError
+
+
+def register(sub):
+    p = sub.add_parser("simulate", help="run a protocol of the bubble model into an H5MD run file",
+                       description="Build, equilibrate and run one protocol; write everything to one run file.")
+    p.add_argument("protocol", nargs="?", choices=["step-strain", "stress-ramp", "steady-shear"])
+    g = p.add_argument_group("system")
+    g.add_argument("--n", type=int, default=12, help="bubbles per side (default 12)")
+    g.add_argument("--phi", type=float, default=1.0, help="gas fraction (default 1.0)")
+    g.add_argument("--w", type=float, default=0.75, help="radius distribution half-width (default 0.75)")
+    g.add_argument("--dim", type=int, default=2, choices=[2, 3])
+    g.add_argument("--alpha", type=float, default=2.0, help="repulsion exponent (default 2, harmonic)")
+    g.add_argument("--seed", type=int, default=0)
+    d = p.add_argument_group("dynamics")
+    d.add_argument("--drag", default="mean-field", choices=["mean-field", "contact"])
+    d.add_argument("--integrator", default="trapezoid-block",
+                   choices=["euler", "trapezoid-block", "trapezoid", "adaptive"])
+    d.add_argument("--dt", type=float, default=None, help="step (tau_d); default 0.1, 0.01 for step-strain")
+    d.add_argument("--tol", type=float, default=1e-6, help="local error tolerance of --integrator adaptive")
+    d.add_argument("--beta", type=float, default=1e-3, help="background drag of the contact closure")
+    pr = p.add_argument_group("protocol")
+    pr.add_argument("--rate", type=float, default=1e-5, help="strain rate (steady-shear)")
+    pr.add_argument("--strain", type=float, default=1.0, help="total strain (steady-shear)")
+    pr.add_argument("--gamma", type=float, default=1e-5, help="step strain (step-strain)")
+    pr.add_argument("--t-end", type=float, default=1e4, help="relaxation time after the step (step-strain)")
+    pr.add_argument("--stress-step", type=float, default=2e-4, help="stress increment (stress-ramp)")
+    pr.add_argument("--strain-limit", type=float, default=10.0, help="flow criterion (stress-ramp)")
+    r = p.add_argument_group("recording")
+    r.add_argument("--stride", type=int, default=None, help="keep every k-th step besides the extrema")
+    r.add_argument("--frame-every", type=int, default=0, help="positions every k steps (0: first and last)")
+    o = p.add_argument_group("output")
+    o.add_argument("-o", "--output", help="run file to write")
+    o.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    o.add_argument("--resume", metavar="RUN", help="continue an interrupted run file to its planned end")
+    o.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _finite(name, value, positive=False, nonneg=False):
+    if value is None:
+        return
+    if not math.isfinite(value):
+        raise UsageError(f"--{name} must be a finite number, got {value}")
+    if positive and value <= 0:
+        raise UsageError(f"--{name} must be > 0, got {value}")
+    if nonneg and value < 0:
+        raise UsageError(f"--{name} must be >= 0, got {value}")
+
+
+class Progress:
+    """A one-line progress bar on stderr; silent when stderr is not a terminal."""
+
+    def __init__(self, total, label, quiet):
+        self.total, self.label = total, label
+        self.enabled = not quiet and sys.stderr.isatty()
+        self.t0 = time.perf_counter()
+
+    def __call__(self, done, extra=""):
+        if not self.enabled:
+            return
+        frac = min(1.0, done / self.total) if self.total else 0.0
+        el = time.perf_counter() - self.t0
+        left = el / frac * (1 - frac) if frac > 0 else float("nan")
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% {extra} left {left:6.0f} s ")
+        sys.stderr.flush()
+
+    def close(self):
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+
+
+def run(args):
+    from simcore import protocols
+    from simcore.integrate import IntegratorSettings
+    from simcore.minimize import FireSettings
+    from simcore.protocols import Recording
+    from simcore.system import SystemParams
+
+    if args.resume:
+        if args.protocol or args.output:
+            raise UsageError("--resume takes the run file alone (its parameters are read from it)")
+        if not os.path.isfile(args.resume):
+            raise UsageError(f"{args.resume} does not exist")
+        from simcore.runfile import RunFileError, read_parameters
+
+        try:
+            attrs = read_parameters(args.resume)
+        except (OSError, RunFileError) as exc:
+            raise UsageError(f"cannot resume {args.resume}: {exc}") from None
+        total = float(attrs.get("t_end", 0.0))
+        bar = Progress(total, f"resume {attrs.get('protocol')}", args.quiet)
+        t0 = time.perf_counter()
+        try:
+            protocols.resume(args.resume, progress=lambda r: bar(r.time, f"strain {r.strain:.4g}"))
+        except RunFileError as exc:
+            raise UsageError(f"cannot resume {args.resume}: {exc}") from None
+        finally:
+            bar.close()
+        print(f"resumed {args.resume} to completion in {time.perf_counter() - t0:.1f} s")
+        return 0
+    if not args.protocol:
+        raise UsageError("give a protocol (step-strain, stress-ramp, steady-shear) or --resume RUN")
+    if not args.output:
+        raise UsageError("give the run file to write with -o RUN.h5")
+    for name in ("phi", "w", "alpha", "dt", "tol", "beta", "rate", "strain", "gamma", "t_end", "stress_step",
+                 "strain_limit"):
+        _finite(name.replace("_", "-"), getattr(args, name))
+    _finite("rate", args.rate, nonneg=True)
+    if args.protocol == "steady-shear":
+        _finite("rate", args.rate, positive=True)
+        _finite("strain", args.strain, positive=True)
+    _finite("dt", args.dt, positive=True)
+    _finite("tol", args.tol, positive=True)
+    _finite("t-end", args.t_end, positive=True)
+    _finite("stress-step", args.stress_step, positive=True)
+    for k in ("stride", "frame_every"):
+        v = getattr(args, k)
+        if v is not None and v < 0:
+            raise UsageError(f"--{k.replace('_', '-')} must be >= 0")
+    out = args.output
+    if os.path.exists(out) and not args.overwrite:
+        raise UsageError(f"{out} exists; pass --overwrite to replace it or --resume {out} to continue it")
+    directory = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(directory) or not os.access(directory, os.W_OK):
+        raise UsageError(f"cannot write {out}: directory {directory} does not exist or is not writable")
+    try:
+        params = SystemParams(n=args.n, phi=args.phi, w=args.w, dim=args.dim, alpha=args.alpha, seed=args.seed)
+        dt = args.dt if args.dt is not None else (0.01 if args.protocol == "step-strain" else 0.1)
+        settings = IntegratorSettings(integrator=args.integrator, dt=dt, tol=args.tol, drag=args.drag,
+                                      beta=args.beta)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    t0 = time.perf_counter()
+    if args.protocol == "steady-shear":
+        record = Recording(stride=1000 if args.stride is None else args.stride, frame_every=args.frame_every)
+        bar = Progress(args.strain, "steady-shear", args.quiet)
+        try:
+            protocols.steady_shear(out, params, settings, rate=args.rate, strain=args.strain, record=record,
+                                   overwrite=args.overwrite, progress=lambda r: bar(r.strain, f"strain {r.strain:.4g}"))
+        finally:
+            bar.close()
+    elif args.protocol == "step-strain":
+        record = Recording(stride=0 if args.stride is None else args.stride, frame_every=args.frame_every)
+        bar = Progress(args.t_end, "step-strain", args.quiet)
+        try:
+            protocols.step_strain(out, params, settings, gamma=args.gamma, t_end=args.t_end, record=record,
+                                  overwrite=args.overwrite, progress=lambda r: bar(r.time, f"t {r.time:.4g}"))
+        finally:
+            bar.close()
+    else:
+        bar = Progress(0, "stress-ramp", args.quiet)
+        protocols.stress_ramp(out, params, stress_step=args.stress_step, strain_limit=args.strain_limit,
+                              overwrite=args.overwrite, progress=lambda d: bar(0, f"sigma {d['sigma']:+.4g} "
+                                                                                f"strain {d['strain']:+.4g}"))
+        bar.close()
+    wall = time.perf_counter() - t0
+    print(f"wrote {out} ({os.path.getsize(out) / 1024:.0f} KiB) in {wall:.1f} s")
+    return 0

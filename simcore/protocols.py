@@ -1,0 +1,332 @@
+"""The paper's experiments as protocols that write one run file each.
+
+``steady_shear``  walls driven at a constant strain rate (paper Sec. VI)
+``step_strain``   an affine step, then relaxation with the walls fixed (Sec. IV)
+``stress_ramp``   static strain under a stepwise raised wall stress, both signs (Sec. V)
+
+Every protocol builds and equilibrates its system from :class:`SystemParams`
+(so a seed fixes every bit), records only what it needs (see each function),
+and writes through :mod:`simcore.runfile`.  ``steady_shear`` and
+``step_strain`` checkpoint after every chunk and continue bit for bit with
+:func:`resume`; ``stress_ramp`` checkpoints after every static point.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time as _time
+
+import numpy as np
+
+from . import runfile
+from .cells import build_pairs
+from .forces import energy as _energy
+from .integrate import CLOSURES, INTEGRATORS, IntegratorSettings, Runner
+from .minimize import FireSettings, equilibrate, run_relax
+from .system import SystemParams, build_system
+
+SERIES = ("elastic_energy", "shear_stress", "pressure", "strain")
+PROTOCOLS = ("steady-shear", "step-strain", "stress-ramp")
+
+
+@dataclasses.dataclass(frozen=True)
+class Recording:
+    """What a run stores.
+
+    Parameters
+    ----------
+    stride : int
+        Keep every ``stride``-th step besides the extrema of E and sigma (0: extrema only).
+    frame_every : int
+        Store positions every this many steps (0: only first and last).
+    points_per_decade : int
+        Log-spaced sampling of step-strain relaxations (from t = 0.01).
+    """
+
+    stride: int = 1000
+    frame_every: int = 0
+    points_per_decade: int = 20
+
+    def __post_init__(self):
+        for k in ("stride", "frame_every", "points_per_decade"):
+            if getattr(self, k) < 0:
+                raise ValueError(f"{k} must be >= 0")
+
+
+def wall_energy(system) -> float:
+    """Energy of the frozen springs inside each wall (constant during shear; part of E)."""
+    p = system.params
+    e = 0.0
+    for lo in (p.n_bulk, p.n_bulk + p.n_wall):
+        sub = np.ascontiguousarray(system.pos[lo:lo + p.n_wall])
+        r = system.radius[lo:lo + p.n_wall]
+        pi, pj = build_pairs(sub, r, p.L, 0.0, np.zeros(p.n_wall, np.int8))
+        e += _energy(sub, r, pi, pj, p.L, p.alpha)
+    return float(e)
+
+
+def prepare(params: SystemParams, fire: FireSettings | None = None):
+    """Build and equilibrate; returns (system, reports, wall energy)."""
+    system = build_system(params)
+    reports = equilibrate(system, fire)
+    return system, reports, wall_energy(system)
+
+
+def _parameters(params, settings, protocol, **extra):
+    d = dataclasses.asdict(params)
+    d["h_over_l"] = params.h_over_l if params.h_over_l is not None else "default"
+    d.update(dim=params.dim, L=params.L, H=params.H, protocol=protocol, drag=settings.drag,
+             integrator=settings.integrator, dt=settings.dt, tolerance=settings.tol, dt_max=settings.dt_max,
+             beta=settings.beta, skin=settings.skin)
+    d.update(extra)
+    return d
+
+
+def _relax_attrs(reports):
+    return {f"equilibration_{r.stage.replace(' ', '_')}": json.dumps(
+        {"iterations": r.iterations, "residual": r.residual, "energy": r.energy}) for r in reports}
+
+
+class _Driver:
+    """Runs a Runner to ``t_end`` in chunks of about ``chunk_seconds``, appending each."""
+
+    def __init__(self, runner, writer, t_end, progress=None, chunk_seconds=1.0, extra=None):
+        self.runner, self.writer, self.t_end = runner, writer, t_end
+        self.progress, self.chunk_seconds, self.extra = progress, chunk_seconds, extra or {}
+
+    def checkpoint(self):
+        r = self.runner
+        return {k: getattr(r, k) for k in runfile.CHECKPOINT_FIELDS}
+
+    def run(self):
+        r = self.runner
+        steps = 200
+        while r.time < self.t_end:
+            t0 = _time.perf_counter()
+            try:
+                out = r.advance(steps=steps, until=self.t_end, final=False)
+            except Exception:
+                raise
+            self._write(out)
+            dt = _time.perf_counter() - t0
+            steps = int(min(max(steps * min(4.0, self.chunk_seconds / max(dt, 1e-6)), 100), 10**8))
+            if self.progress is not None:
+                self.progress(r)
+        return r
+
+    def _write(self, out):
+        values = {"elastic_energy": out["energy"], "shear_stress": out["stress"], "pressure": out["pressure"],
+                  "strain": out["strain"]}
+        frames = (out["frame_step"], out["frame_time"], out["frames"]) if self.writer.frames else None
+        self.writer.append(out["step"], out["time"], values, frames, self.checkpoint(), self.extra)
+
+
+def _runner_protocol(path, params, settings, protocol, rate, t_end, strain0, record, overwrite, progress, fire,
+                     grid=None, shift=None, extra_attrs=None, extrema=True):
+    system, reports, e_wall = prepare(params, fire)
+    before = system.pos.copy()
+    if shift is not None:
+        shift(system)
+    frame_every = record.frame_every
+    runner = Runner(system, settings, rate=rate, e_wall=e_wall, strain0=strain0, stride=record.stride,
+                    frame_every=frame_every if frame_every else 10**18, grid=grid, extrema=extrema)
+    attrs = dict(extrema=extrema, rate=rate, t_end=t_end, strain0=strain0, stride=record.stride, frame_every=frame_every,
+                 e_wall=e_wall, minimiser=(fire or FireSettings()).method,
+                 minimiser_ftol=(fire or FireSettings()).ftol, **(extra_attrs or {}))
+    attrs.update(_relax_attrs(reports))
+    runfile.create(path, parameters=_parameters(params, settings, protocol, **attrs), radius=system.radius,
+                   role=system.role, L=params.L, H=params.H, dim=params.dim, observables=SERIES, frames=True,
+                   overwrite=overwrite)
+    import h5py
+
+    with h5py.File(path, "r+", libver="latest") as f:
+        ds = f["particles/bubbles"].create_dataset("equilibrium_position", data=before)
+        ds.attrs["units"] = "<R>"
+        ds.attrs["meaning"] = "equilibrated positions before the protocol started"
+    writer = runfile.Writer(path, SERIES, frames=True)
+    _Driver(runner, writer, t_end, progress).run()
+    writer.finish({"steps": runner.step, "rebuilds": runner.rebuilds, "rejected_steps": int(runner.istate[7]),
+                   "cg_iterations": int(runner.istate[8])})
+    return path
+
+
+def steady_shear(path, params: SystemParams, settings: IntegratorSettings | None = None, *, rate=1e-5, strain=1.0,
+                 record: Recording | None = None, overwrite=False, progress=None, fire: FireSettings | None = None):
+    """Walls driven at ``+-rate H/2`` to total strain ``strain`` (paper Sec. VI).
+
+    Records E, sigma, P and strain at every extremum of E or sigma and every
+    ``record.stride``-th step: the events of the stored series are exactly
+    those of the full-resolution series.
+    """
+    settings = settings or IntegratorSettings()
+    if not (math.isfinite(rate) and rate > 0):
+        raise ValueError(f"rate must be > 0 for steady shear, got {rate}")
+    if not (math.isfinite(strain) and strain > 0):
+        raise ValueError(f"strain must be > 0, got {strain}")
+    record = record or Recording()
+    return _runner_protocol(path, params, settings, "steady-shear", rate, strain / rate, 0.0, record, overwrite,
+                            progress, fire, extra_attrs={"strain_total": strain})
+
+
+def step_strain(path, params: SystemParams, settings: IntegratorSettings | None = None, *, gamma=1e-5, t_end=1e4,
+                record: Recording | None = None, overwrite=False, progress=None, fire: FireSettings | None = None):
+    """Affine step ``x -> x + gamma (y - H/2)`` of every bubble, then relaxation with walls fixed (Sec. IV).
+
+    Records on a log-spaced time grid from 0.01 to ``t_end`` (plus extrema),
+    the equilibrium positions before the step and the positions right after
+    it and at the end.
+    """
+    settings = settings or IntegratorSettings(dt=0.01)
+    if not math.isfinite(gamma) or gamma == 0:
+        raise ValueError(f"gamma must be a finite non-zero strain, got {gamma}")
+    if not (math.isfinite(t_end) and t_end > 0):
+        raise ValueError(f"t_end must be > 0, got {t_end}")
+    record = record or Recording(stride=0)
+    ppd = max(1, record.points_per_decade)
+    grid = np.logspace(-2, math.log10(t_end), int(ppd * (math.log10(t_end) + 2)) + 1) if t_end > 0.01 else None
+
+    def shift(system):
+        system.pos[:, 0] += gamma * (system.pos[:, 1] - 0.5 * system.H)
+
+    return _runner_protocol(path, params, settings, "step-strain", 0.0, t_end, gamma, record, overwrite, progress,
+                            fire, grid=grid, shift=shift, extra_attrs={"gamma": gamma}, extrema=False)
+
+
+def resume(path, progress=None):
+    """Continue an interrupted steady-shear or step-strain run to its planned end, bit for bit."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{path} does not exist")
+    params_attrs = runfile.read_parameters(path)
+    state, counts, extra = runfile.read_checkpoint(path)
+    protocol = params_attrs.get("protocol")
+    if protocol not in ("steady-shear", "step-strain"):
+        raise runfile.RunFileError(f"{path}: protocol {protocol!r} cannot be resumed")
+    if params_attrs.get("complete"):
+        raise runfile.RunFileError(f"{path} is already complete")
+    hol = params_attrs["h_over_l"]
+    params = SystemParams(n=int(params_attrs["n"]), phi=float(params_attrs["phi"]), w=float(params_attrs["w"]),
+                          dim=int(params_attrs["dim"]), alpha=float(params_attrs["alpha"]),
+                          seed=int(params_attrs["seed"]), h_over_l=None if hol == "default" else float(hol))
+    settings = IntegratorSettings(integrator=params_attrs["integrator"], dt=float(params_attrs["dt"]),
+                                  tol=float(params_attrs["tolerance"]), dt_max=float(params_attrs["dt_max"]),
+                                  drag=params_attrs["drag"], beta=float(params_attrs["beta"]),
+                                  skin=float(params_attrs["skin"]))
+    runfile.truncate_to_checkpoint(path, counts, SERIES, frames=True)
+    system = build_system(params)
+    t_end = float(params_attrs["t_end"])
+    fe = int(params_attrs["frame_every"])
+    runner = Runner(system, settings, rate=float(params_attrs["rate"]), e_wall=float(params_attrs["e_wall"]),
+                    strain0=float(params_attrs["strain0"]), stride=int(params_attrs["stride"]),
+                    frame_every=fe if fe else 10**18, grid=_grid_of(params_attrs),
+                    extrema=bool(params_attrs.get("extrema", True)))
+    for k, v in state.items():
+        setattr(runner, k, np.array(v, dtype=getattr(runner, k).dtype))
+    writer = runfile.Writer(path, SERIES, frames=True)
+    _Driver(runner, writer, t_end, progress).run()
+    writer.finish({"steps": runner.step, "rebuilds": runner.rebuilds, "rejected_steps": int(runner.istate[7]),
+                   "cg_iterations": int(runner.istate[8])})
+    return path
+
+
+def _grid_of(attrs):
+    if attrs.get("protocol") != "step-strain":
+        return None
+    t_end = float(attrs["t_end"])
+    # the grid is a pure function of t_end and points_per_decade, recomputed identically
+    ppd = 20
+    return np.logspace(-2, math.log10(t_end), int(ppd * (math.log10(t_end) + 2)) + 1) if t_end > 0.01 else None
+
+
+RAMP_SERIES = ("applied_stress", "strain", "elastic_energy", "shear_stress", "pressure", "residual_force",
+               "iterations", "slip")
+
+
+def stress_ramp(path, params: SystemParams, *, stress_step=2e-4, strain_limit=10.0, max_points=2000,
+                slip_factor=3.0, fire: FireSettings | None = None, ramp_fire: FireSettings | None = None,
+                overwrite=False, progress=None):
+    """Static strain versus a stepwise raised wall stress, both signs (paper Fig. 6).
+
+    From the equilibrium, a shear stress ``sigma`` per wall bubble is applied
+    (+x on the top wall, -x on the bottom), walls move as rigid units, the
+    bulk relaxes (``<v_j> = 0``) until the force residual is below
+    ``ramp_fire.ftol``; the static strain is recorded, ``sigma`` is raised by
+    ``stress_step`` and the relaxation continues from there.  When a
+    relaxation carries a wall farther than ``strain_limit * H`` the sample
+    flows: the yield stress lies between the last static ``sigma`` and this
+    one.  A point is a *slip* when its strain increment exceeds
+    ``slip_factor`` times the linear-response increment ``stress_step / G``
+    (G from the first point).  The branch for negative stress starts again
+    from the equilibrium.
+
+    Series (step = point index, time = point index): applied_stress, strain,
+    elastic_energy, shear_stress, pressure, residual_force, iterations, slip;
+    positions at every static point (periodic coordinates wrapped).
+    """
+    if not (stress_step > 0 and math.isfinite(stress_step)):
+        raise ValueError(f"stress_step must be > 0, got {stress_step}")
+    if not (strain_limit > 0):
+        raise ValueError(f"strain_limit must be > 0, got {strain_limit}")
+    system, reports, e_wall = prepare(params, fire)
+    rf = ramp_fire or FireSettings(ftol=1e-10, max_iter=500_000)
+    p = params
+    d = p.dim
+    attrs = dict(stress_step=stress_step, strain_limit=strain_limit, slip_factor=slip_factor, e_wall=e_wall,
+                 minimiser=rf.method, ramp_ftol=rf.ftol)
+    attrs.update(_relax_attrs(reports))
+    settings = IntegratorSettings()
+    runfile.create(path, parameters=_parameters(params, settings, "stress-ramp", **attrs), radius=system.radius,
+                   role=system.role, L=p.L, H=p.H, dim=d, observables=RAMP_SERIES, frames=True,
+                   overwrite=overwrite)
+    writer = runfile.Writer(path, RAMP_SERIES, frames=True)
+    group = np.full(system.pos.shape[0], -1, np.int64)
+    group[p.n_bulk:p.n_bulk + p.n_wall] = 0
+    group[p.n_bulk + p.n_wall:] = 1
+    result = {}
+    index = 0
+    for sign in (1.0, -1.0):
+        pos = system.pos.copy()
+        gamma = 0.0
+        G0 = None
+        last_static = 0.0
+        yielded = None
+        for k in range(1, max_points + 1):
+            sigma = sign * k * stress_step
+            applied = np.zeros((2, d))
+            applied[0, 0] = -sigma
+            applied[1, 0] = sigma
+            rep = run_relax(pos, system.radius, p.L, p.H, p.alpha, system.role, group, np.ones(d, bool), applied,
+                            rf, "ramp", strain_limit=strain_limit)
+            dg = (rep.shift[1, 0] - rep.shift[0, 0]) / p.H
+            gamma += dg
+            if rep.status == 2:
+                yielded = (last_static, sigma)
+                break
+            if G0 is None:
+                G0 = sigma / gamma if gamma != 0 else math.inf
+            slip = abs(dg) > slip_factor * stress_step / abs(G0)
+            pi, pj = build_pairs(pos, system.radius, p.L, 0.3, system.role)
+            f = np.zeros_like(pos)
+            from .forces import forces, wall_stress
+
+            e = forces(pos, system.radius, pi, pj, p.L, p.alpha, f) + e_wall
+            s_meas, P, _, _ = wall_stress(f, p.n_bulk, p.n_wall)
+            vals = {"applied_stress": [sigma], "strain": [gamma], "elastic_energy": [e], "shear_stress": [s_meas],
+                    "pressure": [P], "residual_force": [rep.residual], "iterations": [float(rep.iterations)],
+                    "slip": [float(slip)]}
+            writer.append([index], [float(index)], vals, ([index], [float(index)], pos[None].copy()))
+            index += 1
+            last_static = sigma
+            if progress is not None:
+                progress({"sigma": sigma, "strain": gamma, "slip": slip, "points": index})
+        key = "positive" if sign > 0 else "negative"
+        result[key] = yielded
+    fin = {}
+    for key, y in result.items():
+        if y is not None:
+            fin[f"yield_stress_{key}_low"] = abs(y[0])
+            fin[f"yield_stress_{key}_high"] = abs(y[1])
+    writer.finish(fin)
+    return path

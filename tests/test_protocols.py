@@ -1,0 +1,181 @@
+"""Protocols, run files and the simulate command: exact records, resume, faults and bad input."""
+import hashlib
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from avalanche.cli import main
+from avalanche.events import detect_events
+from avalanche.runio import read_series
+from simcore import protocols
+from simcore.protocols import Recording
+from simcore.system import SystemParams
+
+P = SystemParams(n=8, phi=1.0, w=0.75, seed=3)
+
+
+def _sha(path):
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+def test_runfile_layout_follows_h5md_and_the_contract(tmp_path):
+    path = tmp_path / "run.h5"
+    protocols.steady_shear(path, P, rate=1e-3, strain=0.2)
+    with h5py.File(path, "r") as f:
+        assert list(f["h5md"].attrs["version"]) == [1, 1]
+        assert f["h5md/creator"].attrs["name"] == "bubblemodel"
+        b = f["particles/bubbles"]
+        assert b["radius"].shape == (64,) and b["role"].dtype == np.int8
+        assert set(np.unique(b["role"][...])) == {-1, 0, 1}
+        assert list(b["box"].attrs["boundary"]) == ["periodic", "none"]
+        assert b["box/edges"][...] == pytest.approx([P.L, P.H])
+        assert b["position/value"].ndim == 3 and b["position/value"].shape[1:] == (64, 2)
+        for name in ("elastic_energy", "shear_stress", "pressure", "strain"):
+            g = f["observables"][name]
+            assert g["step"].shape == g["time"].shape == g["value"].shape
+            assert "units" in g["value"].attrs and "units" in g["time"].attrs
+            assert g["value"].maxshape == (None,) and g["value"].chunks
+        attrs = f["parameters"].attrs
+        for key in ("n", "phi", "w", "dim", "alpha", "seed", "rate", "drag", "integrator", "dt", "tolerance",
+                    "protocol", "H", "L", "package_version"):
+            assert key in attrs
+        assert attrs["complete"]
+        s = f["observables/strain/value"][...]
+        assert s[0] == 0.0 and s[-1] == pytest.approx(0.2, rel=1e-9)
+
+
+def test_stored_series_gives_exactly_the_events_of_the_full_series(tmp_path):
+    full, thin = tmp_path / "full.h5", tmp_path / "thin.h5"
+    protocols.steady_shear(full, P, rate=1e-3, strain=0.6, record=Recording(stride=1))
+    protocols.steady_shear(thin, P, rate=1e-3, strain=0.6, record=Recording(stride=5000))
+    a, b = read_series(full), read_series(thin)
+    assert len(b) < len(a) / 5  # the thin record keeps little
+    ea = detect_events(a, n=P.n, e_b=1.0)
+    eb = detect_events(b, n=P.n, e_b=1.0)
+    assert len(ea) > 3
+    for col in ("step_start", "step_end", "dE", "d_sigma"):
+        np.testing.assert_array_equal(ea[col].to_numpy(), eb[col].to_numpy())
+    # and every stored sample is bit-identical to the full record's sample at that step
+    merged = b.merge(a, on="step", suffixes=("", "_full"))
+    assert len(merged) == len(b)
+    assert np.array_equal(merged["energy"], merged["energy_full"])
+
+
+def test_step_strain_and_stress_ramp_files(tmp_path):
+    s = tmp_path / "step.h5"
+    protocols.step_strain(s, P, gamma=1e-5, t_end=50.0)
+    ser = read_series(s)
+    assert ser["time"].iloc[0] == 0 and ser["time"].iloc[-1] == pytest.approx(50.0)
+    assert np.all(np.diff(ser["energy"]) <= 1e-15 * ser["energy"].iloc[0])  # relaxation: E never rises
+    with h5py.File(s, "r") as f:
+        before = f["particles/bubbles/equilibrium_position"][...]
+        after0 = f["particles/bubbles/position/value"][0]
+        dx = after0[:, 0] - before[:, 0]
+        np.testing.assert_allclose(dx, 1e-5 * (before[:, 1] - P.H / 2), atol=1e-13)
+    r = tmp_path / "ramp.h5"
+    protocols.stress_ramp(r, SystemParams(n=6, seed=1), stress_step=2e-3)
+    with h5py.File(r, "r") as f:
+        sig = f["observables/applied_stress/value"][...]
+        gam = f["observables/strain/value"][...]
+        meas = f["observables/shear_stress/value"][...]
+        assert np.all(np.sign(gam) == np.sign(sig))
+        np.testing.assert_allclose(meas, sig, atol=1e-8)  # static: walls carry the applied stress
+        attrs = f["parameters"].attrs
+        assert attrs["yield_stress_positive_low"] < attrs["yield_stress_positive_high"]
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "avalanche.cli", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+BAD = [
+    ["--phi", "0"], ["--phi", "-1"], ["--w", "1.0"], ["--w", "-0.2"], ["--n", "2"], ["--rate=-1e-5"], ["--bogus-option"],
+    ["--phi", "nan"], ["--rate", "nan"],
+]
+
+
+@pytest.mark.parametrize("bad", BAD)
+def test_bad_parameters_give_one_error_line_and_no_file(tmp_path, bad, capsys):
+    out = tmp_path / "x.h5"
+    try:
+        code = main(["simulate", "steady-shear", *bad, "-o", str(out)])
+    except SystemExit as exc:  # argparse's own refusals
+        code = exc.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and len(err) == 1 and err[0].startswith("error:")
+    assert not out.exists()
+
+
+def test_existing_file_and_unwritable_path_are_refused(tmp_path, capsys):
+    out = tmp_path / "x.h5"
+    out.write_bytes(b"precious")
+    assert main(["simulate", "steady-shear", "-o", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert out.read_bytes() == b"precious"
+    assert main(["simulate", "steady-shear", "-o", str(tmp_path / "no" / "such" / "dir.h5")]) == 2
+    assert "cannot write" in capsys.readouterr().err
+
+
+def test_resume_refuses_corrupt_and_foreign_files_without_touching_them(tmp_path, capsys):
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"\x89HDF\r\n\x1a\n" + os.urandom(2000))
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f["data"] = np.arange(10)
+    for path in (junk, foreign):
+        before = _sha(path)
+        assert main(["simulate", "--resume", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error:") and "resume" in err
+        assert _sha(path) == before
+
+
+def _sim_args(out):
+    return ["simulate", "steady-shear", "--n", "10", "--rate", "2e-4", "--strain", "20", "--seed", "5",
+            "--stride", "200", "-o", str(out), "--quiet"]
+
+
+def _final(path):
+    with h5py.File(path, "r") as f:
+        obs = {k: (f["observables"][k]["step"][...], f["observables"][k]["value"][...]) for k in f["observables"]}
+        return f["particles/bubbles/position/value"][-1], obs, bool(f["parameters"].attrs["complete"])
+
+
+def test_killed_runs_resume_to_the_same_bits(tmp_path):
+    ref = tmp_path / "ref.h5"
+    assert _cli(*_sim_args(ref)).returncode == 0
+    ref_pos, ref_obs, done = _final(ref)
+    assert done
+    rng = random.Random(11)
+    resumed = 0
+    for trial in range(3):
+        out = tmp_path / f"killed{trial}.h5"
+        proc = subprocess.Popen([sys.executable, "-m", "avalanche.cli", *_sim_args(out)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(rng.uniform(2.0, 4.0))
+        proc.send_signal(signal.SIGKILL if trial == 0 else signal.SIGINT)
+        proc.wait(timeout=60)
+        if out.exists() and _final(out)[2]:
+            continue  # finished before the kill; nothing to resume
+        # the interrupted file is still readable
+        with h5py.File(out, "r", swmr=True) as f:
+            assert "observables" in f
+        res = _cli("simulate", "--resume", str(out), "--quiet")
+        if res.returncode != 0 and "no checkpoint" in res.stderr:
+            continue  # killed before the first chunk landed
+        assert res.returncode == 0, res.stderr
+        pos, obs, done = _final(out)
+        assert done
+        assert np.array_equal(pos, ref_pos)
+        for k in ref_obs:
+            assert np.array_equal(obs[k][0], ref_obs[k][0]) and np.array_equal(obs[k][1], ref_obs[k][1])
+        resumed += 1
+    assert resumed >= 1, "no trial was interrupted mid-run; lengthen the run"
