@@ -4,8 +4,9 @@ Layout (the names are a contract that ``avalanche`` and ``analysis`` rely on)::
 
     h5md/                      attrs version = [1, 1]; creator/{name, version}; author/{name}
     particles/bubbles/
-        box/                   attrs dimension, boundary = ["periodic", "none"(, "periodic")]
-            edges              (d,) [L, H(, L)]
+        box/                   attrs dimension, boundary = ["periodic", "none"(, "periodic")],
+                               edges_fixed = [L, H(, L)]
+            edges/{step, time, value}       (frames, d), the same [L, H(, L)] at every frame
         radius                 (n,)        time-independent
         role                   (n,) int8   0 bulk, -1 bottom wall, +1 top wall
         position/{step, time, value}       value (frames, n, d), unwrapped periodic coordinates
@@ -111,8 +112,9 @@ def create(path, *, parameters: dict, radius, role, L, H, dim, observables, fram
         box = b.create_group("box")
         box.attrs["dimension"] = np.int32(dim)
         box.attrs["boundary"] = np.array(["periodic", "none", "periodic"][:dim], dtype=h5py.string_dtype())
-        e = box.create_dataset("edges", data=np.array([L, H, L][:dim], np.float64))
-        e.attrs["units"] = "<R>"
+        # time-dependent (one entry per position frame), as MDAnalysis' H5MD reader requires
+        _series(box, "edges", (dim,), units="<R>")
+        box.attrs["edges_fixed"] = np.array([L, H, L][:dim], np.float64)
         r = b.create_dataset("radius", data=np.asarray(radius, np.float64))
         r.attrs["units"] = "<R>"
         ro = b.create_dataset("role", data=np.asarray(role, np.int8))
@@ -159,6 +161,9 @@ class Writer:
                     _extend(obs[name], step, time, values[name])
             if self.frames and frames is not None and len(frames[0]):
                 _extend(f["particles/bubbles/position"], *frames)
+                box = f["particles/bubbles/box"]
+                edges = np.tile(box.attrs["edges_fixed"], (len(frames[0]), 1))
+                _extend(box["edges"], frames[0], frames[1], edges)
             f.flush()
             if checkpoint is not None:
                 cur = int(f["checkpoint/current"][0])
@@ -253,9 +258,9 @@ def truncate_to_checkpoint(path, counts, observables, frames):
                 for d in ("step", "time", "value"):
                     g[d].resize((int(counts[0]),) + g[d].shape[1:])
             if frames:
-                g = dst["particles/bubbles/position"]
-                for d in ("step", "time", "value"):
-                    g[d].resize((int(counts[1]),) + g[d].shape[1:])
+                for g in (dst["particles/bubbles/position"], dst["particles/bubbles/box/edges"]):
+                    for d in ("step", "time", "value"):
+                        g[d].resize((int(counts[1]),) + g[d].shape[1:])
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

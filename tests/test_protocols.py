@@ -35,7 +35,9 @@ def test_runfile_layout_follows_h5md_and_the_contract(tmp_path):
         assert b["radius"].shape == (64,) and b["role"].dtype == np.int8
         assert set(np.unique(b["role"][...])) == {-1, 0, 1}
         assert list(b["box"].attrs["boundary"]) == ["periodic", "none"]
-        assert b["box/edges"][...] == pytest.approx([P.L, P.H])
+        assert b["box"].attrs["edges_fixed"] == pytest.approx([P.L, P.H])
+        assert b["box/edges/value"][-1] == pytest.approx([P.L, P.H])
+        assert b["box/edges/step"].shape == b["position/step"].shape
         assert b["position/value"].ndim == 3 and b["position/value"].shape[1:] == (64, 2)
         for name in ("elastic_energy", "shear_stress", "pressure", "strain"):
             g = f["observables"][name]
@@ -179,3 +181,21 @@ def test_killed_runs_resume_to_the_same_bits(tmp_path):
             assert np.array_equal(obs[k][0], ref_obs[k][0]) and np.array_equal(obs[k][1], ref_obs[k][1])
         resumed += 1
     assert resumed >= 1, "no trial was interrupted mid-run; lengthen the run"
+
+
+def test_mdanalysis_reads_a_3d_run_file(tmp_path):
+    # MDAnalysis' H5MD reader handles 3-D boxes only, so the check runs on a 3-D run.  It also
+    # indexes every series under observables/ by the position frame number (it assumes one common
+    # sampling), so it needs at least as many samples as frames; read observables with h5py.
+    mda_h5md = pytest.importorskip("MDAnalysis.coordinates.H5MD")
+    path = tmp_path / "r3.h5"
+    protocols.steady_shear(path, SystemParams(n=5, phi=0.9, dim=3, seed=1), rate=1e-3, strain=0.02,
+                           record=Recording(stride=1, frame_every=50))
+    reader = mda_h5md.H5MDReader(str(path), convert_units=False)
+    with h5py.File(path, "r") as f:
+        pos = f["particles/bubbles/position/value"][...]
+        edges = f["particles/bubbles/box"].attrs["edges_fixed"]
+    assert reader.n_atoms == 125 and reader.n_frames == pos.shape[0] > 2
+    for i, ts in enumerate(reader):
+        np.testing.assert_allclose(ts.positions, pos[i], rtol=1e-6)  # MDAnalysis keeps float32
+        np.testing.assert_allclose(ts.dimensions[:3], edges, rtol=1e-6)
