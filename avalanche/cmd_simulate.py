@@ -22,8 +22,9 @@ def register(sub):
     g.add_argument("--seed", type=int, default=0)
     d = p.add_argument_group("dynamics")
     d.add_argument("--drag", default="mean-field", choices=["mean-field", "contact"])
-    d.add_argument("--integrator", default="trapezoid-block",
-                   choices=["euler", "trapezoid-block", "trapezoid", "adaptive"])
+    d.add_argument("--integrator", default=None,
+                   choices=["euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive"],
+                   help="default: trapezoid-jacobi (2-D mean-field), trapezoid otherwise")
     d.add_argument("--dt", type=float, default=None, help="step (tau_d); default 0.1, 0.01 for step-strain")
     d.add_argument("--tol", type=float, default=1e-6, help="local error tolerance of --integrator adaptive")
     d.add_argument("--beta", type=float, default=1e-3, help="background drag of the contact closure")
@@ -83,7 +84,7 @@ class Progress:
 
 def run(args):
     from simcore import protocols
-    from simcore.integrate import IntegratorSettings
+    from simcore.integrate import IntegratorSettings, default_settings
     from simcore.minimize import FireSettings
     from simcore.protocols import Recording
     from simcore.system import SystemParams
@@ -138,8 +139,8 @@ def run(args):
     try:
         params = SystemParams(n=args.n, phi=args.phi, w=args.w, dim=args.dim, alpha=args.alpha, seed=args.seed)
         dt = args.dt if args.dt is not None else (0.01 if args.protocol == "step-strain" else 0.1)
-        settings = IntegratorSettings(integrator=args.integrator, dt=dt, tol=args.tol, drag=args.drag,
-                                      beta=args.beta)
+        integrator = args.integrator or default_settings(args.dim, args.drag).integrator
+        settings = IntegratorSettings(integrator=integrator, dt=dt, tol=args.tol, drag=args.drag, beta=args.beta)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     t0 = time.perf_counter()

@@ -22,8 +22,16 @@ Integrators (``h`` fixed unless adaptive):
 
 ``euler``            ``dr = h v``
 ``trapezoid-block``  paper's semi-implicit trapezoid with the per-bubble d x d
-                     diagonal blocks of ``J``: ``(I - h/2 J_ii) dr_i = h v_i + h/2 c_i``
-                     (mean-field only)
+                     diagonal blocks of ``J``, in the co-moving frame: ``dr = a + du``
+                     with ``a = h rate (y - H/2) x_hat`` the affine displacement and
+                     ``(I - h/2 J_ii) du_i = h F_i + h/2 sum_j K_ij (a_i - a_j)``
+                     (mean-field only).  Applying the diagonal blocks to the full
+                     displacement instead would damp each bubble's affine advection
+                     against neighbours that in truth move along (measured: 11 %
+                     stress error at h = 0.1, rate 1e-3; benchmarks/bench_accuracy.py).
+``trapezoid-jacobi`` the block solve followed by ``sweeps`` block-Jacobi
+                     corrections towards the full system (2-D mean-field): second
+                     order at a fraction of the cost of the sparse solve
 ``trapezoid``        the same with the full sparse ``J``, solved by conjugate
                      gradients (block-Jacobi preconditioner, warm start from the
                      previous step):  ``(A - h/2 J) dr = h (F + beta v_aff + w) + h/2 c``
@@ -45,8 +53,9 @@ from .cells import build_pairs, comoving_displacement2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
 
-EULER, TRAP_BLOCK, TRAP_FULL, ADAPTIVE = 0, 1, 2, 3
-INTEGRATORS = {"euler": EULER, "trapezoid-block": TRAP_BLOCK, "trapezoid": TRAP_FULL, "adaptive": ADAPTIVE}
+EULER, TRAP_BLOCK, TRAP_FULL, ADAPTIVE, TRAP_JACOBI = 0, 1, 2, 3, 4
+INTEGRATORS = {"euler": EULER, "trapezoid-block": TRAP_BLOCK, "trapezoid": TRAP_FULL, "adaptive": ADAPTIVE,
+               "trapezoid-jacobi": TRAP_JACOBI}
 MEAN_FIELD, CONTACT = 0, 1
 CLOSURES = {"mean-field": MEAN_FIELD, "contact": CONTACT}
 
@@ -60,8 +69,9 @@ MAX_RELATIVE_OVERLAP = 0.5
 FP_L, FP_H, FP_ALPHA, FP_SKIN, FP_RATE, FP_BETA, FP_H0, FP_TOL, FP_HMAX, FP_TEND, FP_EWALL, FP_CGTOL = range(12)
 N_FP = 12
 # integer parameter vector
-IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL, IP_EXTREMA = range(10)
-N_IP = 10
+IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL, IP_EXTREMA, \
+    IP_SWEEPS = range(11)
+N_IP = 11
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build
 FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P, FS_SREF = range(9)
 N_FS = 9
@@ -284,14 +294,18 @@ def inverse_contact_distance(radius, pi, pj):
 
 
 @jit
-def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hc, f, bxx, bxy, byy, cx, cy):
+def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hr, f, bxx, bxy, byy, cx, cy,
+               store, kp):
     """Fused 2-D pass for the mean-field explicit and block schemes.
 
     One sweep over the list gives the forces (into ``f``), the energy, the
     largest relative overlap and, with ``want_blocks``, the symmetric diagonal
     blocks ``dF_i/dr_i = [[bxx, bxy], [bxy, byy]]`` of the bulk bubbles and the
-    wall-motion terms ``c_i = -K_ij dr_j`` (``hc`` = the top wall's
-    x-displacement over the step; the bottom moves by ``-hc``).  Scalar code
+    co-moving terms ``c_i = sum_j K_ij (a_i - a_j)``, where ``a = hr (y - H/2) x_hat``
+    is the affine displacement over the step (``hr = h * rate``); walls move
+    exactly affinely, so this also carries the prescribed wall motion.  With
+    ``store`` the pair blocks go to ``kp`` (3, m): kxx, kxy, kyy (zero for
+    pairs not in contact), for the Jacobi sweeps of 'trapezoid-jacobi'.  Scalar code
     with one square root and one division per contact (``sinv = 1/S`` is kept
     per pair): this is the hot loop of the paper's protocols.
     """
@@ -322,6 +336,10 @@ def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hc, f, 
         S = radius[i] + radius[j]
         r2 = dx * dx + dy * dy
         if r2 >= S * S:
+            if store:
+                kp[0, k] = 0.0
+                kp[1, k] = 0.0
+                kp[2, k] = 0.0
             continue
         ir = 1.0 / np.sqrt(r2)
         iS = sinv[k]
@@ -350,18 +368,58 @@ def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hc, f, 
             kxx = g - c * dx * dx
             kxy = -c * dx * dy
             kyy = g - c * dy * dy
+            if store:
+                kp[0, k] = kxx
+                kp[1, k] = kxy
+                kp[2, k] = kyy
             bxx[i] += kxx
             bxy[i] += kxy
             byy[i] += kyy
+            # K_ij times the relative affine displacement h rate (y_i - y_j) x_hat
+            a = hr * dy
+            cx[i] += kxx * a
+            cy[i] += kxy * a
             if j < nb:
                 bxx[j] += kxx
                 bxy[j] += kxy
                 byy[j] += kyy
-            else:
-                w = -hc if j < nb + nw else hc
-                cx[i] -= kxx * w
-                cy[i] -= kxy * w
+                cx[j] -= kxx * a
+                cy[j] -= kxy * a
     return e, worst
+
+
+@jit
+def _jacobi_sweep(pi, pj, kp, nb, hh, rate, h, f, cx, cy, bxx, bxy, byy, du, tmp):
+    """One block-Jacobi correction of the full trapezoid system (I - h/2 J) du = b.
+
+    ``J du = D du - O du`` with ``(O du)_i = sum_{bulk j} K_ij du_j``; the
+    update solves ``(I - h/2 D_i) du_i' = b_i - h/2 (O du)_i``.  Each sweep
+    multiplies the error of the block solution by about ``h/2 |O| / (1 + h/2 |D|)``,
+    so one sweep makes the scheme second order (the block solve alone is first).
+    """
+    for i in range(nb):
+        tmp[i, 0] = 0.0
+        tmp[i, 1] = 0.0
+    for k in range(pi.size):
+        j = pj[k]
+        if j >= nb or kp[0, k] == 0.0 and kp[1, k] == 0.0 and kp[2, k] == 0.0:
+            continue
+        i = pi[k]
+        kxx, kxy, kyy = kp[0, k], kp[1, k], kp[2, k]
+        tmp[i, 0] += kxx * du[j, 0] + kxy * du[j, 1]
+        tmp[i, 1] += kxy * du[j, 0] + kyy * du[j, 1]
+        tmp[j, 0] += kxx * du[i, 0] + kxy * du[i, 1]
+        tmp[j, 1] += kxy * du[i, 0] + kyy * du[i, 1]
+    for i in range(nb):
+        m00 = 1.0 - hh * bxx[i]
+        m01 = -hh * (bxy[i] + rate)
+        m10 = -hh * bxy[i]
+        m11 = 1.0 - hh * byy[i]
+        b0 = h * f[i, 0] + hh * cx[i] - hh * tmp[i, 0]
+        b1 = h * f[i, 1] + hh * cy[i] - hh * tmp[i, 1]
+        det = m00 * m11 - m01 * m10
+        du[i, 0] = (m11 * b0 - m01 * b1) / det
+        du[i, 1] = (m00 * b1 - m10 * b0) / det
 
 
 @jit
@@ -426,7 +484,12 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     for i in range(n):
         rmax = max(rmax, radius[i])
     ycut = 2.0 * rmax + skin
+    sweeps = ip[IP_SWEEPS] if integ == TRAP_JACOBI else 0
+    if integ == TRAP_JACOBI:
+        integ = TRAP_BLOCK  # the same block solve, followed by `sweeps` Jacobi corrections
     fused = d == 2 and closure == MEAN_FIELD and (integ == EULER or integ == TRAP_BLOCK)
+    kp = np.zeros((3, pi.size))
+    du = np.zeros((nb, 2))
     bxx = np.zeros(nb)
     bxy = np.zeros(nb)
     byy = np.zeros(nb)
@@ -458,8 +521,10 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         if clipped:
             h = t_end - t
         if fused:
-            e, worst = mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, integ == TRAP_BLOCK, vw_top * h,
-                                  f, bxx, bxy, byy, cx, cy)
+            if sweeps > 0 and kp.shape[1] != pi.size:
+                kp = np.zeros((3, pi.size))
+            e, worst = mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, integ == TRAP_BLOCK, rate * h,
+                                  f, bxx, bxy, byy, cx, cy, sweeps > 0, kp)
         else:
             e, worst = forces_and_stiffness(pos, radius, pi, pj, L, alpha, f, kb, contact)
         e += e_wall
@@ -525,16 +590,22 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
                     dr[i, 1] = h * f[i, 1]
             else:
                 for i in range(nb):
-                    # (I - h/2 D_i) dr_i = h v_i + h/2 c_i, with d v_x / d y = rate in D_i
+                    # co-moving block trapezoid: dr = a + du with a the affine displacement and
+                    # (I - h/2 D_i) du_i = h F_i + h/2 c_i  (D_i holds d v_x / d y = rate too)
                     m00 = 1.0 - hh * bxx[i]
                     m01 = -hh * (bxy[i] + rate)
                     m10 = -hh * bxy[i]
                     m11 = 1.0 - hh * byy[i]
-                    b0 = h * (f[i, 0] + rate * (pos[i, 1] - 0.5 * H)) + hh * cx[i]
+                    b0 = h * f[i, 0] + hh * cx[i]
                     b1 = h * f[i, 1] + hh * cy[i]
                     det = m00 * m11 - m01 * m10
-                    dr[i, 0] = (m11 * b0 - m01 * b1) / det
-                    dr[i, 1] = (m00 * b1 - m10 * b0) / det
+                    du[i, 0] = (m11 * b0 - m01 * b1) / det
+                    du[i, 1] = (m00 * b1 - m10 * b0) / det
+                for sweep in range(sweeps):
+                    _jacobi_sweep(pi, pj, kp, nb, hh, rate, h, f, cx, cy, bxx, bxy, byy, du, rhs)
+                for i in range(nb):
+                    dr[i, 0] = du[i, 0] + h * rate * (pos[i, 1] - 0.5 * H)
+                    dr[i, 1] = du[i, 1]
         elif integ == EULER or integ == ADAPTIVE:
             it = _velocities(pos, f, pi, pj, kb, contact, vel, nb, H, rate, bet, lap, vw_top, cgtol, cgmax, rhs)
             if it < 0:
@@ -553,27 +624,29 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             for i in range(nb):
                 for a in range(d):
                     rhs[i, a] = 0.0
+            # co-moving form, as in mf_pass_2d: h/2 c_i with c_i = sum_j K_ij (a_i - a_j)
             for k in range(pi.size):
                 if contact[k]:
                     i, j = pi[k], pj[k]
                     blocks[i] += kb[k]
+                    rel = h * rate * (pos[i, 1] - pos[j, 1])
+                    for a in range(d):
+                        rhs[i, a] += 0.5 * h * kb[k, a, 0] * rel
                     if j < nb:
                         blocks[j] += kb[k]
-                    else:
-                        sgn = -1.0 if j < nb + nw else 1.0
                         for a in range(d):
-                            rhs[i, a] -= 0.5 * h * kb[k, a, 0] * sgn * vw_top * h
+                            rhs[j, a] -= 0.5 * h * kb[k, a, 0] * rel
             for i in range(nb):
                 for a in range(d):
                     for b in range(d):
                         Mi[a, b] = -0.5 * h * blocks[i, a, b]
                     Mi[a, a] += 1.0
                     bi[a] = h * f[i, a] + rhs[i, a]
-                bi[0] += h * rate * (pos[i, 1] - 0.5 * H)
                 Mi[0, 1] -= 0.5 * h * rate
                 _solve_small(Mi, bi, xs)
                 for a in range(d):
                     dr[i, a] = xs[a]
+                dr[i, 0] += h * rate * (pos[i, 1] - 0.5 * H)
         else:
             while True:
                 for i in range(nb):
@@ -667,7 +740,7 @@ class IntegratorSettings:
 
     Parameters
     ----------
-    integrator : {'euler', 'trapezoid-block', 'trapezoid', 'adaptive'}
+    integrator : {'euler', 'trapezoid-block', 'trapezoid-jacobi', 'trapezoid', 'adaptive'}
     dt : float
         Step size (tau_d); the first step for 'adaptive'.
     tol : float
@@ -681,9 +754,11 @@ class IntegratorSettings:
         Verlet skin (length units).
     cg_tol, cg_maxit : float, int
         Relative residual and iteration cap of the sparse solves.
+    sweeps : int
+        Block-Jacobi corrections of 'trapezoid-jacobi' (1 gives second order).
     """
 
-    integrator: str = "trapezoid-block"
+    integrator: str = "trapezoid-jacobi"
     dt: float = 0.1
     tol: float = 1e-6
     dt_max: float = 50.0
@@ -692,19 +767,33 @@ class IntegratorSettings:
     skin: float = 0.3
     cg_tol: float = 1e-13
     cg_maxit: int = 2000
+    sweeps: int = 2
 
     def __post_init__(self):
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {sorted(INTEGRATORS)}, got {self.integrator!r}")
         if self.drag not in CLOSURES:
             raise ValueError(f"drag must be one of {sorted(CLOSURES)}, got {self.drag!r}")
-        if self.drag == "contact" and self.integrator == "trapezoid-block":
-            raise ValueError("the block trapezoid is defined for the mean-field drag only; "
+        if self.drag == "contact" and self.integrator in ("trapezoid-block", "trapezoid-jacobi"):
+            raise ValueError(f"{self.integrator} is defined for the mean-field drag only; "
                              "use integrator='trapezoid' (full sparse Jacobian) with drag='contact'")
+        if not (isinstance(self.sweeps, (int, np.integer)) and 0 <= self.sweeps <= 20):
+            raise ValueError(f"sweeps must be an integer in [0, 20], got {self.sweeps!r}")
         for name in ("dt", "tol", "dt_max", "skin", "cg_tol", "beta"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+
+
+def default_settings(dim: int = 2, drag: str = "mean-field", **kw) -> IntegratorSettings:
+    """The recommended integrator for a scene (docs/integrators.md).
+
+    2-D mean-field: 'trapezoid-jacobi' at h = 0.1 (second order, about 1.5x
+    the cost of an Euler step, 15x smaller error).  Otherwise (3-D, contact
+    drag): the full 'trapezoid', whose sparse solve handles both.
+    """
+    name = "trapezoid-jacobi" if (dim == 2 and drag == "mean-field") else "trapezoid"
+    return IntegratorSettings(**{"integrator": name, "drag": drag, **kw})
 
 
 def stable_step(pos, radius, pi, pj, L, alpha):
@@ -770,6 +859,8 @@ class Runner:
             raise ValueError(f"rate must be a finite number >= 0, got {rate!r}")
         p = geometry or Geometry.of(system)
         self.geometry = p
+        if settings.integrator == "trapezoid-jacobi" and system.pos.shape[1] != 2:
+            raise ValueError("trapezoid-jacobi is implemented in 2-D; use 'trapezoid' in 3-D")
         self.system = system
         self.settings = settings
         self.rate = float(rate)
@@ -788,9 +879,9 @@ class Runner:
             math.inf, e_wall, settings.cg_tol]
         self.ip = np.zeros(N_IP, np.int64)
         self.ip[[IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL,
-                 IP_EXTREMA]] = [
+                 IP_EXTREMA, IP_SWEEPS]] = [
             p.n_bulk, p.n_wall, CLOSURES[settings.drag], INTEGRATORS[settings.integrator], 0, stride, frame_every,
-            settings.cg_maxit, 1, int(extrema)]
+            settings.cg_maxit, 1, int(extrema), settings.sweeps]
         self.fs = np.zeros(N_FS)
         self.fs[FS_H] = settings.dt
         self.fs[FS_STRAIN] = strain0

@@ -23,7 +23,7 @@ import numpy as np
 from . import runfile
 from .cells import build_pairs
 from .forces import energy as _energy
-from .integrate import CLOSURES, INTEGRATORS, IntegratorSettings, Runner
+from .integrate import IntegratorSettings, Runner, default_settings
 from .minimize import FireSettings, equilibrate, run_relax
 from .system import SystemParams, build_system
 
@@ -79,7 +79,7 @@ def _parameters(params, settings, protocol, **extra):
     d["h_over_l"] = params.h_over_l if params.h_over_l is not None else "default"
     d.update(dim=params.dim, L=params.L, H=params.H, protocol=protocol, drag=settings.drag,
              integrator=settings.integrator, dt=settings.dt, tolerance=settings.tol, dt_max=settings.dt_max,
-             beta=settings.beta, skin=settings.skin)
+             beta=settings.beta, skin=settings.skin, sweeps=settings.sweeps)
     d.update(extra)
     return d
 
@@ -160,7 +160,7 @@ def steady_shear(path, params: SystemParams, settings: IntegratorSettings | None
     ``record.stride``-th step: the events of the stored series are exactly
     those of the full-resolution series.
     """
-    settings = settings or IntegratorSettings()
+    settings = settings or default_settings(params.dim)
     if not (math.isfinite(rate) and rate > 0):
         raise ValueError(f"rate must be > 0 for steady shear, got {rate}")
     if not (math.isfinite(strain) and strain > 0):
@@ -178,7 +178,7 @@ def step_strain(path, params: SystemParams, settings: IntegratorSettings | None 
     the equilibrium positions before the step and the positions right after
     it and at the end.
     """
-    settings = settings or IntegratorSettings(dt=0.01)
+    settings = settings or default_settings(params.dim, dt=0.01)
     if not math.isfinite(gamma) or gamma == 0:
         raise ValueError(f"gamma must be a finite non-zero strain, got {gamma}")
     if not (math.isfinite(t_end) and t_end > 0):
@@ -213,7 +213,7 @@ def resume(path, progress=None):
     settings = IntegratorSettings(integrator=params_attrs["integrator"], dt=float(params_attrs["dt"]),
                                   tol=float(params_attrs["tolerance"]), dt_max=float(params_attrs["dt_max"]),
                                   drag=params_attrs["drag"], beta=float(params_attrs["beta"]),
-                                  skin=float(params_attrs["skin"]))
+                                  skin=float(params_attrs["skin"]), sweeps=int(params_attrs.get("sweeps", 2)))
     runfile.truncate_to_checkpoint(path, counts, SERIES, frames=True)
     system = build_system(params)
     t_end = float(params_attrs["t_end"])
@@ -276,7 +276,7 @@ def stress_ramp(path, params: SystemParams, *, stress_step=2e-4, strain_limit=10
     attrs = dict(stress_step=stress_step, strain_limit=strain_limit, slip_factor=slip_factor, e_wall=e_wall,
                  minimiser=rf.method, ramp_ftol=rf.ftol)
     attrs.update(_relax_attrs(reports))
-    settings = IntegratorSettings()
+    settings = default_settings(d)
     runfile.create(path, parameters=_parameters(params, settings, "stress-ramp", **attrs), radius=system.radius,
                    role=system.role, L=p.L, H=p.H, dim=d, observables=RAMP_SERIES, frames=True,
                    overwrite=overwrite)

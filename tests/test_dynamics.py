@@ -21,7 +21,7 @@ def _runner(pos, radius, roles, L, H, nb, nw, stride=1, **kw):
     return Runner(_custom(pos, radius, roles), st, geometry=Geometry(L, H, 2.0, nb, nw), stride=stride)
 
 
-@pytest.mark.parametrize("integrator", ["trapezoid-block", "trapezoid", "adaptive"])
+@pytest.mark.parametrize("integrator", ["trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive"])
 @pytest.mark.parametrize("fixed", [False, True])
 def test_two_bubble_relaxation(integrator, fixed):
     # xi(t) = xi0 exp(-2 k t) for two free bubbles, exp(-k t) with one held (a wall bubble)
@@ -121,7 +121,7 @@ def test_contact_closure_velocities_match_dense_solve():
     assert np.max(np.abs((r.pos[: s.n_bulk] - p0[: s.n_bulk]) - 1e-4 * r.vel[: s.n_bulk])) <= 1e-14 * np.max(np.abs(p0))
 
 
-@pytest.mark.parametrize("integrator", ["euler", "trapezoid-block", "trapezoid", "adaptive"])
+@pytest.mark.parametrize("integrator", ["euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive"])
 def test_energy_never_rises_at_zero_rate(integrator):
     s = build_system(SystemParams(n=8, phi=0.95, w=0.75, seed=2))
     r = Runner(s, IntegratorSettings(integrator=integrator, dt=0.05, tol=1e-5), stride=1)
@@ -166,3 +166,24 @@ def test_chunked_advance_equals_one_advance():
     assert np.array_equal(a.pos, b.pos)
     for key in ("step", "energy", "stress", "pressure", "strain", "time"):
         assert np.array_equal(out_a[key], np.concatenate([p[key] for p in parts])), key
+
+
+@pytest.mark.parametrize("integrator,order", [("euler", 1), ("trapezoid-block", 1), ("trapezoid-jacobi", 2),
+                                              ("trapezoid", 2)])
+def test_convergence_order_under_shear(integrator, order):
+    # global error at h and h/2 against a fine reference: the ratio is 2**order
+    s = build_system(SystemParams(n=8, phi=1.0, seed=6))
+    equilibrate(s)
+
+    def final(integ, h):
+        r = Runner(s, IntegratorSettings(integrator=integ, dt=h), rate=1e-3, stride=0)
+        r.advance(until=4.0)
+        return r.unwrapped()[: s.n_bulk]
+
+    ref = final("trapezoid", 1e-3)
+    e1 = np.max(np.abs(final(integrator, 0.08) - ref))
+    e2 = np.max(np.abs(final(integrator, 0.04) - ref))
+    if order == 1:
+        assert e1 / e2 == pytest.approx(2.0, rel=0.25)
+    else:  # at least second order (the Jacobi corrections leave an O(h^3) part on top)
+        assert e1 / e2 > 3.0

@@ -161,9 +161,10 @@ def test_fused_2d_pass_matches_generic_kernels(alpha):
     blocks = np.zeros((n, 2, 2))
     diagonal_blocks(pi, pj, kb, c, n, blocks)
     arr = [np.zeros(nb) for _ in range(5)]
-    hc = 1e-3
+    hr = 1e-3
+    kp = np.zeros((3, pi.size))
     e, worst = mf_pass_2d(s.pos, s.radius, inverse_contact_distance(s.radius, pi, pj), pi, pj, s.L, alpha, nb, nw,
-                          True, hc, f, *arr)
+                          True, hr, f, *arr, True, kp)
     assert e == pytest.approx(e_ref, rel=1e-12) and worst == pytest.approx(worst_ref, rel=1e-12)
     assert np.max(np.abs(f - f2)) <= 1e-12 * np.max(np.abs(f2))
     bxx, bxy, byy, cx, cy = arr
@@ -171,11 +172,14 @@ def test_fused_2d_pass_matches_generic_kernels(alpha):
     assert np.max(np.abs(bxx - blocks[:nb, 0, 0])) <= 1e-12 * scale
     assert np.max(np.abs(bxy - blocks[:nb, 0, 1])) <= 1e-12 * scale
     assert np.max(np.abs(byy - blocks[:nb, 1, 1])) <= 1e-12 * scale
-    # wall-motion term: -K_ij dr_j with dr_j = -+hc x_hat for bottom / top partners
-    cref = np.zeros((nb, 2))
+    # co-moving term: sum_j K_ij (a_i - a_j) with a = hr (y - H/2) x_hat
+    cref = np.zeros((n, 2))
     for k in np.flatnonzero(c):
         i, j = pi[k], pj[k]
-        if j >= nb:
-            drj = np.array([-hc if j < nb + nw else hc, 0.0])
-            cref[i] -= kb[k] @ drj
+        rel = np.array([hr * (s.pos[i, 1] - s.pos[j, 1]), 0.0])
+        cref[i] += kb[k] @ rel
+        cref[j] -= kb[k] @ rel
+    cref = cref[:nb]
     np.testing.assert_allclose(np.c_[cx, cy], cref, rtol=1e-12, atol=1e-17)
+    # stored pair blocks are the generic kernel's K_ij
+    np.testing.assert_allclose(kp.T, kb[:, [0, 0, 1], [0, 1, 1]], rtol=1e-12, atol=1e-15 * scale)

@@ -55,8 +55,8 @@ def test_runfile_layout_follows_h5md_and_the_contract(tmp_path):
 
 def test_stored_series_gives_exactly_the_events_of_the_full_series(tmp_path):
     full, thin = tmp_path / "full.h5", tmp_path / "thin.h5"
-    protocols.steady_shear(full, P, rate=1e-3, strain=0.6, record=Recording(stride=1))
-    protocols.steady_shear(thin, P, rate=1e-3, strain=0.6, record=Recording(stride=5000))
+    protocols.steady_shear(full, P, rate=1e-3, strain=1.2, record=Recording(stride=1))
+    protocols.steady_shear(thin, P, rate=1e-3, strain=1.2, record=Recording(stride=5000))
     a, b = read_series(full), read_series(thin)
     assert len(b) < len(a) / 5  # the thin record keeps little
     ea = detect_events(a, n=P.n, e_b=1.0)

@@ -1,0 +1,115 @@
+"""ns per bubble-step of every integrator (issue: simcore speed target).
+
+For N = 12, 30, 100, 300 (2-D, w = 0.75, phi = 1.0 and 0.85) each integrator
+advances an equilibrated system at a shear rate of 1e-3 (so the Verlet list is
+rebuilt now and then) for a fixed number of steps; the wall time of that call
+is divided by steps x bubbles.  "no rebuild" subtracts the measured cost of
+the rebuilds that happened (rebuild count x the median time of one
+``build_pairs`` call on the same system).  Each figure is the median of 5
+runs; compile time is measured once, in a fresh process, before any timing.
+
+Usage:  python benchmarks/bench_step.py [--quick] [-o benchmarks/results/step.csv]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from simcore.cells import build_pairs  # noqa: E402
+from simcore.integrate import IntegratorSettings, Runner  # noqa: E402
+from simcore.minimize import equilibrate  # noqa: E402
+from simcore.system import SystemParams, build_system  # noqa: E402
+
+INTEGRATORS = ["euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive"]
+
+
+def compile_time() -> float:
+    t0 = time.perf_counter()
+    s = build_system(SystemParams(n=6, phi=1.0, seed=0))
+    equilibrate(s)
+    for integ in INTEGRATORS:
+        Runner(s, IntegratorSettings(integrator=integ), rate=1e-3, stride=100).advance(steps=3)
+    return time.perf_counter() - t0
+
+
+_SYSTEMS = {}
+
+
+def equilibrated(n, phi):
+    """One equilibrated system per (n, phi), reused by every integrator.
+
+    Residual 1e-12 up to N = 30; 1e-7 above (the step cost does not depend on
+    it, and FIRE on 90 000 bubbles to 1e-12 would dominate the benchmark).
+    """
+    from simcore.minimize import FireSettings
+
+    if (n, phi) not in _SYSTEMS:
+        s = build_system(SystemParams(n=n, phi=phi, w=0.75, seed=1))
+        equilibrate(s, FireSettings(ftol=1e-12 if n <= 30 else 1e-7))
+        _SYSTEMS[(n, phi)] = s
+    return _SYSTEMS[(n, phi)]
+
+
+def bench(n, phi, integrator, steps, repeats=5, rate=1e-3):
+    s = equilibrated(n, phi)
+    settings = IntegratorSettings(integrator=integrator, dt=0.1, tol=1e-6)
+    runs, rebuilds = [], []
+    for _ in range(repeats):
+        r = Runner(s, settings, rate=rate, stride=1000)
+        r.advance(steps=1)
+        b0 = r.rebuilds
+        t0 = time.perf_counter()
+        r.advance(steps=steps)
+        runs.append(time.perf_counter() - t0)
+        rebuilds.append(r.rebuilds - b0)
+    tb = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        build_pairs(s.pos, s.radius, s.L, settings.skin, s.role)
+        tb.append(time.perf_counter() - t0)
+    nbub = s.pos.shape[0]
+    med = statistics.median(runs)
+    reb = statistics.median(rebuilds)
+    per = med / steps / nbub * 1e9
+    per_no = (med - reb * statistics.median(tb)) / steps / nbub * 1e9
+    return per, per_no, reb, statistics.median(tb) * 1e6
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer steps (a smoke run)")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[12, 30, 100, 300])
+    ap.add_argument("-o", "--output", default=os.path.join(os.path.dirname(__file__), "results", "step.csv"))
+    args = ap.parse_args(argv)
+    ct = compile_time()
+    sys.stdout.reconfigure(line_buffering=True)
+    print(f"compile (first call, all integrators, includes cache load if cached): {ct:.1f} s")
+    rows = []
+    print(f"{'N':>4} {'phi':>5} {'integrator':>16} {'ns/bubble-step':>15} {'no rebuild':>11} {'rebuilds':>9} {'us/rebuild':>10}")
+    for n in args.sizes:
+        for phi in (1.0, 0.85):
+            for integ in INTEGRATORS:
+                work = 3e6 if integ in ("euler", "trapezoid-block", "trapezoid-jacobi") else 6e5
+                steps = max(20, int(work / n**2))
+                if args.quick:
+                    steps = max(10, steps // 20)
+                per, per_no, reb, tb = bench(n, phi, integ, steps)
+                rows.append((n, phi, integ, per, per_no, reb, tb, steps))
+                print(f"{n:>4} {phi:>5} {integ:>16} {per:>15.1f} {per_no:>11.1f} {reb:>9.0f} {tb:>10.1f}", flush=True)
+    os.makedirs(os.path.dirname(args.output), exist_ok=True)
+    with open(args.output, "w") as fh:
+        fh.write("n,phi,integrator,ns_per_bubble_step,ns_per_bubble_step_no_rebuild,rebuilds,us_per_rebuild,steps\n")
+        for r in rows:
+            fh.write(",".join(str(x) for x in r) + "\n")
+    print(f"wrote {args.output}")
+
+
+if __name__ == "__main__":
+    main()
