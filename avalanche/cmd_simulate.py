@@ -149,7 +149,7 @@ def run(args):
         bar = Progress(args.strain, "steady-shear", args.quiet)
         try:
             protocols.steady_shear(out, params, settings, rate=args.rate, strain=args.strain, record=record,
-                                   overwrite=args.overwrite, progress=lambda r: bar(r.strain, f"strain {r.strain:.4g}"))
+                                   overwrite=args.overwrite, progress=lambda r: bar(r.strain, f"strain {r.strain:.4g} drops {r.raw_drops}"))
         finally:
             bar.close()
     elif args.protocol == "step-strain":

@@ -76,8 +76,8 @@ N_IP = 11
 FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P, FS_SREF = range(9)
 N_FS = 9
 # int state vector: step, rebuilds, last emitted step, dirE, dirS, have_prev, grid index, rejected steps, CG iterations
-IS_STEP, IS_REBUILDS, IS_LAST, IS_DIRE, IS_DIRS, IS_PREV, IS_GRID, IS_REJECT, IS_CGIT, IS_LASTFRAME = range(10)
-N_IS = 10
+IS_STEP, IS_REBUILDS, IS_LAST, IS_DIRE, IS_DIRS, IS_PREV, IS_GRID, IS_REJECT, IS_CGIT, IS_LASTFRAME, IS_DROPS = range(11)
+N_IS = 11
 
 
 @jit
@@ -544,6 +544,8 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
                 dn = 1 if de > 0 else -1
                 if istate[IS_DIRE] != 0 and dn != istate[IS_DIRE]:
                     ext = True
+                    if dn > 0:
+                        istate[IS_DROPS] += 1  # a decreasing run of E ended: a raw event (no noise floor)
                 istate[IS_DIRE] = dn
             ds = sig - fs[FS_SIG]
             if ds != 0.0:
@@ -690,12 +692,12 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
                 clipped = False
             if status != RUNNING:
                 break
-        finite = True
+        # one pass: the finiteness check (sum of |dr| is NaN/inf iff some entry is) and the update
+        tot = 0.0
         for i in range(nb):
             for a in range(d):
-                if not np.isfinite(dr[i, a]):
-                    finite = False
-        if not finite:
+                tot += abs(dr[i, a])
+        if not np.isfinite(tot):
             status = BLOWUP
             break
         for i in range(nb):
@@ -917,6 +919,11 @@ class Runner:
     @property
     def rebuilds(self) -> int:
         return int(self.istate[IS_REBUILDS])
+
+    @property
+    def raw_drops(self) -> int:
+        """Completed decreasing runs of E so far (progress display; events proper need the noise floor)."""
+        return int(self.istate[IS_DROPS])
 
     def unwrapped(self) -> np.ndarray:
         """Positions with the periodic images added back, (n, d)."""
