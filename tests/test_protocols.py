@@ -146,14 +146,18 @@ def _sim_args(out):
 
 
 def _final(path):
-    with h5py.File(path, "r") as f:
+    from simcore.runfile import open_run
+
+    with open_run(path) as f:
         obs = {k: (f["observables"][k]["step"][...], f["observables"][k]["value"][...]) for k in f["observables"]}
         return f["particles/bubbles/position/value"][-1], obs, bool(f["parameters"].attrs["complete"])
 
 
 def test_killed_runs_resume_to_the_same_bits(tmp_path):
     ref = tmp_path / "ref.h5"
+    t0 = time.perf_counter()
     assert _cli(*_sim_args(ref)).returncode == 0
+    duration = time.perf_counter() - t0
     ref_pos, ref_obs, done = _final(ref)
     assert done
     rng = random.Random(11)
@@ -162,10 +166,12 @@ def test_killed_runs_resume_to_the_same_bits(tmp_path):
         out = tmp_path / f"killed{trial}.h5"
         proc = subprocess.Popen([sys.executable, "-m", "avalanche.cli", *_sim_args(out)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(rng.uniform(2.0, 4.0))
+        time.sleep(rng.uniform(0.5, 0.9) * duration)  # somewhere inside the run, whatever the machine speed
         proc.send_signal(signal.SIGKILL if trial == 0 else signal.SIGINT)
         proc.wait(timeout=60)
-        if out.exists() and _final(out)[2]:
+        if not out.exists():
+            continue  # killed while starting up: nothing was written, nothing is lost
+        if _final(out)[2]:
             continue  # finished before the kill; nothing to resume
         # the interrupted file is still readable
         with h5py.File(out, "r", swmr=True) as f:
