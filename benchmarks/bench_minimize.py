@@ -22,7 +22,7 @@ from simcore.system import SystemParams, build_system  # noqa: E402
 
 VARIANTS = {
     "fire default *": FireSettings(),
-    "fire dt_max=0.5": FireSettings(dt_max=0.5),
+    "fire dt_max=1": FireSettings(dt_max=1.0),
     "fire dt_max=2": FireSettings(dt_max=2.0),
     "fire alpha0=0.25": FireSettings(alpha0=0.25),
     "fire n_delay=20": FireSettings(n_delay=20),

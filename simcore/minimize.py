@@ -16,10 +16,13 @@ Methods
 ``fire``
     FIRE 2.0 (Bitzek et al., PRL 97, 170201 (2006); Guenole et al., Comput.
     Mater. Sci. 175, 109584 (2020)) with semi-implicit Euler steps and the
-    half-step backtrack on uphill moves.  Tuned on 20 x 20 packings at
-    phi = 0.85 and 1.0 (``benchmarks/bench_minimize.py``): ``dt0 = 0.1``,
-    ``dt_max = 1.0`` (MD time, unit masses), ``N_delay = 5``, ``f_inc = 1.1``,
-    ``f_dec = 0.5``, ``alpha0 = 0.1``, ``f_alpha = 0.99``.
+    half-step backtrack on uphill moves.  Tuned on 20 x 20 packings
+    (w = 0.75 and 0.10, phi = 1.0, 0.9, 0.85; ``benchmarks/bench_minimize.py``,
+    results in docs/performance.md): ``dt0 = 0.1``, ``dt_max = 0.5`` (MD time,
+    unit masses), ``N_delay = 5``, ``f_inc = 1.1``, ``f_dec = 0.5``,
+    ``alpha0 = 0.1``, ``f_alpha = 0.99``.  ``dt_max = 0.5`` took 1.6 s for the
+    six packings against 4.2 s at 1.0 and was never far from the best; the
+    paper's dynamics took 155 s and missed 1e-12 at w = 0.1, phi = 0.85.
 ``overdamped``
     The paper's procedure: explicit Euler steps of Eq. 3 with ``<v_j> = 0``,
     ``r += dt F`` at ``dt = dt0``.  Slow near the jamming point, where the
@@ -212,7 +215,7 @@ class FireSettings:
     ftol: float = 1e-12
     max_iter: int = 2_000_000
     dt0: float = 0.1
-    dt_max: float = 1.0
+    dt_max: float = 0.5
     n_delay: int = 5
     f_inc: float = 1.1
     f_dec: float = 0.5

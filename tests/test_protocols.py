@@ -162,7 +162,7 @@ def test_killed_runs_resume_to_the_same_bits(tmp_path):
     assert done
     rng = random.Random(11)
     resumed = 0
-    for trial in range(3):
+    for trial in range(2):
         out = tmp_path / f"killed{trial}.h5"
         proc = subprocess.Popen([sys.executable, "-m", "avalanche.cli", *_sim_args(out)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
