@@ -11,14 +11,16 @@ Layout (the names are a contract that ``avalanche`` and ``analysis`` rely on)::
         role                   (n,) int8   0 bulk, -1 bottom wall, +1 top wall
         position/{step, time, value}       value (frames, n, d), unwrapped periodic coordinates
     observables/<name>/{step, time, value} scalar series: elastic_energy, shear_stress,
-                                           pressure, strain (and protocol extras)
+                                           pressure, strain (and protocol extras); all share
+                                           one step/time pair (hard links, as H5MD allows)
     parameters/                attrs: every input, the package version, the protocol
     checkpoint/                state to resume from (two slots, `current` names the valid one)
 
 Every dataset has a ``units`` attribute (tau_d for time, <R> for lengths, F0
-for stresses and forces, F0 <R> for energies).  Time series are chunked,
-resizable (chunks of 1024 samples, 16 frames) and gzip-compressed with the
-shuffle filter (steps and times compress well; energies less so).
+for stresses and forces, F0 <R> for energies).  Time series are chunked and
+resizable: scalar series uncompressed in chunks of 1024 samples (48 bytes per
+sample for the four series of a shear run), positions gzip-compressed one
+frame per chunk.
 
 Crash safety: the file is open only while a chunk is appended, and then in
 HDF5's single-writer/multiple-reader mode, whose ordered metadata writes keep
@@ -59,15 +61,28 @@ def _version():
         return "0+unknown"
 
 
-def _series(group, name, value_shape=(), dtype="f8", units="1"):
+def _series(group, name, value_shape=(), dtype="f8", units="1", clock=None):
+    """A time-dependent H5MD element; ``clock`` (a group) shares its step/time datasets by hard link.
+
+    Scalar series are stored uncompressed in chunks of 1024 samples: appends
+    then write in place, where compressed chunks would be rewritten and leave
+    dead space behind at every append.  Position frames are compressed one
+    frame per chunk.
+    """
     g = group.create_group(name)
-    kw = dict(compression="gzip", compression_opts=4, shuffle=True)
-    chunk = (max(1, min(16, 2**15 // max(1, int(np.prod(value_shape))))),) if value_shape else (1024,)
-    g.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(1024,), **kw)
-    t = g.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(1024,), **kw)
-    t.attrs["units"] = "tau_d"
-    v = g.create_dataset("value", shape=(0,) + tuple(value_shape), maxshape=(None,) + tuple(value_shape), dtype=dtype,
-                         chunks=chunk + tuple(value_shape), **kw)
+    if clock is not None:
+        g["step"] = clock["step"]
+        g["time"] = clock["time"]
+    else:
+        g.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(1024,))
+        t = g.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(1024,))
+        t.attrs["units"] = "tau_d"
+    if value_shape:
+        v = g.create_dataset("value", shape=(0,) + tuple(value_shape), maxshape=(None,) + tuple(value_shape),
+                             dtype=dtype, chunks=(1,) + tuple(value_shape), compression="gzip",
+                             compression_opts=4, shuffle=True)
+    else:
+        v = g.create_dataset("value", shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
     v.attrs["units"] = units
     return g
 
@@ -109,22 +124,24 @@ def create(path, *, parameters: dict, radius, role, L, H, dim, observables, fram
         a = h.create_group("author")
         a.attrs["name"] = os.environ.get("USER", "unknown")
         b = f.create_group("particles/bubbles")
+        pos_group = _series(b, "position", (len(radius), dim), units="<R>") if frames else None
         box = b.create_group("box")
         box.attrs["dimension"] = np.int32(dim)
         box.attrs["boundary"] = np.array(["periodic", "none", "periodic"][:dim], dtype=h5py.string_dtype())
         # time-dependent (one entry per position frame), as MDAnalysis' H5MD reader requires
-        _series(box, "edges", (dim,), units="<R>")
+        if frames:
+            _series(box, "edges", (dim,), units="<R>", clock=pos_group)
         box.attrs["edges_fixed"] = np.array([L, H, L][:dim], np.float64)
         r = b.create_dataset("radius", data=np.asarray(radius, np.float64))
         r.attrs["units"] = "<R>"
         ro = b.create_dataset("role", data=np.asarray(role, np.int8))
         ro.attrs["units"] = "1"
         ro.attrs["meaning"] = "0 bulk, -1 bottom wall, +1 top wall"
-        if frames:
-            _series(b, "position", (len(radius), dim), units="<R>")
         obs = f.create_group("observables")
+        clock = None
         for name in observables:
-            _series(obs, name, units=OBS_UNITS.get(name, "1"))
+            g = _series(obs, name, units=OBS_UNITS.get(name, "1"), clock=clock)
+            clock = clock or g
         p = f.create_group("parameters")
         for k, v in parameters.items():
             p.attrs[k] = "none" if v is None else v
@@ -157,13 +174,15 @@ class Writer:
             f.swmr_mode = True
             obs = f["observables"]
             if len(step):
-                for name in self.observables:
-                    _extend(obs[name], step, time, values[name])
+                first = obs[self.observables[0]]
+                _extend(first, step, time, values[self.observables[0]])
+                for name in self.observables[1:]:  # step/time are shared (hard links)
+                    _extend(obs[name], None, None, values[name])
             if self.frames and frames is not None and len(frames[0]):
                 _extend(f["particles/bubbles/position"], *frames)
                 box = f["particles/bubbles/box"]
                 edges = np.tile(box.attrs["edges_fixed"], (len(frames[0]), 1))
-                _extend(box["edges"], frames[0], frames[1], edges)
+                _extend(box["edges"], None, None, edges)
             f.flush()
             if checkpoint is not None:
                 cur = int(f["checkpoint/current"][0])
@@ -203,10 +222,13 @@ class Writer:
 
 
 def _extend(g, step, time, value):
-    n0 = g["step"].shape[0]
-    k = len(step)
+    """Append to an element; ``step is None`` appends only the value (shared clock already extended)."""
+    k = len(value)
     for name, data in (("step", step), ("time", time), ("value", value)):
+        if data is None:
+            continue
         d = g[name]
+        n0 = d.shape[0] if name != "value" or step is not None else g["value"].shape[0]
         d.resize((n0 + k,) + d.shape[1:])
         d[n0:n0 + k] = data
 
