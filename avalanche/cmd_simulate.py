@@ -144,27 +144,34 @@ def run(args):
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     t0 = time.perf_counter()
-    if args.protocol == "steady-shear":
-        record = Recording(stride=1000 if args.stride is None else args.stride, frame_every=args.frame_every)
-        bar = Progress(args.strain, "steady-shear", args.quiet)
-        try:
-            protocols.steady_shear(out, params, settings, rate=args.rate, strain=args.strain, record=record,
-                                   overwrite=args.overwrite, progress=lambda r: bar(r.strain, f"strain {r.strain:.4g} drops {r.raw_drops}"))
-        finally:
-            bar.close()
-    elif args.protocol == "step-strain":
-        record = Recording(stride=0 if args.stride is None else args.stride, frame_every=args.frame_every)
-        bar = Progress(args.t_end, "step-strain", args.quiet)
-        try:
-            protocols.step_strain(out, params, settings, gamma=args.gamma, t_end=args.t_end, record=record,
-                                  overwrite=args.overwrite, progress=lambda r: bar(r.time, f"t {r.time:.4g}"))
-        finally:
-            bar.close()
-    else:
+    if args.protocol == "stress-ramp":
         bar = Progress(0, "stress-ramp", args.quiet)
-        protocols.stress_ramp(out, params, stress_step=args.stress_step, strain_limit=args.strain_limit,
-                              overwrite=args.overwrite, progress=lambda d: bar(0, f"sigma {d['sigma']:+.4g} "
-                                                                                f"strain {d['strain']:+.4g}"))
+        run_protocol = lambda: protocols.stress_ramp(  # noqa: E731
+            out, params, stress_step=args.stress_step, strain_limit=args.strain_limit, overwrite=args.overwrite,
+            progress=lambda d: bar(0, f"sigma {d['sigma']:+.4g} strain {d['strain']:+.4g}"))
+    else:
+        shear = args.protocol == "steady-shear"
+        default_stride = 1000 if shear else 0
+        record = Recording(stride=default_stride if args.stride is None else args.stride,
+                           frame_every=args.frame_every)
+        if shear:
+            bar = Progress(args.strain, args.protocol, args.quiet)
+            kw = dict(rate=args.rate, strain=args.strain,
+                      progress=lambda r: bar(r.strain, f"strain {r.strain:.4g} drops {r.raw_drops}"))
+            fn = protocols.steady_shear
+        else:
+            bar = Progress(args.t_end, args.protocol, args.quiet)
+            kw = dict(gamma=args.gamma, t_end=args.t_end, progress=lambda r: bar(r.time, f"t {r.time:.4g}"))
+            fn = protocols.step_strain
+        run_protocol = lambda: fn(out, params, settings, record=record, overwrite=args.overwrite, **kw)  # noqa: E731
+    try:
+        run_protocol()
+    except KeyboardInterrupt:
+        bar.close()
+        if args.protocol != "stress-ramp" and os.path.exists(out):
+            print(f"interrupted; continue with: avalanche simulate --resume {out}", file=sys.stderr)
+        raise
+    finally:
         bar.close()
     wall = time.perf_counter() - t0
     print(f"wrote {out} ({os.path.getsize(out) / 1024:.0f} KiB) in {wall:.1f} s")

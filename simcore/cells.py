@@ -184,16 +184,8 @@ def comoving_displacement2(pos, ref, dgamma, H):
 
 @jit
 def max_displacement2(pos, ref):
-    """Largest squared displacement since the list was built."""
-    n, d = pos.shape
-    best = 0.0
-    for i in range(n):
-        s = 0.0
-        for a in range(d):
-            u = pos[i, a] - ref[i, a]
-            s += u * u
-        best = max(best, s)
-    return best
+    """Largest squared displacement since the list was built (the zero-shear case of the next)."""
+    return comoving_displacement2(pos, ref, 0.0, 0.0)
 
 
 @jit

@@ -944,7 +944,8 @@ class Runner:
         Raises
         ------
         BlowUpError
-            After flushing everything recorded up to the failing step.
+            After flushing everything recorded up to the failing step (to
+            ``on_chunk``, or in the error's ``partial`` attribute).
         """
         if steps is None and until is None:
             raise ValueError("give steps or until")
@@ -972,7 +973,10 @@ class Runner:
                 reason = "non-finite positions or an overlap beyond %g (R_i + R_j)" % MAX_RELATIVE_OVERLAP \
                     if status == BLOWUP else "the sparse solve did not converge"
                 h_st = stable_step(self.pos, self.radius, self.pi, self.pj, p.L, p.alpha)
-                raise BlowUpError(self.step, self.time, self.settings.integrator, float(self.fs[FS_H]), h_st, reason)
+                err = BlowUpError(self.step, self.time, self.settings.integrator, float(self.fs[FS_H]), h_st, reason)
+                # what was recorded before the failing step travels with the error, so nothing is lost
+                err.partial = _concat(kept) if on_chunk is None else None
+                raise err
             break
         if on_chunk is None:
             return _concat(kept)

@@ -23,7 +23,7 @@ import numpy as np
 from . import runfile
 from .cells import build_pairs
 from .forces import energy as _energy
-from .integrate import IntegratorSettings, Runner, default_settings
+from .integrate import BlowUpError, IntegratorSettings, Runner, default_settings
 from .minimize import FireSettings, equilibrate, run_relax
 from .system import SystemParams, build_system
 
@@ -107,7 +107,9 @@ class _Driver:
             t0 = _time.perf_counter()
             try:
                 out = r.advance(steps=steps, until=self.t_end, final=False)
-            except Exception:
+            except BlowUpError as err:
+                if err.partial is not None:
+                    self._write(err.partial)  # keep everything recorded before the failing step
                 raise
             self._write(out)
             dt = _time.perf_counter() - t0

@@ -205,3 +205,16 @@ def test_mdanalysis_reads_a_3d_run_file(tmp_path):
     for i, ts in enumerate(reader):
         np.testing.assert_allclose(ts.positions, pos[i], rtol=1e-6)  # MDAnalysis keeps float32
         np.testing.assert_allclose(ts.dimensions[:3], edges, rtol=1e-6)
+
+
+def test_blowup_stops_with_a_message_and_keeps_the_record(tmp_path, capsys):
+    out = tmp_path / "bu.h5"
+    code = main(["simulate", "steady-shear", "--n", "6", "--integrator", "euler", "--dt", "3", "--rate", "1e-2",
+                 "--strain", "1", "--stride", "1", "-o", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 3 and len(err) == 1 and err[0].startswith("error:")
+    assert "euler" in err[0] and "h <=" in err[0] and "at step" in err[0]
+    with h5py.File(out, "r") as f:
+        steps = f["observables/elastic_energy/step"][...]
+        assert steps.size >= 2 and steps[0] == 0  # the steps before the failure are kept
+        assert not f["parameters"].attrs["complete"]
