@@ -30,13 +30,34 @@ from simcore.system import SystemParams, build_system  # noqa: E402
 INTEGRATORS = ["euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive"]
 
 
-def compile_time() -> float:
-    t0 = time.perf_counter()
-    s = build_system(SystemParams(n=6, phi=1.0, seed=0))
-    equilibrate(s)
-    for integ in INTEGRATORS:
-        Runner(s, IntegratorSettings(integrator=integ), rate=1e-3, stride=100).advance(steps=3)
-    return time.perf_counter() - t0
+_WARM = """
+import time
+t0 = time.perf_counter()
+from simcore.integrate import IntegratorSettings, Runner
+from simcore.minimize import equilibrate
+from simcore.system import SystemParams, build_system
+s = build_system(SystemParams(n=6, phi=1.0, seed=0))
+equilibrate(s)
+for integ in %r:
+    Runner(s, IntegratorSettings(integrator=integ), rate=1e-3, stride=100).advance(steps=3)
+print(time.perf_counter() - t0)
+"""
+
+
+def compile_time():
+    """Import + first call of every kernel in a fresh process: (cold cache, warm cache) seconds."""
+    import subprocess
+    import tempfile
+
+    root = os.path.join(os.path.dirname(__file__), "..")
+    code = _WARM % (INTEGRATORS,)
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=root)
+        cold = float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                                    check=True).stdout.split()[-1])
+        warm = float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                                    check=True).stdout.split()[-1])
+    return cold, warm
 
 
 _SYSTEMS = {}
@@ -88,9 +109,10 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[12, 30, 100, 300])
     ap.add_argument("-o", "--output", default=os.path.join(os.path.dirname(__file__), "results", "step.csv"))
     args = ap.parse_args(argv)
-    ct = compile_time()
     sys.stdout.reconfigure(line_buffering=True)
-    print(f"compile (first call, all integrators, includes cache load if cached): {ct:.1f} s")
+    cold, warm = compile_time()
+    print(f"compile: first call of every kernel in a fresh process {cold:.1f} s with an empty numba cache, "
+          f"{warm:.1f} s from the cache")
     rows = []
     print(f"{'N':>4} {'phi':>5} {'integrator':>16} {'ns/bubble-step':>15} {'no rebuild':>11} {'rebuilds':>9} {'us/rebuild':>10}")
     for n in args.sizes:
