@@ -187,3 +187,37 @@ def test_convergence_order_under_shear(integrator, order):
         assert e1 / e2 == pytest.approx(2.0, rel=0.25)
     else:  # at least second order (the Jacobi corrections leave an O(h^3) part on top)
         assert e1 / e2 > 3.0
+
+
+@pytest.mark.parametrize("integrator", ["trapezoid", "adaptive"])
+@pytest.mark.parametrize("fixed", [False, True])
+def test_two_bubble_relaxation_contact_closure(integrator, fixed):
+    # (beta I + Lap) v = F: two free bubbles relax at 2k / (2 + beta), one against a wall bubble at k / (1 + beta)
+    R1, R2, xi0, beta = 1.2, 0.8, 0.05, 0.3
+    S = R1 + R2
+    k = 1.0 / S
+    if fixed:
+        pos = [[10.0, 10.0], [10.0 + S - xi0, 10.0], [30.0, 25.0]]
+        rad, roles, nb, nw, rate_exp = [R1, R2, 1.0], [0, -1, 1], 1, 1, k / (1 + beta)
+    else:
+        pos = [[10.0, 10.0], [10.0 + S - xi0, 10.0]]
+        rad, roles, nb, nw, rate_exp = [R1, R2], [0, 0], 2, 0, 2 * k / (2 + beta)
+    r = _runner(pos, rad, roles, 40.0, 30.0, nb, nw, stride=1000, integrator=integrator, dt=1e-3, tol=1e-10,
+                drag="contact", beta=beta)
+    r.advance(until=1.0)
+    xi = S - (r.pos[1, 0] - r.pos[0, 0])
+    assert xi == pytest.approx(xi0 * math.exp(-rate_exp * r.time), rel=1e-6)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "trapezoid-block", "trapezoid", "adaptive"])
+def test_three_dimensional_dynamics(integrator):
+    s = build_system(SystemParams(n=4, phi=0.9, w=0.5, dim=3, seed=1))
+    equilibrate(s)
+    r = Runner(s, IntegratorSettings(integrator=integrator, dt=0.05, tol=1e-6), rate=1e-3, stride=1)
+    out = r.advance(until=5.0)
+    assert np.all(np.isfinite(out["energy"])) and out["strain"][-1] == pytest.approx(5e-3, rel=1e-9)
+    assert out["stress"][-1] > 0  # a sheared jammed packing resists
+    # zero rate: the relaxation never raises the energy
+    s.pos[: s.n_bulk] += np.random.default_rng(0).normal(0, 0.05, size=(s.n_bulk, 3))
+    out = Runner(s, IntegratorSettings(integrator=integrator, dt=0.05), stride=1).advance(steps=100)
+    assert np.all(np.diff(out["energy"]) <= 1e-14 * out["energy"][0])
