@@ -140,6 +140,8 @@ def run(args):
         params = SystemParams(n=args.n, phi=args.phi, w=args.w, dim=args.dim, alpha=args.alpha, seed=args.seed)
         dt = args.dt if args.dt is not None else (0.01 if args.protocol == "step-strain" else 0.1)
         integrator = args.integrator or default_settings(args.dim, args.drag).integrator
+        if integrator == "trapezoid-jacobi" and args.dim != 2:
+            raise ValueError("--integrator trapezoid-jacobi is implemented in 2-D; use trapezoid in 3-D")
         settings = IntegratorSettings(integrator=integrator, dt=dt, tol=args.tol, drag=args.drag, beta=args.beta)
     except ValueError as exc:
         raise UsageError(str(exc)) from None

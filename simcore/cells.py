@@ -64,9 +64,11 @@ def build_pairs(pos, radius, L, skin, exclude_group):
         Period of the periodic axes (all but axis 1).
     skin : float
     exclude_group : (n,) int8
-        Pairs with ``exclude_group[i] == exclude_group[j] != 0`` are left out
-        (pass the roles to drop the frozen springs inside each wall, whose
-        energy is constant; zeros keep every pair).
+        Pairs with ``exclude_group[i] != 0`` and ``exclude_group[j] != 0`` are
+        left out: pass the roles to drop the frozen springs inside each wall
+        (constant energy) and wall-wall contacts across the gap (rigid walls
+        interact only through the bulk; such contacts occur only for n = 3 at
+        overlaps beyond the blow-up bound); zeros keep every pair.
 
     Returns
     -------
@@ -143,7 +145,7 @@ def _sweep(pos, radius, L, skin, exclude_group, head, nxt, c0, c1, c2, nc0, nc1,
                     cz = (c2[i] + offz[a2]) % nc2
                     j = head[(cx * nc1 + cy) * nc2 + cz]
                     while j >= 0:
-                        if j > i and not (gi != 0 and gi == exclude_group[j]):
+                        if j > i and not (gi != 0 and exclude_group[j] != 0):
                             r2 = 0.0
                             for a in range(d):
                                 u = pos[i, a] - pos[j, a]

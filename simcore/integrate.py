@@ -681,6 +681,9 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
                         s += u * u
                     err = max(err, s)
                 err = np.sqrt(err)
+                if not np.isfinite(err):
+                    status = BLOWUP  # a NaN would make the step shrink forever
+                    break
                 fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * np.sqrt(tol / err)))
                 if err <= tol:
                     if not clipped:

@@ -80,8 +80,9 @@ def relax(pos, radius, L, alpha, skin, exclude, group, free_axes, applied,
     """Relax ``pos`` in place to a force residual below ``ftol``.
 
     ``applied[g]`` is the force per member applied to group g (the stress
-    ramp's wall forces).  When a group moves farther than ``strain_limit * H``
-    from where it started, the run stops (the sample flows; status 2).
+    ramp's wall forces).  When the strain ``(shift_1 - shift_0) / H`` of two
+    groups (the walls; for one group its own shift / H) exceeds
+    ``strain_limit``, the run stops (the sample flows; status 2).
 
     Periodic coordinates are wrapped into ``[0, L)`` at every list rebuild.
 
@@ -198,9 +199,12 @@ def relax(pos, radius, L, alpha, skin, exclude, group, free_axes, applied,
                 if g >= 0:
                     for a in range(d):
                         pos[i, a] += dt * vg[g, a]
-        moved = 0.0
-        for g in range(ngroups):
-            moved = max(moved, abs(gshift[g, 0]))
+        if ngroups >= 2:
+            moved = abs(gshift[1, 0] - gshift[0, 0])
+        elif ngroups == 1:
+            moved = abs(gshift[0, 0])
+        else:
+            moved = 0.0
         if moved > strain_limit * H:
             status = 2
             break

@@ -8,7 +8,8 @@ Every protocol builds and equilibrates its system from :class:`SystemParams`
 (so a seed fixes every bit), records only what it needs (see each function),
 and writes through :mod:`simcore.runfile`.  ``steady_shear`` and
 ``step_strain`` checkpoint after every chunk and continue bit for bit with
-:func:`resume`; ``stress_ramp`` checkpoints after every static point.
+:func:`resume`; ``stress_ramp`` writes each static point as it is reached, so
+an interrupted ramp keeps its points, but it is not resumable (rerun it).
 """
 from __future__ import annotations
 
@@ -127,6 +128,8 @@ class _Driver:
 
 def _runner_protocol(path, params, settings, protocol, rate, t_end, strain0, record, overwrite, progress, fire,
                      grid=None, shift=None, extra_attrs=None, extrema=True):
+    if settings.integrator == "trapezoid-jacobi" and params.dim != 2:
+        raise ValueError("trapezoid-jacobi is implemented in 2-D; use 'trapezoid' in 3-D")
     system, reports, e_wall = prepare(params, fire)
     before = system.pos.copy()
     if shift is not None:
@@ -176,9 +179,10 @@ def step_strain(path, params: SystemParams, settings: IntegratorSettings | None 
                 record: Recording | None = None, overwrite=False, progress=None, fire: FireSettings | None = None):
     """Affine step ``x -> x + gamma (y - H/2)`` of every bubble, then relaxation with walls fixed (Sec. IV).
 
-    Records on a log-spaced time grid from 0.01 to ``t_end`` (plus extrema),
-    the equilibrium positions before the step and the positions right after
-    it and at the end.
+    Records on a log-spaced time grid from 0.01 to ``t_end``
+    (``record.points_per_decade``; no extrema: those of a relaxation's tail are
+    round-off), the equilibrium positions before the step and the positions
+    right after it and at the end.
     """
     settings = settings or default_settings(params.dim, dt=0.01)
     if not math.isfinite(gamma) or gamma == 0:
@@ -186,14 +190,14 @@ def step_strain(path, params: SystemParams, settings: IntegratorSettings | None 
     if not (math.isfinite(t_end) and t_end > 0):
         raise ValueError(f"t_end must be > 0, got {t_end}")
     record = record or Recording(stride=0)
-    ppd = max(1, record.points_per_decade)
-    grid = np.logspace(-2, math.log10(t_end), int(ppd * (math.log10(t_end) + 2)) + 1) if t_end > 0.01 else None
+    grid = log_grid(t_end, record.points_per_decade)
 
     def shift(system):
         system.pos[:, 0] += gamma * (system.pos[:, 1] - 0.5 * system.H)
 
     return _runner_protocol(path, params, settings, "step-strain", 0.0, t_end, gamma, record, overwrite, progress,
-                            fire, grid=grid, shift=shift, extra_attrs={"gamma": gamma}, extrema=False)
+                            fire, grid=grid, shift=shift, extrema=False,
+                            extra_attrs={"gamma": gamma, "points_per_decade": record.points_per_decade})
 
 
 def resume(path, progress=None):
@@ -233,13 +237,18 @@ def resume(path, progress=None):
     return path
 
 
+def log_grid(t_end, points_per_decade):
+    """Sample times of a relaxation: log-spaced from 0.01 to ``t_end``."""
+    ppd = max(1, int(points_per_decade))
+    if t_end <= 0.01:
+        return None
+    return np.logspace(-2, math.log10(t_end), int(ppd * (math.log10(t_end) + 2)) + 1)
+
+
 def _grid_of(attrs):
     if attrs.get("protocol") != "step-strain":
         return None
-    t_end = float(attrs["t_end"])
-    # the grid is a pure function of t_end and points_per_decade, recomputed identically
-    ppd = 20
-    return np.logspace(-2, math.log10(t_end), int(ppd * (math.log10(t_end) + 2)) + 1) if t_end > 0.01 else None
+    return log_grid(float(attrs["t_end"]), int(attrs["points_per_decade"]))
 
 
 RAMP_SERIES = ("applied_stress", "strain", "elastic_energy", "shear_stress", "pressure", "residual_force",
@@ -258,7 +267,9 @@ def stress_ramp(path, params: SystemParams, *, stress_step=2e-4, strain_limit=10
     ``stress_step`` and the relaxation continues from there.  When a
     relaxation carries a wall farther than ``strain_limit * H`` the sample
     flows: the yield stress lies between the last static ``sigma`` and this
-    one.  A point is a *slip* when its strain increment exceeds
+    one (``yield_stress_*_stop = "flow"``); a relaxation that finds no static
+    state within ``ramp_fire.max_iter`` ends the branch too (``"unresolved"``).
+    A point is a *slip* when its strain increment exceeds
     ``slip_factor`` times the linear-response increment ``stress_step / G``
     (G from the first point).  The branch for negative stress starts again
     from the equilibrium.
@@ -303,8 +314,10 @@ def stress_ramp(path, params: SystemParams, *, stress_step=2e-4, strain_limit=10
                             rf, "ramp", strain_limit=strain_limit)
             dg = (rep.shift[1, 0] - rep.shift[0, 0]) / p.H
             gamma += dg
-            if rep.status == 2:
-                yielded = (last_static, sigma)
+            if rep.status in (1, 2):
+                # 2: the strain ran past the limit (flow); 1: no static state within max_iter
+                # (creep near yield): neither is a static point, so the ramp stops here
+                yielded = (last_static, sigma, "flow" if rep.status == 2 else "unresolved")
                 break
             if G0 is None:
                 G0 = sigma / gamma if gamma != 0 else math.inf
@@ -330,5 +343,6 @@ def stress_ramp(path, params: SystemParams, *, stress_step=2e-4, strain_limit=10
         if y is not None:
             fin[f"yield_stress_{key}_low"] = abs(y[0])
             fin[f"yield_stress_{key}_high"] = abs(y[1])
+            fin[f"yield_stress_{key}_stop"] = y[2]
     writer.finish(fin)
     return path

@@ -218,3 +218,47 @@ def test_blowup_stops_with_a_message_and_keeps_the_record(tmp_path, capsys):
         steps = f["observables/elastic_energy/step"][...]
         assert steps.size >= 2 and steps[0] == 0  # the steps before the failure are kept
         assert not f["parameters"].attrs["complete"]
+
+
+def test_interrupted_step_strain_resumes_on_its_own_grid(tmp_path):
+    rec = Recording(stride=0, points_per_decade=5)
+    ref = tmp_path / "ref.h5"
+    protocols.step_strain(ref, SystemParams(n=6, seed=2), gamma=1e-4, t_end=300.0, record=rec)
+    out = tmp_path / "cut.h5"
+    calls = []
+
+    def stop_after_two(runner):
+        calls.append(runner.step)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        protocols.step_strain(out, SystemParams(n=6, seed=2), gamma=1e-4, t_end=300.0, record=rec,
+                              progress=stop_after_two)
+    protocols.resume(out)
+    a, b = read_series(ref), read_series(out)
+    assert len(a) == len(b) and np.array_equal(a["step"], b["step"]) and np.array_equal(a["energy"], b["energy"])
+
+
+def test_stress_ramp_flow_and_unresolved_points_are_not_static(tmp_path):
+    from simcore.minimize import FireSettings
+
+    r = tmp_path / "ramp.h5"
+    protocols.stress_ramp(r, SystemParams(n=6, seed=1), stress_step=3e-3, strain_limit=0.5)
+    with h5py.File(r, "r") as f:
+        gam = f["observables/strain/value"][...]
+        attrs = dict(f["parameters"].attrs)
+    sig = None
+    with h5py.File(r, "r") as f:
+        sig = f["observables/applied_stress/value"][...]
+    for branch in (sig > 0, sig < 0):  # no single relaxation flowed past the limit and was kept
+        assert np.all(np.abs(np.diff(np.r_[0.0, gam[branch]])) <= 0.5)
+    assert attrs["yield_stress_positive_stop"] == "flow"
+    u = tmp_path / "unresolved.h5"
+    protocols.stress_ramp(u, SystemParams(n=6, seed=1), stress_step=3e-3,
+                          ramp_fire=FireSettings(ftol=1e-10, max_iter=50))
+    with h5py.File(u, "r") as f:
+        res = f["observables/residual_force/value"][...]
+        attrs = dict(f["parameters"].attrs)
+    assert np.all(res < 1e-10)  # only converged points are kept
+    assert attrs["yield_stress_positive_stop"] == "unresolved"
