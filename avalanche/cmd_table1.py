@@ -1,0 +1,143 @@
+"""``avalanche table1``: the paper's Table I and Fig. 9 from steady-shear runs.
+
+Runs (or reuses) one steady-shear run per N and seed at rate 1e-5, phi = 1, w = 0.75 to the
+paper's total strains times ``--strain-scale``, through a Dask LocalCluster (one
+single-threaded worker process per core), an existing scheduler (``--scheduler ADDRESS``) or
+in this process (``--scheduler serial``).  Then per N (seeds pooled): the Table I row with
+block-bootstrap errors, printed beside the paper's with the difference in units of our
+error; the Fig. 9 density; the power law with exponential cutoff fitted per N and pooled,
+with parametric-bootstrap intervals.
+
+Example::
+
+    avalanche table1 --strain-scale 0.1                 # ~2 min on 2 cores
+    avalanche table1                                    # the paper's strains, ~10 min on 2 cores
+    avalanche table1 --sizes 6 12 --seeds 4 --strain-scale 0.25
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from .cli import UsageError
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "table1", help="reproduce Table I and Fig. 9 (avalanche statistics at steady shear)",
+        description="Steady-shear runs at rate 1e-5, phi = 1, w = 0.75 for N = 6, 12, 18, 30, "
+                    "their event statistics with bootstrap errors beside the paper's Table I, "
+                    "the Fig. 9 density and the cutoff power-law fits (docs/reproduction.md).")
+    p.add_argument("--sizes", type=int, nargs="+", default=[6, 12, 18, 30], metavar="N",
+                   help="system sizes N (default 6 12 18 30)")
+    p.add_argument("--seeds", type=int, default=1, metavar="K",
+                   help="realisations per N, seeds SEED0 .. SEED0+K-1, pooled (default 1)")
+    p.add_argument("--seed0", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--strain-scale", type=float, default=1.0, metavar="F",
+                   help="multiply the paper's total strains (116, 40, 22.8, 11.2) by F (default 1)")
+    p.add_argument("--rate", type=float, default=1e-5, help="strain rate (default 1e-5)")
+    p.add_argument("--skip-strain", type=float, default=0.0, metavar="S",
+                   help="discard the first S of strain of every run (default 0, as the paper)")
+    p.add_argument("--runs-dir", default=os.path.join("data", "results", "runs"),
+                   help="where run files live (default data/results/runs)")
+    p.add_argument("--out-dir", default=os.path.join("data", "results"),
+                   help="where table1.csv, table1_fits.csv, fig9.png go (default data/results)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="Dask scheduler address, or 'serial' to run here without Dask "
+                        "(default: a LocalCluster)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="LocalCluster worker processes (default: one per core)")
+    p.add_argument("--bootstrap", type=int, default=1000, metavar="B",
+                   help="block-bootstrap replicates of the table errors (default 1000)")
+    p.add_argument("--blocks", type=int, default=40, help="strain blocks of the bootstrap (default 40)")
+    p.add_argument("--fit-bootstrap", type=int, default=200, metavar="B",
+                   help="parametric-bootstrap replicates of the tau, x_c intervals (default 200)")
+    p.add_argument("--seed", type=int, default=12345, help="seed of the bootstraps")
+    p.add_argument("--no-figure", action="store_true", help="skip fig9.png")
+    p.set_defaults(func=run)
+
+
+def _check(args):
+    if not args.sizes or any(n < 3 for n in args.sizes):
+        raise UsageError("--sizes must list N >= 3")
+    if len(set(args.sizes)) != len(args.sizes):
+        raise UsageError("--sizes lists an N twice")
+    if args.seeds < 1:
+        raise UsageError("--seeds must be >= 1")
+    if not (args.strain_scale > 0 and np.isfinite(args.strain_scale)):
+        raise UsageError("--strain-scale must be > 0")
+    if not args.rate > 0:
+        raise UsageError("--rate must be > 0")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError("--workers must be >= 1")
+    if args.bootstrap < 0 or args.fit_bootstrap < 0:
+        raise UsageError("bootstrap replicates must be >= 0")
+    if args.skip_strain < 0:
+        raise UsageError("--skip-strain must be >= 0")
+
+
+def run(args: argparse.Namespace) -> int:
+    from . import reproduce as rp
+    from .sweep import run_sweep, summarize
+
+    _check(args)
+    seeds = list(range(args.seed0, args.seed0 + args.seeds))
+    tasks = rp.shear_tasks(args.runs_dir, args.sizes, seeds=seeds, strain_scale=args.strain_scale,
+                           rate=args.rate)
+    t0 = time.perf_counter()
+    print(f"table1: {len(tasks)} steady-shear runs (N = {', '.join(map(str, sorted(args.sizes)))}; "
+          f"seeds {seeds[0]}..{seeds[-1]}; strain scale {args.strain_scale:g}) in {args.runs_dir}",
+          flush=True)
+    results = run_sweep(tasks, scheduler=args.scheduler, workers=args.workers)
+    wall = time.perf_counter() - t0
+    print(f"{summarize(results)}; {wall:.1f} s wall", flush=True)
+    failed = [r for r in results if r.status == "failed"]
+    for r in failed:
+        print(f"FAILED {r.name}: {r.error}")
+    paths: dict[int, list[str]] = {}
+    for t, r in zip(tasks, results):
+        if r.status != "failed":
+            paths.setdefault(t.params.n, []).append(t.path)
+    if not paths:
+        raise UsageError("every run failed; nothing to tabulate")
+    rows, fits, groups, summaries = rp.table1(paths, skip_strain=args.skip_strain, n_boot=args.bootstrap,
+                                              n_blocks=args.blocks, fit_boot=args.fit_bootstrap,
+                                              rng=args.seed)
+    cpu = {}
+    for t, r in zip(tasks, results):
+        cpu[t.params.n] = cpu.get(t.params.n, 0.0) + (r.wall_s if r.status not in ("skipped", "failed") else 0.0)
+    rows["rate_param"] = args.rate
+    rows["strain_scale"] = args.strain_scale
+    rows["run_wall_s"] = [cpu.get(int(n), 0.0) for n in rows["n"]]
+    os.makedirs(args.out_dir, exist_ok=True)
+    out = os.path.join(args.out_dir, "table1.csv")
+    rows.to_csv(out, index=False)
+    fits.to_csv(os.path.join(args.out_dir, "table1_fits.csv"), index=False)
+    ref = rp.read_reference("table1")
+    cmp = rp.compare_table(rows, ref)
+    print("\nTable I: ours (block-bootstrap standard error) beside Durian (1997)")
+    print(rp.format_comparison(cmp))
+    if len(fits):
+        print("\nP(dE/E_b) ~ x^-tau exp(-x/x_c) on the whole range (95% parametric-bootstrap intervals);"
+              "\npaper: tau = 0.70 +- 0.05 below the mean, exp(-0.2 x) above (x_c = 5)")
+        for _, f in fits.iterrows():
+            if "tau" not in f or not np.isfinite(f.get("tau", np.nan)):
+                print(f"  {f['label']}: {int(f['n_events'])} events, too few to fit")
+                continue
+            print(f"  {f['label']:>8}: {int(f['n_events']):5d} events  tau = {f['tau']:.3f} "
+                  f"[{f['tau_lo']:.3f}, {f['tau_hi']:.3f}]  x_c = {f['x_c']:.3g} "
+                  f"[{f['x_c_lo']:.3g}, {f['x_c_hi']:.3g}]  CSN alpha = {f['alpha_csn']:.3f}"
+                  f"  lambda(above mean) = {f['lam_above_mean']:.3f}")
+    if not args.no_figure and summaries:
+        from .cmd_fit import save_figure
+
+        fig = os.path.join(args.out_dir, "fig9.png")
+        save_figure(fig, groups, summaries)
+        print(f"figure: {fig}")
+    print(f"table: {out}; total {time.perf_counter() - t0:.1f} s wall")
+    return 1 if failed else 0

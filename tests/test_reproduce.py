@@ -1,0 +1,185 @@
+"""The reproduction commands end to end on tiny runs, the sweep runner, and the transition fits.
+
+Everything writes under ``tmp_path``.  The long comparison with the paper's melting point is
+behind ``-m validate``.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from avalanche import reproduce as rp
+from avalanche.cli import main
+from avalanche.sweep import Task, run_status, run_sweep, run_task
+from simcore.system import SystemParams
+
+TABLE_COLUMNS = {"n", "runs", "strain", "n_events", "rate", "rate_err", "mean", "mean_err", "std",
+                 "std_err", "median", "median_err", "e_b", "e_b_err", "tau", "tau_lo", "tau_hi", "x_c",
+                 "x_c_lo", "x_c_hi"}
+MELT_COLUMNS = {"n", "w", "phi", "seed", "G", "G_spread", "P", "Z", "Z_nr", "rattler_fraction", "tau_r",
+                "tau_r_err", "relaxed", "spanning", "rigid_largest", "status", "wall_s", "Z_cut", "Z_cut_nr"}
+
+
+def test_reference_files_hold_the_papers_numbers():
+    t = rp.read_reference("table1")
+    assert list(t["n"]) == [6, 12, 18, 30]
+    assert list(t["strain"]) == [116, 40.0, 22.8, 11.2]
+    # R_e = N_e / ((N^2 - 2N) gamma_m): the paper's columns agree with each other, except
+    # N = 12, where 1763 / (120 * 40.0) = 0.367, not the printed 0.376 (a typo in the paper:
+    # transposed digits of 0.367, or N_e / gamma_m misprinted); kept as printed.
+    rate = t["n_events"] / ((t["n"] ** 2 - 2 * t["n"]) * t["strain"])
+    ok = t["n"] != 12
+    np.testing.assert_allclose(rate[ok], t["rate"][ok], rtol=2e-3)
+    assert rate[t["n"] == 12].iloc[0] == pytest.approx(0.367, abs=5e-4)
+    m = rp.read_reference("melting")
+    assert set(m["w"]) == {0.75, 0.10}
+
+
+def test_table1_end_to_end_and_skip_on_rerun(tmp_path, capsys):
+    argv = ["table1", "--sizes", "6", "--strain-scale", "0.01", "--scheduler", "serial",
+            "--runs-dir", str(tmp_path / "runs"), "--out-dir", str(tmp_path / "out"),
+            "--bootstrap", "50", "--fit-bootstrap", "10"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "N6-seed0: run" in out
+    assert "beside Durian (1997)" in out
+    # our R_e beside the paper's 0.542, and the difference in units of our error
+    line = next(ln for ln in out.splitlines() if "R_e" in ln and "±" in ln)
+    assert "0.542" in line and line.split()[-1].lstrip("+-").replace(".", "").isdigit()
+    tab = pd.read_csv(tmp_path / "out" / "table1.csv")
+    assert TABLE_COLUMNS <= set(tab.columns)
+    assert tab["n"].tolist() == [6]
+    assert tab["strain"].iloc[0] == pytest.approx(1.16, rel=1e-6)
+    assert tab["n_events"].iloc[0] > 0 and tab["rate_err"].iloc[0] > 0
+    assert (tmp_path / "out" / "fig9.png").stat().st_size > 0
+    assert (tmp_path / "out" / "table1_fits.csv").exists()
+    run = tmp_path / "runs" / "table1" / "N06_seed0_strain1.16.h5"
+    mtime = run.stat().st_mtime_ns
+    assert main(argv) == 0
+    out2 = capsys.readouterr().out
+    assert "N6-seed0: skipped" in out2
+    assert run.stat().st_mtime_ns == mtime
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "out" / "table1.csv").drop(columns="run_wall_s"),
+                                  tab.drop(columns="run_wall_s"))
+
+
+def test_table1_usage_errors(tmp_path, capsys):
+    assert main(["table1", "--sizes", "2", "--runs-dir", str(tmp_path)]) == 2
+    assert "error: --sizes" in capsys.readouterr().err
+    assert main(["table1", "--strain-scale", "0", "--runs-dir", str(tmp_path)]) == 2
+
+
+def _tiny_task(tmp_path, name="tiny"):
+    return Task(name=name, path=str(tmp_path / f"{name}.h5"), protocol="steady-shear",
+                params=SystemParams(n=4, phi=1.0, w=0.75, seed=3), options=(("rate", 1e-4), ("strain", 0.01)))
+
+
+def test_broken_file_is_restarted_and_complete_one_skipped(tmp_path):
+    t = _tiny_task(tmp_path)
+    with open(t.path, "wb") as f:
+        f.write(b"not an hdf5 file")
+    assert run_status(t.path) == "broken"
+    r = run_task(t)
+    assert r.status == "restarted", r.error
+    assert run_status(t.path) == "complete"
+    assert run_task(t).status == "skipped"
+    bad = Task(name="bad", path=str(tmp_path / "bad.h5"), protocol="steady-shear",
+               params=SystemParams(n=4, phi=1.0, w=0.75, seed=3), options=(("rate", -1.0), ("strain", 0.01)))
+    rb = run_task(bad)
+    assert rb.status == "failed" and "rate" in rb.error
+
+
+def test_sweep_rejects_duplicate_files(tmp_path):
+    t = _tiny_task(tmp_path)
+    with pytest.raises(ValueError, match="same run file"):
+        run_sweep([t, Task(**{**t.__dict__, "name": "other"})], scheduler="serial", progress=False)
+
+
+def test_dask_local_cluster_one_worker(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    del distributed
+    t = _tiny_task(tmp_path, "dask")
+    try:
+        res = run_sweep([t], workers=1, progress=False)
+    except (OSError, TimeoutError, RuntimeError) as exc:  # no sockets / processes in this sandbox
+        pytest.skip(f"a Dask LocalCluster cannot start here: {exc}")
+    assert res[0].status == "run", res[0].error
+    assert res[0].worker and int(res[0].worker.rsplit(":", 1)[1]) != os.getpid()
+    assert run_status(t.path) == "complete"
+
+
+def test_melt_end_to_end_tiny(tmp_path, capsys):
+    argv = ["melt", "--n", "6", "--widths", "0.75", "--phi", "0.6", "0.9", "1.0", "--t-end", "300",
+            "--scheduler", "serial", "--runs-dir", str(tmp_path / "runs"), "--out-dir", str(tmp_path / "out"),
+            "--bootstrap", "20"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "Melting transition" in out
+    df = pd.read_csv(tmp_path / "out" / "melt.csv")
+    assert MELT_COLUMNS <= set(df.columns)
+    assert len(df) == 3 and len(set(df["seed"])) == 3  # a new realisation per point
+    g = dict(zip(df["phi"], df["G"]))
+    assert g[1.0] > 0.05  # paper Fig. 4: G ~ 0.1 to 0.2 in the dry limit
+    assert abs(g[0.6]) < 1e-3 * g[1.0]
+    z = dict(zip(df["phi"], df["Z"]))
+    assert z[1.0] > 4.0 and z[0.6] < 1.0
+    assert df.loc[df["phi"] == 0.6, "Z_cut"].iloc[0] <= z[0.6]
+    assert bool(df.loc[df["phi"] == 1.0, "spanning"].iloc[0])
+    assert not bool(df.loc[df["phi"] == 0.6, "spanning"].iloc[0])
+    for f in ("fig1.png", "fig4.png", "fig5.png", "melt_fits.csv"):
+        assert (tmp_path / "out" / f).stat().st_size > 0
+
+
+def test_fit_modulus_recovers_synthetic_transition():
+    rng = np.random.default_rng(1)
+    phi = np.linspace(0.78, 1.0, 23)
+    G = 0.4 * np.clip(phi - 0.84, 0, None) ** 0.6
+    G_noisy = G * (1 + 0.03 * rng.standard_normal(phi.size))
+    f = rp.fit_modulus(phi, G_noisy, n_boot=30, rng=2)
+    assert f["phi_c"] == pytest.approx(0.84, abs=0.006)
+    assert f["theta"] == pytest.approx(0.6, abs=0.1)
+    assert f["phi_c_lo"] <= f["phi_c"] <= f["phi_c_hi"]
+    z = 3.8 + 10 * np.clip(phi - 0.84, 0, None)
+    P = 0.05 * z * np.clip(phi - 0.84, 0, None)
+    fp = rp.fit_pressure(phi, z, P, n_boot=20, rng=3)
+    assert fp["phi_c"] == pytest.approx(0.84, abs=1e-4) and fp["slope"] == pytest.approx(0.05, rel=1e-3)
+    rig = phi > 0.845
+    fz = rp.fit_modulus_vs_z(z[rig], 0.03 * (z[rig] - 3.75), n_boot=20, rng=4)
+    assert fz["Z_c"] == pytest.approx(3.75, abs=1e-6)
+
+
+def test_spanning_threshold():
+    phi = np.array([0.80, 0.82, 0.84, 0.85, 0.86, 0.90])
+    s = rp.spanning_threshold(phi, [False, False, True, False, True, True])
+    assert s["errors"] == 1
+    assert s["phi_span_first"] == 0.84 and s["phi_nonspan_last"] == 0.85
+    assert 0.82 < s["phi_span"] < 0.86
+    clean = rp.spanning_threshold(phi, phi > 0.845)
+    assert clean["errors"] == 0 and clean["phi_span"] == pytest.approx(0.845)
+
+
+def test_pool_runs_joins_strain_and_events():
+    def one(g0, k):
+        s = pd.DataFrame({"time": np.arange(5.0) + 100 * k, "strain": g0 + 0.1 * np.arange(5), "energy": 1.0})
+        e = pd.DataFrame({"start": [1], "end": [2], "strain_start": [g0 + 0.1], "strain_end": [g0 + 0.2],
+                          "time_start": [1.0 + 100 * k], "time_end": [2.0 + 100 * k], "dE": [0.1]})
+        return s, e
+
+    s, e = rp.pool_runs([one(0.0, 0), one(3.0, 1)])
+    assert np.all(np.diff(s["strain"]) >= -1e-12) and s["strain"].iloc[-1] == pytest.approx(0.8)
+    assert e["strain_start"].tolist() == pytest.approx([0.1, 0.5])
+    assert e["start"].tolist() == [1, 6]
+
+
+@pytest.mark.validate
+def test_melting_point_near_the_papers(tmp_path):
+    """N = 20, w = 0.75, 11 phi: phi_c within 0.02 of 0.835, theta within [0.2, 1.0] (a few minutes)."""
+    argv = ["melt", "--widths", "0.75", "--phi", "0.80", "0.82", "0.83", "0.84", "0.85", "0.86", "0.88", "0.90",
+            "0.93", "0.96", "1.0", "--runs-dir", str(tmp_path / "runs"), "--out-dir", str(tmp_path / "out")]
+    assert main(argv) == 0
+    f = pd.read_csv(tmp_path / "out" / "melt_fits.csv").iloc[0]
+    assert abs(f["G_phi_c"] - 0.835) < 0.02
+    assert 0.2 < f["G_theta"] < 1.0
