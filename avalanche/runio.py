@@ -44,8 +44,10 @@ def _open(path) -> h5py.File:
         raise ValueError(f"{path} is a directory, not a run file")
     if not h5py.is_hdf5(path):
         raise ValueError(f"{path} is not an HDF5 file; expected a bubble-model run file (.h5)")
+    from simcore.runfile import open_run
+
     try:
-        f = h5py.File(path, "r")
+        f = open_run(path)  # also reads a file whose writer was killed mid-chunk (SWMR)
     except OSError as exc:  # truncated or locked file
         raise ValueError(f"cannot open {path} as HDF5: {exc}") from exc
     if "h5md" not in f or "observables" not in f:
