@@ -44,7 +44,7 @@ def register(subparsers) -> None:
                    help="block bootstrap over strain (default) or plain bootstrap over events")
     p.add_argument("--blocks", type=int, default=40, metavar="K",
                    help="number of strain blocks for the block bootstrap (default 40)")
-    p.add_argument("--seed", type=int, default=None, help="seed of the bootstrap")
+    p.add_argument("--seed", type=int, default=12345, help="seed of the bootstrap (fixed by default: the same input prints the same errors)")
     p.set_defaults(func=run)
 
 

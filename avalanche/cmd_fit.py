@@ -54,7 +54,7 @@ def register(subparsers) -> None:
                    help="discard the first S of strain of run-file inputs")
     p.add_argument("--bins-per-decade", type=float, default=5.0, help="for the figure")
     p.add_argument("--json", action="store_true", help="print a JSON list instead of text")
-    p.add_argument("--seed", type=int, default=None, help="seed of the bootstraps")
+    p.add_argument("--seed", type=int, default=12345, help="seed of the bootstraps (fixed by default: the same input prints the same intervals)")
     p.set_defaults(func=run)
 
 

@@ -229,3 +229,19 @@ def test_fit_bad_input(tmp_path, capsys):
     few.write_text("x\n1.0\n2.0\n")
     assert main(["fit", str(few)]) == 2
     assert "fewer than 10 events" in capsys.readouterr().err
+
+
+def test_detect_and_fit_print_the_same_errors_twice(tmp_path, capsys):
+    # the bootstraps are seeded by default: the same file gives the same printout
+    from simcore import protocols
+    from simcore.system import SystemParams
+    from avalanche.cli import main as cli_main
+
+    path = tmp_path / "run.h5"
+    protocols.steady_shear(path, SystemParams(n=8, seed=1), rate=1e-3, strain=4.0)
+    outs = []
+    for _ in range(2):
+        assert cli_main(["detect", str(path), "--json", "--bootstrap", "50"]) == 0
+        assert cli_main(["fit", str(path), "--bootstrap", "20", "--gof", "0"]) == 0
+        outs.append(capsys.readouterr().out)
+    assert outs[0] == outs[1]
