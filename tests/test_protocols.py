@@ -262,3 +262,26 @@ def test_stress_ramp_flow_and_unresolved_points_are_not_static(tmp_path):
         attrs = dict(f["parameters"].attrs)
     assert np.all(res < 1e-10)  # only converged points are kept
     assert attrs["yield_stress_positive_stop"] == "unresolved"
+
+
+def test_small_static_strains_are_reversible():
+    # paper Sec. V: below a strain of about 0.03 the static response is reversible; removing the
+    # stress brings the 12 x 12 foam back to zero strain (to the minimiser's tolerance)
+    from simcore.minimize import FireSettings, run_relax
+
+    s, _, _ = protocols.prepare(SystemParams(n=12, seed=1))
+    p = s.params
+    group = np.full(s.pos.shape[0], -1, np.int64)
+    group[p.n_bulk:p.n_bulk + p.n_wall] = 0
+    group[p.n_bulk + p.n_wall:] = 1
+    fire = FireSettings(ftol=1e-11, max_iter=500_000)
+    free = np.ones(2, bool)
+    for sigma in (1e-3, 2e-3):
+        pos = s.pos.copy()
+        load = np.array([[-sigma, 0.0], [sigma, 0.0]])
+        r1 = run_relax(pos, s.radius, p.L, p.H, p.alpha, s.role, group, free, load, fire, "load")
+        r2 = run_relax(pos, s.radius, p.L, p.H, p.alpha, s.role, group, free, np.zeros((2, 2)), fire, "unload")
+        loaded = (r1.shift[1, 0] - r1.shift[0, 0]) / p.H
+        back = loaded + (r2.shift[1, 0] - r2.shift[0, 0]) / p.H
+        assert r1.converged and r2.converged and 0.005 < loaded < 0.03
+        assert abs(back) < 1e-8
