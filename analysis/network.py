@@ -94,18 +94,14 @@ def wall_stress(pos: np.ndarray, radius: np.ndarray, role: np.ndarray, L: float,
         In units of ``F0``.
     """
     pos, radius, role = _validate(pos, radius, role)
-    c = contact_forces(pos, radius, L, alpha)
-    n_wall = max(int(np.sum(role == 1)), 1)
-    ri, rj = role[c["pi"]], role[c["pj"]]
-    F = c["force_vector"]
-    tot = {}
-    for w in (-1, 1):
-        # force on the wall bubble: +F if it is pi, -F if it is pj; partner must be bulk
-        on_i = (ri == w) & (rj == 0)
-        on_j = (rj == w) & (ri == 0)
-        tot[w] = F[on_i].sum(axis=0) - F[on_j].sum(axis=0)
-    sigma = (-tot[1][0] + tot[-1][0]) / (2 * n_wall)
-    P = (tot[1][1] - tot[-1][1]) / (2 * n_wall)
+    from simcore.cells import build_pairs
+    from simcore.forces import forces, wall_stress as _core_wall_stress
+
+    # the list built with the roles leaves wall-wall pairs out: only bulk-on-wall forces remain
+    pi, pj = build_pairs(pos, radius, float(L), 0.0, role.astype(np.int8))
+    f = np.zeros_like(pos)
+    forces(pos, radius, pi, pj, float(L), float(alpha), f)
+    sigma, P, _, _ = _core_wall_stress(f, role)
     return float(sigma), float(P)
 
 

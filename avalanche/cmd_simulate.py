@@ -85,7 +85,6 @@ class Progress:
 def run(args):
     from simcore import protocols
     from simcore.integrate import IntegratorSettings, default_settings
-    from simcore.minimize import FireSettings
     from simcore.protocols import Recording
     from simcore.system import SystemParams
 

@@ -174,7 +174,6 @@ def find_drops(values: np.ndarray, threshold: float = 0.0, *, reduce: bool = Tru
     d = float(threshold)
     starts: list[int] = []
     ends: list[int] = []
-    lcens: list[bool] = []
     rcens = False
     if not vals:
         e = np.zeros(0, dtype=np.int64)

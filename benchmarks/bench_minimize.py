@@ -10,7 +10,6 @@ Usage:  python benchmarks/bench_minimize.py [-o benchmarks/results/minimize.csv]
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 import time

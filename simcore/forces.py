@@ -192,20 +192,23 @@ def contact_counts(pos, radius, pi, pj, L, counts):
             counts[j] += 1
 
 
-def wall_stress(f, n_bulk, n_wall):
+def wall_stress(f, role):
     """Shear stress and pressure on the walls, per wall bubble (MODEL.md "Observables").
 
-    ``f`` holds the forces that the bulk exerts on the wall bubbles (the list
-    excludes the frozen wall-internal springs, whose forces cancel within each
-    wall anyway).  ``sigma = (F_bottom,x - F_top,x) / (2 n_wall)`` is positive
-    when the top wall has been moved in +x; ``P = (F_top,y - F_bottom,y) / (2 n_wall)``.
+    ``f`` holds the forces that the bulk exerts on the wall bubbles (computed
+    from a list that excludes wall-wall pairs, e.g. ``build_pairs(..., role)``;
+    the frozen springs inside a wall cancel within it anyway), ``role`` marks
+    the walls (-1 bottom, +1 top), in any index order.
+    ``sigma = (F_bottom,x - F_top,x) / (2 n_wall)`` is positive when the top wall
+    has been moved in +x; ``P = (F_top,y - F_bottom,y) / (2 n_wall)``.
 
     Returns
     -------
     sigma, P, f_bottom, f_top : float, float, (d,), (d,)
     """
-    fb = f[n_bulk:n_bulk + n_wall].sum(axis=0)
-    ft = f[n_bulk + n_wall:n_bulk + 2 * n_wall].sum(axis=0)
+    fb = f[role == -1].sum(axis=0)
+    ft = f[role == 1].sum(axis=0)
+    n_wall = max(int(np.sum(role == 1)), 1)
     return (fb[0] - ft[0]) / (2 * n_wall), (ft[1] - fb[1]) / (2 * n_wall), fb, ft
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import runfile
 from .cells import build_pairs
-from .forces import energy as _energy
+from .forces import energy as _energy, forces, wall_stress
 from .integrate import BlowUpError, IntegratorSettings, Runner, default_settings
 from .minimize import FireSettings, equilibrate, run_relax
 from .system import SystemParams, build_system
@@ -324,10 +324,8 @@ def stress_ramp(path, params: SystemParams, *, stress_step=2e-4, strain_limit=10
             slip = abs(dg) > slip_factor * stress_step / abs(G0)
             pi, pj = build_pairs(pos, system.radius, p.L, 0.3, system.role)
             f = np.zeros_like(pos)
-            from .forces import forces, wall_stress
-
             e = forces(pos, system.radius, pi, pj, p.L, p.alpha, f) + e_wall
-            s_meas, P, _, _ = wall_stress(f, p.n_bulk, p.n_wall)
+            s_meas, P, _, _ = wall_stress(f, system.role)
             vals = {"applied_stress": [sigma], "strain": [gamma], "elastic_energy": [e], "shear_stress": [s_meas],
                     "pressure": [P], "residual_force": [rep.residual], "iterations": [float(rep.iterations)],
                     "slip": [float(slip)]}

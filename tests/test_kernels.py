@@ -132,7 +132,7 @@ def test_wall_stress_matches_naive(dim):
     pi, pj = build_pairs(s.pos, s.radius, s.L, 0.3, s.role)
     f = np.zeros_like(s.pos)
     forces(s.pos, s.radius, pi, pj, s.L, 2.0, f)
-    sigma, P, fb, ft = wall_stress(f, s.n_bulk, s.n_wall)
+    sigma, P, fb, ft = wall_stress(f, s.role)
     role = s.role
     _, fr = naive.energy_forces(s.pos, s.radius, s.L, skip=lambda i, j: role[i] != 0 and role[i] == role[j])
     fb_ref = fr[role == -1].sum(axis=0)
