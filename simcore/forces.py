@@ -162,36 +162,6 @@ def diagonal_blocks(pi, pj, kblocks, contact, n, blocks):
             blocks[pj[k]] += kblocks[k]
 
 
-@jit
-def stiffness_matvec(pi, pj, kblocks, contact, x, y):
-    """``y = J_F x`` with ``(J_F x)_i = sum_j K_ij (x_i - x_j)`` (overwrites ``y``)."""
-    d = x.shape[1]
-    y[:] = 0.0
-    for k in range(pi.size):
-        if contact[k]:
-            i, j = pi[k], pj[k]
-            for a in range(d):
-                s = 0.0
-                for b in range(d):
-                    s += kblocks[k, a, b] * (x[i, b] - x[j, b])
-                y[i, a] += s
-                y[j, a] -= s
-
-
-@jit
-def contact_counts(pos, radius, pi, pj, L, counts):
-    """Number of overlapping partners of every bubble (overwrites ``counts``)."""
-    d = pos.shape[1]
-    dx = np.empty(d)
-    counts[:] = 0
-    for k in range(pi.size):
-        i, j = pi[k], pj[k]
-        S = radius[i] + radius[j]
-        if separation(pos, i, j, L, dx) < S * S:
-            counts[i] += 1
-            counts[j] += 1
-
-
 def wall_stress(f, role):
     """Shear stress and pressure on the walls, per wall bubble (MODEL.md "Observables").
 

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import tempfile
 
 import h5py
@@ -288,7 +287,3 @@ def truncate_to_checkpoint(path, counts, observables, frames):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-
-
-def copy_file(src, dst):
-    shutil.copyfile(src, dst)
