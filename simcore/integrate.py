@@ -52,6 +52,8 @@ import numpy as np
 from .cells import build_pairs, comoving_displacement2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
+from .pairpass import (aligned_rows, energy_of_rows, gather_separations, pair_rows, pull_rows,
+                       pull_structure)
 
 EULER, TRAP_BLOCK, TRAP_FULL, ADAPTIVE, TRAP_JACOBI = 0, 1, 2, 3, 4
 INTEGRATORS = {"euler": EULER, "trapezoid-block": TRAP_BLOCK, "trapezoid": TRAP_FULL, "adaptive": ADAPTIVE,
@@ -423,6 +425,43 @@ def _jacobi_sweep(pi, pj, kp, nb, hh, rate, h, f, cx, cy, bxx, bxy, byy, du, tmp
 
 
 @jit
+def _jacobi_sweep_rows(pi, pj, rowptr, jptr, jq, t, nb, hh, rate, h, acc, du, tmp):
+    """:func:`_jacobi_sweep` on the rows of :mod:`pairpass`: ``(O du)_i`` pulled per bubble, no scatter.
+
+    ``t[q, 2:5]`` are the pair blocks (zero out of contact); ``acc[i]`` the
+    bubble sums (force, diagonal block, co-moving term).
+    """
+    for i in range(nb):
+        sx = 0.0
+        sy = 0.0
+        for s in range(jptr[i], jptr[i + 1]):
+            q = jq[s]
+            p = pi[q]  # p < i < nb: a bulk partner
+            kxx, kxy, kyy = t[q, 2], t[q, 3], t[q, 4]
+            sx += kxx * du[p, 0] + kxy * du[p, 1]
+            sy += kxy * du[p, 0] + kyy * du[p, 1]
+        for q in range(rowptr[i], rowptr[i + 1]):
+            p = pj[q]
+            if p >= nb:
+                continue
+            kxx, kxy, kyy = t[q, 2], t[q, 3], t[q, 4]
+            sx += kxx * du[p, 0] + kxy * du[p, 1]
+            sy += kxy * du[p, 0] + kyy * du[p, 1]
+        tmp[i, 0] = sx
+        tmp[i, 1] = sy
+    for i in range(nb):
+        m00 = 1.0 - hh * acc[i, 2]
+        m01 = -hh * (acc[i, 3] + rate)
+        m10 = -hh * acc[i, 3]
+        m11 = 1.0 - hh * acc[i, 4]
+        b0 = h * acc[i, 0] + hh * acc[i, 5] - hh * tmp[i, 0]
+        b1 = h * acc[i, 1] + hh * acc[i, 6] - hh * tmp[i, 1]
+        det = m00 * m11 - m01 * m10
+        du[i, 0] = (m11 * b0 - m01 * b1) / det
+        du[i, 1] = (m00 * b1 - m10 * b0) / det
+
+
+@jit
 def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, istate,
               grid, rec_step, rec_val, frame_step, frame_time, frames, counts):
     """Advance the system until the step budget, the end time or a full buffer.
@@ -488,6 +527,12 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     if integ == TRAP_JACOBI:
         integ = TRAP_BLOCK  # the same block solve, followed by `sweeps` Jacobi corrections
     fused = d == 2 and closure == MEAN_FIELD and (integ == EULER or integ == TRAP_BLOCK)
+    # the harmonic 2-D mean-field pass in vector lanes (pairpass.py); other alpha keep the scalar pass
+    fast = fused and alpha == 2.0
+    S, iS, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
+    dxb = np.zeros(S.size)
+    dyb = np.zeros(S.size)
+    acc = aligned_rows(n)
     kp = np.zeros((3, pi.size))
     du = np.zeros((nb, 2))
     bxx = np.zeros(nb)
@@ -512,6 +557,10 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             ref[:] = pos
             istate[IS_REBUILDS] += 1
             sinv = inverse_contact_distance(radius, pi, pj)
+            if fast:
+                S, iS, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
+                dxb = np.zeros(S.size)
+                dyb = np.zeros(S.size)
         if kb.shape[0] != pi.size:
             kb = np.zeros((pi.size, d, d))
             contact = np.zeros(pi.size, np.bool_)
@@ -520,7 +569,13 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         clipped = t + h > t_end
         if clipped:
             h = t_end - t
-        if fused:
+        if fast:
+            gather_separations(pos, pi, pj, L, dxb, dyb)
+            nbad = pair_rows(dxb, dyb, S, iS, rate * h, trows)
+            pull_rows(rowptr, jptr, jq, trows, acc)
+            e = energy_of_rows(acc)
+            worst = 1.0 if nbad > 0 else 0.0
+        elif fused:
             if sweeps > 0 and kp.shape[1] != pi.size:
                 kp = np.zeros((3, pi.size))
             e, worst = mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, integ == TRAP_BLOCK, rate * h,
@@ -531,7 +586,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         if not np.isfinite(e) or worst > MAX_RELATIVE_OVERLAP:
             status = BLOWUP
             break
-        sig, P = wall_observables(f, nb, nw)
+        sig, P = wall_observables(acc if fast else f, nb, nw)
         done = step >= step_end or t >= t_end
         # --- recording
         if istate[IS_PREV] == 0:
@@ -584,7 +639,29 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             status = DONE
             break
         # --- one step
-        if fused:
+        if fast:
+            hh = 0.5 * h
+            if integ == EULER:
+                for i in range(nb):
+                    dr[i, 0] = h * (acc[i, 0] + rate * (pos[i, 1] - 0.5 * H))
+                    dr[i, 1] = h * acc[i, 1]
+            else:
+                for i in range(nb):
+                    m00 = 1.0 - hh * acc[i, 2]
+                    m01 = -hh * (acc[i, 3] + rate)
+                    m10 = -hh * acc[i, 3]
+                    m11 = 1.0 - hh * acc[i, 4]
+                    b0 = h * acc[i, 0] + hh * acc[i, 5]
+                    b1 = h * acc[i, 1] + hh * acc[i, 6]
+                    det = m00 * m11 - m01 * m10
+                    du[i, 0] = (m11 * b0 - m01 * b1) / det
+                    du[i, 1] = (m00 * b1 - m10 * b0) / det
+                for sweep in range(sweeps):
+                    _jacobi_sweep_rows(pi, pj, rowptr, jptr, jq, trows, nb, hh, rate, h, acc, du, rhs)
+                for i in range(nb):
+                    dr[i, 0] = du[i, 0] + h * rate * (pos[i, 1] - 0.5 * H)
+                    dr[i, 1] = du[i, 1]
+        elif fused:
             hh = 0.5 * h
             if integ == EULER:
                 for i in range(nb):
