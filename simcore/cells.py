@@ -185,6 +185,38 @@ def comoving_displacement2(pos, ref, dgamma, H):
 
 
 @jit
+def rebuild_threshold2(dgamma, skin, ycut):
+    """Squared co-moving displacement beyond which the list must be rebuilt (negative: rebuild now).
+
+    The rule ``2 max|u_i| + |dgamma| ycut > skin`` of the module docstring in
+    the form ``max |u_i|^2 > thr^2`` with ``thr = (skin - |dgamma| ycut) / 2``, so
+    that an update loop can test each bubble as it moves it (no square root, no
+    running maximum).
+    """
+    thr = 0.5 * (skin - abs(dgamma) * ycut)
+    return thr * thr if thr > 0.0 else -1.0
+
+
+@jit
+def rebuild_due(pos, ref, dgamma, H, skin, ycut):
+    """True when some bubble's co-moving displacement since the build exceeds :func:`rebuild_threshold2`."""
+    thr2 = rebuild_threshold2(dgamma, skin, ycut)
+    if thr2 < 0.0:
+        return True
+    n, d = pos.shape
+    for i in range(n):
+        s = 0.0
+        for a in range(d):
+            u = pos[i, a] - ref[i, a]
+            if a == 0:
+                u -= dgamma * (ref[i, 1] - 0.5 * H)
+            s += u * u
+        if s > thr2:
+            return True
+    return False
+
+
+@jit
 def max_displacement2(pos, ref):
     """Largest squared displacement since the list was built (the zero-shear case of the next)."""
     return comoving_displacement2(pos, ref, 0.0, 0.0)

@@ -49,11 +49,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cells import build_pairs, comoving_displacement2, wrap
+from .cells import build_pairs, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
-from .pairpass import (aligned_rows, energy_of_rows, gather_separations, pair_rows, pull_rows,
-                       pull_structure)
+from .pairpass import aligned_rows, block_rows, euler_rows, jacobi_rows, pair_rows, pull_rows, pull_structure
 
 EULER, TRAP_BLOCK, TRAP_FULL, ADAPTIVE, TRAP_JACOBI = 0, 1, 2, 3, 4
 INTEGRATORS = {"euler": EULER, "trapezoid-block": TRAP_BLOCK, "trapezoid": TRAP_FULL, "adaptive": ADAPTIVE,
@@ -425,40 +424,46 @@ def _jacobi_sweep(pi, pj, kp, nb, hh, rate, h, f, cx, cy, bxx, bxy, byy, du, tmp
 
 
 @jit
-def _jacobi_sweep_rows(pi, pj, rowptr, jptr, jq, t, nb, hh, rate, h, acc, du, tmp):
-    """:func:`_jacobi_sweep` on the rows of :mod:`pairpass`: ``(O du)_i`` pulled per bubble, no scatter.
+def _affine_add(du, pos, nb, h, rate, H, dr):
+    """``dr = du + a`` (the affine displacement over the step); returns the number of non-finite entries."""
+    bad = 0
+    for i in range(nb):
+        d0 = du[i, 0] + h * rate * (pos[i, 1] - 0.5 * H)
+        d1 = du[i, 1]
+        dr[i, 0] = d0
+        dr[i, 1] = d1
+        bad += not (abs(d0) < np.inf and abs(d1) < np.inf)
+    return bad
 
-    ``t[q, 2:5]`` are the pair blocks (zero out of contact); ``acc[i]`` the
-    bubble sums (force, diagonal block, co-moving term).
+
+@jit
+def _move(pos, dr, drprev, ref, nb, nw, wall_dx, dgamma, H, thr2):
+    """Apply the step (bulk by ``dr``, walls rigidly by ``-+wall_dx``); return the next rebuild verdict.
+
+    The verdict is the rule of :func:`cells.rebuild_due` evaluated on the new
+    positions with the strain since the build ``dgamma`` (``thr2`` from
+    :func:`cells.rebuild_threshold2`): 1 if some bubble moved too far in the
+    co-moving frame, else 0.
     """
+    n = pos.shape[0]
+    far = 0
     for i in range(nb):
-        sx = 0.0
-        sy = 0.0
-        for s in range(jptr[i], jptr[i + 1]):
-            q = jq[s]
-            p = pi[q]  # p < i < nb: a bulk partner
-            kxx, kxy, kyy = t[q, 2], t[q, 3], t[q, 4]
-            sx += kxx * du[p, 0] + kxy * du[p, 1]
-            sy += kxy * du[p, 0] + kyy * du[p, 1]
-        for q in range(rowptr[i], rowptr[i + 1]):
-            p = pj[q]
-            if p >= nb:
-                continue
-            kxx, kxy, kyy = t[q, 2], t[q, 3], t[q, 4]
-            sx += kxx * du[p, 0] + kxy * du[p, 1]
-            sy += kxy * du[p, 0] + kyy * du[p, 1]
-        tmp[i, 0] = sx
-        tmp[i, 1] = sy
-    for i in range(nb):
-        m00 = 1.0 - hh * acc[i, 2]
-        m01 = -hh * (acc[i, 3] + rate)
-        m10 = -hh * acc[i, 3]
-        m11 = 1.0 - hh * acc[i, 4]
-        b0 = h * acc[i, 0] + hh * acc[i, 5] - hh * tmp[i, 0]
-        b1 = h * acc[i, 1] + hh * acc[i, 6] - hh * tmp[i, 1]
-        det = m00 * m11 - m01 * m10
-        du[i, 0] = (m11 * b0 - m01 * b1) / det
-        du[i, 1] = (m00 * b1 - m10 * b0) / det
+        x = pos[i, 0] + dr[i, 0]
+        y = pos[i, 1] + dr[i, 1]
+        pos[i, 0] = x
+        pos[i, 1] = y
+        drprev[i, 0] = dr[i, 0]
+        drprev[i, 1] = dr[i, 1]
+        ux = x - ref[i, 0] - dgamma * (ref[i, 1] - 0.5 * H)
+        uy = y - ref[i, 1]
+        far += ux * ux + uy * uy > thr2
+    for i in range(nb, n):
+        x = pos[i, 0] - wall_dx if i < nb + nw else pos[i, 0] + wall_dx
+        pos[i, 0] = x
+        ux = x - ref[i, 0] - dgamma * (ref[i, 1] - 0.5 * H)
+        uy = pos[i, 1] - ref[i, 1]
+        far += ux * ux + uy * uy > thr2
+    return 1 if far > 0 or thr2 < 0.0 else 0
 
 
 @jit
@@ -529,17 +534,19 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     fused = d == 2 and closure == MEAN_FIELD and (integ == EULER or integ == TRAP_BLOCK)
     # the harmonic 2-D mean-field pass in vector lanes (pairpass.py); other alpha keep the scalar pass
     fast = fused and alpha == 2.0
-    S, iS, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
-    dxb = np.zeros(S.size)
-    dyb = np.zeros(S.size)
+    S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
     acc = aligned_rows(n)
+    eout = np.zeros(1)
     kp = np.zeros((3, pi.size))
-    du = np.zeros((nb, 2))
+    du = np.zeros((n, 2))  # rows for the walls stay zero (jacobi_rows reads them)
     bxx = np.zeros(nb)
     bxy = np.zeros(nb)
     byy = np.zeros(nb)
     cx = np.zeros(nb)
     cy = np.zeros(nb)
+    minv = np.zeros((nb, 4))
+    du2 = np.zeros((n, 2))
+    due = -1  # rebuild verdict for this step: -1 unknown (test it), 0 no, 1 yes
     status = RUNNING
     while True:
         if m >= M - 3 or (frame_every > 0 and nf >= F):
@@ -550,7 +557,9 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         strain = fs[FS_STRAIN]
         # --- neighbour list, valid at every force evaluation (co-moving half-skin rule, cells.py)
         dgam = strain - fs[FS_SREF]
-        if 2.0 * np.sqrt(comoving_displacement2(pos, ref, dgam, H)) + abs(dgam) * ycut > skin:
+        if due < 0:
+            due = 1 if rebuild_due(pos, ref, dgam, H, skin, ycut) else 0
+        if due == 1:
             fs[FS_SREF] = strain
             wrap(pos, image, L)
             pi, pj = build_pairs(pos, radius, L, skin, group)
@@ -558,9 +567,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             istate[IS_REBUILDS] += 1
             sinv = inverse_contact_distance(radius, pi, pj)
             if fast:
-                S, iS, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
-                dxb = np.zeros(S.size)
-                dyb = np.zeros(S.size)
+                S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
         if kb.shape[0] != pi.size:
             kb = np.zeros((pi.size, d, d))
             contact = np.zeros(pi.size, np.bool_)
@@ -570,10 +577,9 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         if clipped:
             h = t_end - t
         if fast:
-            gather_separations(pos, pi, pj, L, dxb, dyb)
-            nbad = pair_rows(dxb, dyb, S, iS, rate * h, trows)
+            nbad = pair_rows(pos, pi8, pj8, S, iS, L, rate * h, trows, eout)
             pull_rows(rowptr, jptr, jq, trows, acc)
-            e = energy_of_rows(acc)
+            e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
         elif fused:
             if sweeps > 0 and kp.shape[1] != pi.size:
@@ -640,27 +646,26 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             break
         # --- one step
         if fast:
-            hh = 0.5 * h
             if integ == EULER:
-                for i in range(nb):
-                    dr[i, 0] = h * (acc[i, 0] + rate * (pos[i, 1] - 0.5 * H))
-                    dr[i, 1] = h * acc[i, 1]
+                nonfinite = euler_rows(acc, pos, nb, h, rate, H, dr)
             else:
-                for i in range(nb):
-                    m00 = 1.0 - hh * acc[i, 2]
-                    m01 = -hh * (acc[i, 3] + rate)
-                    m10 = -hh * acc[i, 3]
-                    m11 = 1.0 - hh * acc[i, 4]
-                    b0 = h * acc[i, 0] + hh * acc[i, 5]
-                    b1 = h * acc[i, 1] + hh * acc[i, 6]
-                    det = m00 * m11 - m01 * m10
-                    du[i, 0] = (m11 * b0 - m01 * b1) / det
-                    du[i, 1] = (m00 * b1 - m10 * b0) / det
+                nonfinite = block_rows(acc, pos, nb, h, rate, H, minv, du, dr, sweeps == 0)
                 for sweep in range(sweeps):
-                    _jacobi_sweep_rows(pi, pj, rowptr, jptr, jq, trows, nb, hh, rate, h, acc, du, rhs)
-                for i in range(nb):
-                    dr[i, 0] = du[i, 0] + h * rate * (pos[i, 1] - 0.5 * H)
-                    dr[i, 1] = du[i, 1]
+                    if sweep % 2 == 0:
+                        jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du, du2, nb, h)
+                    else:
+                        jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du2, du, nb, h)
+                if sweeps > 0:
+                    nonfinite = _affine_add(du2 if sweeps % 2 == 1 else du, pos, nb, h, rate, H, dr)
+            if nonfinite > 0:
+                status = BLOWUP
+                break
+            thr2 = rebuild_threshold2(strain + rate * h - fs[FS_SREF], skin, ycut)
+            due = _move(pos, dr, drprev, ref, nb, nw, vw_top * h, strain + rate * h - fs[FS_SREF], H, thr2)
+            fs[FS_T] = t + h
+            fs[FS_STRAIN] = strain + rate * h
+            istate[IS_STEP] = step + 1
+            continue
         elif fused:
             hh = 0.5 * h
             if integ == EULER:
@@ -791,6 +796,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         fs[FS_T] = t + h
         fs[FS_STRAIN] = strain + rate * h
         istate[IS_STEP] = step + 1
+        due = -1
     counts[0] = m
     counts[1] = nf
     return status, pi, pj

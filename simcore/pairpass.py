@@ -7,22 +7,22 @@ of the block trapezoid (``a = hr (y - H/2) x_hat``, ``hr = h * rate``) and the
 bubble's share of the energy.  :func:`integrate.mf_pass_2d` does it in one
 scalar sweep over the half Verlet list, scattering 14 numbers per pair into
 both partners; that scatter, not the arithmetic, is what it spends its time on.
-This module splits the pass in three, each in the form the CPU does best:
+This module splits the pass in two, each in the form the CPU does best:
 
-1. **gather** (:func:`gather_separations`, scalar): the minimum-image separation
-   ``r_i - r_j`` of every listed pair into two contiguous arrays;
-2. **pair terms** (:func:`pair_rows`): eight pairs at a time in the lanes of a
-   vector, branch-free (a pair out of contact gives exact zeros), then an
-   8 x 8 in-register transpose so that each pair's eight terms form one row
-   ``t[q] = (g dx, g dy, kxx, kxy, kyy, kxx a, kxy a, e)`` in memory;
-3. **pull** (:func:`pull_rows`): each bubble sums, in a vector register, the
+1. **pair terms** (:func:`pair_rows`): eight pairs at a time in the lanes of a
+   vector: gather both partners' positions, minimum image, the harmonic
+   force and its derivative branch-free (a pair out of contact gives exact
+   zeros), then an 8 x 8 in-register transpose so that each pair's eight
+   terms form one row ``t[q] = (g dx, g dy, kxx, kxy, kyy, kxx a, kxy a, e)``
+   in memory; the energy is summed on the way;
+2. **pull** (:func:`pull_rows`): each bubble sums, in a vector register, the
    rows of the pairs in which it is the second partner (with the signs
    ``(-, -, +, +, +, -, -, 0)``: Newton's third law; the block and the energy
    are counted once) and then those in which it is the first.  No stores but
    one row per bubble, so none of the store-to-load chains of the scatter.
 
-Steps 2 and 3 are written as numba intrinsics in plain LLVM vector IR
-(``<8 x double>``, ``llvm.sqrt``, ``shufflevector``): no target-specific
+Both are written as numba intrinsics in plain LLVM vector IR
+(``<8 x double>``, ``llvm.sqrt``, ``llvm.masked.gather``, ``shufflevector``): no target-specific
 instructions, so LLVM lowers them to AVX-512, AVX2, SSE or NEON as the host
 allows.  Every lane does the same IEEE operations in the same order as the
 scalar reference :func:`pair_rows_reference` / :func:`pull_rows_reference`
@@ -69,31 +69,61 @@ def _shuffle(builder, a, b, mask):
     return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(_I32, 8), mask))
 
 
+def _gather(builder, base_int, index, offset):
+    """``<8 x double>`` loaded from ``base + 16 index + offset`` (rows of a (n, 2) float64 array)."""
+    vi64 = ir.VectorType(_I64, 8)
+    b = builder.insert_element(ir.Constant(vi64, ir.Undefined), base_int, ir.Constant(_I32, 0))
+    b = _shuffle(builder, b, b, [0] * 8)
+    addr = builder.add(builder.add(b, builder.mul(index, ir.Constant(vi64, [16] * 8))), ir.Constant(vi64, [offset] * 8))
+    ptrs = builder.inttoptr(addr, ir.VectorType(ir.PointerType(), 8))
+    fn = cgutils.get_or_insert_function(
+        builder.module, ir.FunctionType(_V8, [ptrs.type, _I32, ir.VectorType(ir.IntType(1), 8), _V8]),
+        "llvm.masked.gather.v8f64.v8p0")
+    return builder.call(fn, [ptrs, ir.Constant(_I32, 8), ir.Constant(ir.VectorType(ir.IntType(1), 8), [1] * 8),
+                             ir.Constant(_V8, ir.Undefined)])
+
+
+def _broadcast(builder, x):
+    v = builder.insert_element(ir.Constant(_V8, ir.Undefined), x, ir.Constant(_I32, 0))
+    return _shuffle(builder, v, v, [0] * 8)
+
+
 @intrinsic
-def _pair_rows8(typingctx, dxb, dyb, S, iS, hr, t):
-    """Vector body of :func:`pair_rows` (arrays padded to a multiple of 8 pairs)."""
-    sig = types.int64(dxb, dyb, S, iS, hr, t)
+def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, eout):
+    """Vector body of :func:`pair_rows` (pair arrays padded to a multiple of 8)."""
+    sig = types.int64(pos, pi, pj, S, iS, L, hr, t, eout)
 
     def codegen(context, builder, sig, args):
-        xa, ya, sa, isa, _, ta = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
-                                  for ty, v in zip(sig.args, args)]
-        hr = args[4]
-        nblk = builder.udiv(builder.extract_value(xa.shape, 0), ir.Constant(_I64, 8))
+        arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
+                for ty, v in zip(sig.args, args)]
+        posa, pia, pja, sa, isa, _, _, ta, ea = arrs
+        vL = _broadcast(builder, args[5])
+        vhalf = builder.fmul(_splat(0.5), vL)
+        vmhalf = builder.fsub(_splat(0.0), vhalf)
+        vhr = _broadcast(builder, args[6])
+        base = builder.ptrtoint(posa.data, _I64)
+        nblk = builder.udiv(builder.extract_value(sa.shape, 0), ir.Constant(_I64, 8))
         sqrt = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_V8, [_V8]), "llvm.sqrt.v8f64")
-        vhr = builder.insert_element(ir.Constant(_V8, ir.Undefined), hr, ir.Constant(_I32, 0))
-        vhr = _shuffle(builder, vhr, vhr, [0] * 8)
-        ibad = ir.VectorType(_I64, 8)
-        bad = cgutils.alloca_once_value(builder, ir.Constant(ibad, [0] * 8))
+        vi64 = ir.VectorType(_I64, 8)
+        bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
+        esum = cgutils.alloca_once_value(builder, _splat(0.0))
         with cgutils.for_range(builder, nblk) as loop:
             b = loop.index
-            dx = builder.load(_vptr(builder, xa.data, b), align=8)
-            dy = builder.load(_vptr(builder, ya.data, b), align=8)
+            vi = builder.load(builder.bitcast(builder.gep(pia.data, [builder.mul(b, ir.Constant(_I64, 8))]),
+                                              vi64.as_pointer()), align=8)
+            vj = builder.load(builder.bitcast(builder.gep(pja.data, [builder.mul(b, ir.Constant(_I64, 8))]),
+                                              vi64.as_pointer()), align=8)
+            dx = builder.fsub(_gather(builder, base, vi, 0), _gather(builder, base, vj, 0))
+            dy = builder.fsub(_gather(builder, base, vi, 8), _gather(builder, base, vj, 8))
+            # minimum image along x, as cells.min_image
+            dx = builder.select(builder.fcmp_ordered(">", dx, vhalf), builder.fsub(dx, vL),
+                                builder.select(builder.fcmp_ordered("<", dx, vmhalf), builder.fadd(dx, vL), dx))
             s = builder.load(_vptr(builder, sa.data, b), align=8)
             invs = builder.load(_vptr(builder, isa.data, b), align=8)
             r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
             on = builder.fcmp_ordered("<", r2, builder.fmul(s, s))
-            far = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(_splat(0.25), s), s))
-            builder.store(builder.add(builder.load(bad), builder.zext(far, ibad)), bad)
+            deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(_splat(0.25), s), s))
+            builder.store(builder.add(builder.load(bad), builder.zext(deep, vi64)), bad)
             r2s = builder.select(on, r2, _splat(1.0))
             ir_ = builder.fdiv(_splat(1.0), builder.call(sqrt, [r2s]))
             g = builder.select(on, builder.fsub(ir_, invs), _splat(0.0))
@@ -104,6 +134,7 @@ def _pair_rows8(typingctx, dxb, dyb, S, iS, hr, t):
             kyy = builder.fsub(g, builder.fmul(builder.fmul(c, dy), dy))
             a = builder.fmul(vhr, dy)
             e = builder.select(on, builder.fmul(builder.fmul(_splat(0.5), xi), builder.fmul(xi, invs)), _splat(0.0))
+            builder.store(builder.fadd(builder.load(esum), e), esum)
             q = [builder.fmul(g, dx), builder.fmul(g, dy), kxx, kxy, kyy,
                  builder.fmul(kxx, a), builder.fmul(kxy, a), e]
             # 8 x 8 transpose: quantity-major lanes -> one row per pair
@@ -115,16 +146,20 @@ def _pair_rows8(typingctx, dxb, dyb, S, iS, hr, t):
             for k in (0, 1, 4, 5):
                 u[k] = _shuffle(builder, tt[k], tt[k + 2], [0, 1, 8, 9, 4, 5, 12, 13])
                 u[k + 2] = _shuffle(builder, tt[k], tt[k + 2], [2, 3, 10, 11, 6, 7, 14, 15])
-            base = builder.mul(b, ir.Constant(_I64, 8))
+            row0 = builder.mul(b, ir.Constant(_I64, 8))
             for k in range(4):
                 lo = _shuffle(builder, u[k], u[k + 4], [0, 1, 2, 3, 8, 9, 10, 11])
                 hi = _shuffle(builder, u[k], u[k + 4], [4, 5, 6, 7, 12, 13, 14, 15])
-                builder.store(lo, _vptr(builder, ta.data, builder.add(base, ir.Constant(_I64, k))), align=8)
-                builder.store(hi, _vptr(builder, ta.data, builder.add(base, ir.Constant(_I64, k + 4))), align=8)
+                builder.store(lo, _vptr(builder, ta.data, builder.add(row0, ir.Constant(_I64, k))), align=8)
+                builder.store(hi, _vptr(builder, ta.data, builder.add(row0, ir.Constant(_I64, k + 4))), align=8)
         tot = ir.Constant(_I64, 0)
         vb = builder.load(bad)
+        ve = builder.load(esum)
+        etot = ir.Constant(_D, 0.0)
         for k in range(8):
             tot = builder.add(tot, builder.extract_element(vb, ir.Constant(_I32, k)))
+            etot = builder.fadd(etot, builder.extract_element(ve, ir.Constant(_I32, k)))
+        builder.store(etot, ea.data)
         return tot
 
     return sig, codegen
@@ -179,6 +214,142 @@ def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign):
     return sig, codegen
 
 
+_V4 = ir.VectorType(_D, 4)
+_V2 = ir.VectorType(_D, 2)
+
+
+@intrinsic
+def _jacobi_rows4(typingctx, rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h):
+    """Vector body of :func:`jacobi_rows`."""
+    sig = types.void(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h)
+
+    def codegen(context, builder, sig, args):
+        ra, jpa, jqa, pia, pja, ta, aa, ma, da, oa = [
+            context.make_array(ty)(context, builder, v) for ty, v in zip(sig.args[:10], args[:10])]
+        nb, h = args[10], args[11]
+        one = ir.Constant(_I64, 1)
+        hh = builder.fmul(ir.Constant(_D, 0.5), h)
+
+        def v4(ptr):
+            return builder.bitcast(ptr, _V4.as_pointer())
+
+        def term(q, p):
+            # [kxx, kxy, kyy, cx] -> [kxx, kxy, kxy, kyy];  du_p -> [d0, d1, d0, d1]
+            k = builder.load(v4(builder.gep(ta.data, [builder.add(builder.mul(q, ir.Constant(_I64, 8)),
+                                                                  ir.Constant(_I64, 2))])), align=8)
+            k = _shuffle4(builder, k, k, [0, 1, 1, 2])
+            d = builder.load(builder.bitcast(builder.gep(da.data, [builder.mul(p, ir.Constant(_I64, 2))]),
+                                             _V2.as_pointer()), align=8)
+            d = builder.shuffle_vector(d, d, ir.Constant(ir.VectorType(_I32, 4), [0, 1, 0, 1]))
+            return builder.fmul(k, d)
+
+        def segment(lo, hi, indexed):
+            pre = builder.block
+            hdr = builder.append_basic_block("jac.hdr")
+            body = builder.append_basic_block("jac.body")
+            done = builder.append_basic_block("jac.done")
+            builder.branch(hdr)
+            builder.position_at_end(hdr)
+            s = builder.phi(_I64)
+            acc_ = builder.phi(_V4)
+            s.add_incoming(lo, pre)
+            acc_.add_incoming(ir.Constant(_V4, [0.0] * 4), pre)
+            builder.cbranch(builder.icmp_signed("<", s, hi), body, done)
+            builder.position_at_end(body)
+            if indexed:
+                q = builder.load(builder.gep(jqa.data, [s]))
+                p = builder.load(builder.gep(pia.data, [q]))
+            else:
+                q = s
+                p = builder.load(builder.gep(pja.data, [q]))
+            nxt = builder.fadd(acc_, term(q, p))
+            s.add_incoming(builder.add(s, one), builder.block)
+            acc_.add_incoming(nxt, builder.block)
+            builder.branch(hdr)
+            builder.position_at_end(done)
+            return acc_
+
+        def lane(v, k):
+            return builder.extract_element(v, ir.Constant(_I32, k))
+
+        def ld(arr, idx):
+            return builder.load(builder.gep(arr.data, [idx]))
+
+        with cgutils.for_range(builder, nb) as loop:
+            i = loop.index
+            i1 = builder.add(i, one)
+            vj = segment(ld(jpa, i), ld(jpa, i1), True)
+            vi = segment(ld(ra, i), ld(ra, i1), False)
+            v = builder.fadd(vj, vi)
+            sx = builder.fadd(lane(v, 0), lane(v, 1))
+            sy = builder.fadd(lane(v, 2), lane(v, 3))
+            row = builder.mul(i, ir.Constant(_I64, 8))
+            b0 = builder.fsub(builder.fadd(builder.fmul(h, ld(aa, row)),
+                                           builder.fmul(hh, ld(aa, builder.add(row, ir.Constant(_I64, ROW_CX))))),
+                              builder.fmul(hh, sx))
+            b1 = builder.fsub(builder.fadd(builder.fmul(h, ld(aa, builder.add(row, one))),
+                                           builder.fmul(hh, ld(aa, builder.add(row, ir.Constant(_I64, ROW_CY))))),
+                              builder.fmul(hh, sy))
+            m4 = builder.mul(i, ir.Constant(_I64, 4))
+            mv = [ld(ma, builder.add(m4, ir.Constant(_I64, k))) for k in range(4)]
+            o2 = builder.mul(i, ir.Constant(_I64, 2))
+            builder.store(builder.fadd(builder.fmul(mv[0], b0), builder.fmul(mv[1], b1)), builder.gep(oa.data, [o2]))
+            builder.store(builder.fadd(builder.fmul(mv[2], b0), builder.fmul(mv[3], b1)),
+                          builder.gep(oa.data, [builder.add(o2, one)]))
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+def _shuffle4(builder, a, b, mask):
+    return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(_I32, 4), mask))
+
+
+@jit
+def jacobi_rows(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h):
+    """One block-Jacobi correction of the full trapezoid system from the rows (vector lanes).
+
+    ``out_i = minv_i (h F_i + h/2 c_i - h/2 (O du)_i)`` for the bulk bubbles,
+    with ``(O du)_i = sum_{j != i} K_ij du_j`` pulled per bubble from the pair
+    blocks ``t[q, 2:5]`` (zero out of contact).  ``du`` and ``out`` have a row
+    for every bubble, the walls' rows zero (walls do not move in ``du``).
+    The four products ``[kxx du0, kxy du1, kxy du0, kyy du1]`` of each pair are
+    summed as one vector (pairs in which i comes second, then first, in two
+    registers), so ``(O du)_x = lane0 + lane1`` and ``(O du)_y = lane2 + lane3``.
+    """
+    _jacobi_rows4(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h)
+
+
+@jit
+def jacobi_rows_reference(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h):
+    """Scalar twin of :func:`jacobi_rows`."""
+    hh = 0.5 * h
+    vj = np.zeros(4)
+    vi = np.zeros(4)
+    for i in range(nb):
+        vj[:] = 0.0
+        vi[:] = 0.0
+        for s in range(jptr[i], jptr[i + 1]):
+            q = jq[s]
+            p = pi[q]
+            vj[0] += t[q, 2] * du[p, 0]
+            vj[1] += t[q, 3] * du[p, 1]
+            vj[2] += t[q, 3] * du[p, 0]
+            vj[3] += t[q, 4] * du[p, 1]
+        for q in range(rowptr[i], rowptr[i + 1]):
+            p = pj[q]
+            vi[0] += t[q, 2] * du[p, 0]
+            vi[1] += t[q, 3] * du[p, 1]
+            vi[2] += t[q, 3] * du[p, 0]
+            vi[3] += t[q, 4] * du[p, 1]
+        sx = (vj[0] + vi[0]) + (vj[1] + vi[1])
+        sy = (vj[2] + vi[2]) + (vj[3] + vi[3])
+        b0 = (h * acc[i, 0] + hh * acc[i, 5]) - hh * sx
+        b1 = (h * acc[i, 1] + hh * acc[i, 6]) - hh * sy
+        out[i, 0] = minv[i, 0] * b0 + minv[i, 1] * b1
+        out[i, 1] = minv[i, 2] * b0 + minv[i, 3] * b1
+
+
 @jit
 def aligned_rows(rows):
     """A zeroed (rows, 8) float64 array whose rows start on 64-byte boundaries."""
@@ -192,7 +363,8 @@ def pull_structure(pi, pj, radius, n):
     """Per-rebuild tables of the split pass.
 
     Returns ``S, iS`` (contact distances and their inverses, padded with zeros
-    to a multiple of 8 pairs: a padded pair is never in contact), ``rowptr``
+    to a multiple of 8 pairs: a padded pair is never in contact), ``pi8, pj8``
+    (the list padded with pairs (0, 0)), ``rowptr``
     (pairs ``rowptr[i]:rowptr[i+1]`` have ``pi == i``; the list is sorted by
     ``pi``), ``jptr, jq`` (``jq[jptr[i]:jptr[i+1]]`` are the pairs with
     ``pj == i``, in list order) and the (m8, 8) row buffer.
@@ -201,10 +373,14 @@ def pull_structure(pi, pj, radius, n):
     m8 = (m + 7) // 8 * 8
     S = np.zeros(m8)
     iS = np.zeros(m8)
+    pi8 = np.zeros(m8, np.int64)
+    pj8 = np.zeros(m8, np.int64)
     for q in range(m):
         s = radius[pi[q]] + radius[pj[q]]
         S[q] = s
         iS[q] = 1.0 / s
+        pi8[q] = pi[q]
+        pj8[q] = pj[q]
     rowptr = np.zeros(n + 1, np.int64)
     jptr = np.zeros(n + 1, np.int64)
     for q in range(m):
@@ -219,49 +395,101 @@ def pull_structure(pi, pj, radius, n):
         j = pj[q]
         jq[fill[j]] = q
         fill[j] += 1
-    return S, iS, rowptr, jptr, jq, aligned_rows(m8)
+    return S, iS, pi8, pj8, rowptr, jptr, jq, aligned_rows(m8)
 
 
 @jit
-def gather_separations(pos, pi, pj, L, dxb, dyb):
-    """Minimum-image ``r_i - r_j`` of every listed pair (x periodic, y not)."""
+def pair_rows(pos, pi8, pj8, S, iS, L, hr, t, eout):
+    """Rows ``t[q]`` of every pair, eight pairs per vector; returns the number of pairs overlapping by more than S/2.
+
+    Gathers the positions of both partners, takes the minimum image along x,
+    and evaluates the harmonic force (alpha = 2) ``F_ij = (1/r - 1/S) r_ij``
+    for ``r < S``; out of contact every term is an exact zero.  ``eout[0]``
+    receives the total energy: per-lane partial sums over the blocks of 8
+    pairs, then the 8 lanes in order.  The pair arrays come from
+    :func:`pull_structure` (length a multiple of 8); ``t`` is (len, 8).
+    """
+    return _pair_rows8(pos, pi8, pj8, S, iS, L, hr, t, eout)
+
+
+@jit
+def pull_rows(rowptr, jptr, jq, t, acc):
+    """Bubble sums in vector lanes: ``acc[i] = sum_{q: pj[q] = i} PULL_SIGN * t[q]  +  sum_{q: pi[q] = i} t[q]``.
+
+    Each of the two sums runs over its pairs in list order, in its own
+    register (two independent chains), and they are added at the end.
+    """
+    _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN)
+
+
+@jit
+def euler_rows(acc, pos, nb, h, rate, H, dr):
+    """Explicit step from the bubble sums: ``dr = h (F + rate (y - H/2) x_hat)``; returns the non-finite count."""
+    bad = 0
+    for i in range(nb):
+        d0 = h * (acc[i, 0] + rate * (pos[i, 1] - 0.5 * H))
+        d1 = h * acc[i, 1]
+        dr[i, 0] = d0
+        dr[i, 1] = d1
+        bad += not (abs(d0) < np.inf and abs(d1) < np.inf)
+    return bad
+
+
+@jit
+def block_rows(acc, pos, nb, h, rate, H, minv, du, dr, final):
+    """Co-moving block trapezoid from the bubble sums: ``(I - h/2 D_i) du_i = h F_i + h/2 c_i``.
+
+    ``D_i`` is the diagonal block plus ``d v_x / d y = rate``; the inverse
+    blocks go to ``minv`` (row-major) for the Jacobi sweeps; with ``final``
+    also ``dr = du + a`` (``a = h rate (y - H/2) x_hat``), returning the number
+    of non-finite displacements.
+    """
+    hh = 0.5 * h
+    bad = 0
+    for i in range(nb):
+        bxy = acc[i, 3]
+        m00 = 1.0 - hh * acc[i, 2]
+        m01 = -hh * (bxy + rate)
+        m10 = -hh * bxy
+        m11 = 1.0 - hh * acc[i, 4]
+        idet = 1.0 / (m00 * m11 - m01 * m10)
+        a00 = m11 * idet
+        a01 = -m01 * idet
+        a10 = -m10 * idet
+        a11 = m00 * idet
+        minv[i, 0] = a00
+        minv[i, 1] = a01
+        minv[i, 2] = a10
+        minv[i, 3] = a11
+        b0 = h * acc[i, 0] + hh * acc[i, 5]
+        b1 = h * acc[i, 1] + hh * acc[i, 6]
+        u0 = a00 * b0 + a01 * b1
+        u1 = a10 * b0 + a11 * b1
+        du[i, 0] = u0
+        du[i, 1] = u1
+        if final:
+            d0 = u0 + h * rate * (pos[i, 1] - 0.5 * H)
+            dr[i, 0] = d0
+            dr[i, 1] = u1
+            bad += not (abs(d0) < np.inf and abs(u1) < np.inf)
+    return bad
+
+
+@jit
+def pair_rows_reference(pos, pi8, pj8, S, iS, L, hr, t, eout):
+    """Scalar twin of :func:`pair_rows`, operation for operation (the tests' bitwise reference)."""
+    bad = 0
+    lanes = np.zeros(8)
     halfL = 0.5 * L
-    for q in range(pi.size):
-        i = pi[q]
-        j = pj[q]
+    for q in range(S.size):
+        i = pi8[q]
+        j = pj8[q]
         dx = pos[i, 0] - pos[j, 0]
         if dx > halfL:
             dx -= L
         elif dx < -halfL:
             dx += L
-        dxb[q] = dx
-        dyb[q] = pos[i, 1] - pos[j, 1]
-
-
-@jit
-def pair_rows(dxb, dyb, S, iS, hr, t):
-    """Rows ``t[q]`` of every pair (vector lanes); returns the number of pairs overlapping by more than S/2.
-
-    ``dxb, dyb, S, iS`` have a length that is a multiple of 8 (see
-    :func:`pull_structure`); ``t`` is (len, 8).  Harmonic force (alpha = 2):
-    ``F_ij = (1/r - 1/S) r_ij`` for ``r < S``.
-    """
-    return _pair_rows8(dxb, dyb, S, iS, hr, t)
-
-
-@jit
-def pull_rows(rowptr, jptr, jq, t, acc):
-    """``acc[i] = sum_{q: pj[q] = i} PULL_SIGN * t[q] + sum_{q: pi[q] = i} t[q]`` in that order (vector)."""
-    _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN)
-
-
-@jit
-def pair_rows_reference(dxb, dyb, S, iS, hr, t):
-    """Scalar twin of :func:`pair_rows`, operation for operation (the tests' bitwise reference)."""
-    bad = 0
-    for q in range(dxb.size):
-        dx = dxb[q]
-        dy = dyb[q]
+        dy = pos[i, 1] - pos[j, 1]
         s = S[q]
         invs = iS[q]
         r2 = dx * dx + dy * dy
@@ -284,7 +512,13 @@ def pair_rows_reference(dxb, dyb, S, iS, hr, t):
         t[q, 4] = kyy
         t[q, 5] = kxx * a
         t[q, 6] = kxy * a
-        t[q, 7] = (0.5 * xi) * (xi * invs) if on else 0.0
+        e = (0.5 * xi) * (xi * invs) if on else 0.0
+        t[q, 7] = e
+        lanes[q % 8] += e
+    etot = 0.0
+    for k in range(8):
+        etot += lanes[k]
+    eout[0] = etot
     return bad
 
 
