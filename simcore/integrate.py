@@ -52,7 +52,9 @@ import numpy as np
 from .cells import build_pairs, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
-from .pairpass import aligned_rows, block_rows, euler_rows, jacobi_rows, pair_rows, pull_rows, pull_structure
+from .pairpass import (aligned_rows, block_bubble, jacobi_rows, lane_total, pair_rows_range, pull_rows_range,
+                       pull_structure, ring_mask, tile_plan, wall_rows_add, wall_rows_finish,
+                       wall_rows_start)
 
 EULER, TRAP_BLOCK, TRAP_FULL, ADAPTIVE, TRAP_JACOBI = 0, 1, 2, 3, 4
 INTEGRATORS = {"euler": EULER, "trapezoid-block": TRAP_BLOCK, "trapezoid": TRAP_FULL, "adaptive": ADAPTIVE,
@@ -71,8 +73,10 @@ FP_L, FP_H, FP_ALPHA, FP_SKIN, FP_RATE, FP_BETA, FP_H0, FP_TOL, FP_HMAX, FP_TEND
 N_FP = 12
 # integer parameter vector
 IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL, IP_EXTREMA, \
-    IP_SWEEPS = range(11)
-N_IP = 11
+    IP_SWEEPS, IP_KERNEL = range(12)
+N_IP = 12
+#: ``IntegratorSettings.kernel``: the vector pass of pairpass.py where it applies, or the scalar pass everywhere
+KERNELS = {"vector": 0, "scalar": 1}
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build
 FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P, FS_SREF = range(9)
 N_FS = 9
@@ -437,33 +441,92 @@ def _affine_add(du, pos, nb, h, rate, H, dr):
 
 
 @jit
-def _move(pos, dr, drprev, ref, nb, nw, wall_dx, dgamma, H, thr2):
-    """Apply the step (bulk by ``dr``, walls rigidly by ``-+wall_dx``); return the next rebuild verdict.
+def _move(pos, out, dr, ref, nb, nw, wall_dx, dgamma, H, thr2):
+    """``out = pos`` advanced by the step (bulk by ``dr``, walls rigidly by ``-+wall_dx``); the next rebuild verdict.
 
-    The verdict is the rule of :func:`cells.rebuild_due` evaluated on the new
-    positions with the strain since the build ``dgamma`` (``thr2`` from
-    :func:`cells.rebuild_threshold2`): 1 if some bubble moved too far in the
-    co-moving frame, else 0.
+    ``out`` may be ``pos``.  The verdict is the rule of :func:`cells.rebuild_due`
+    evaluated on the new positions with the strain since the build ``dgamma``
+    (``thr2`` from :func:`cells.rebuild_threshold2`): 1 if some bubble moved
+    too far in the co-moving frame, else 0.
     """
-    n = pos.shape[0]
     far = 0
     for i in range(nb):
         x = pos[i, 0] + dr[i, 0]
         y = pos[i, 1] + dr[i, 1]
-        pos[i, 0] = x
-        pos[i, 1] = y
-        drprev[i, 0] = dr[i, 0]
-        drprev[i, 1] = dr[i, 1]
+        out[i, 0] = x
+        out[i, 1] = y
         ux = x - ref[i, 0] - dgamma * (ref[i, 1] - 0.5 * H)
         uy = y - ref[i, 1]
         far += ux * ux + uy * uy > thr2
+    far += _move_walls(pos, out, ref, nb, nw, wall_dx, dgamma, H, thr2)
+    return 1 if far > 0 or thr2 < 0.0 else 0
+
+
+@jit
+def _move_walls(pos, out, ref, nb, nw, wall_dx, dgamma, H, thr2):
+    """The walls' part of :func:`_move`; returns how many moved too far."""
+    n = pos.shape[0]
+    far = 0
     for i in range(nb, n):
         x = pos[i, 0] - wall_dx if i < nb + nw else pos[i, 0] + wall_dx
-        pos[i, 0] = x
+        out[i, 0] = x
+        out[i, 1] = pos[i, 1]
         ux = x - ref[i, 0] - dgamma * (ref[i, 1] - 0.5 * H)
         uy = pos[i, 1] - ref[i, 1]
         far += ux * ux + uy * uy > thr2
-    return 1 if far > 0 or thr2 < 0.0 else 0
+    return far
+
+
+@jit
+def _tiled_step(pos, out, pi8, pj8, S, iS, L, h, rate, H, t, mask, rowptr, jptr, jq, tiles, first, order, wpairs,
+                wfirst, acc, nb, nw, lanes, minv, du, explicit, final, ref, wall_dx, dgamma, thr2, res):
+    """Forces and the step in one sweep over the tiles of :func:`pairpass.step_rows`.
+
+    After each tile's rows and pull, the bubbles it completed take their
+    step right away, from sums still in cache: ``explicit`` the Euler step,
+    else the block trapezoid (:func:`pairpass.block_rows`, bit for bit);
+    with ``final`` the new positions go to ``out`` (``pos`` itself is not
+    touched: later tiles still gather from it, and a failed step must leave
+    the state as it was), else only ``minv``/``du`` are kept for the Jacobi
+    sweeps.  ``res`` receives (pairs overlapping by more than S/2, non-finite
+    displacements, rebuild verdict for the next step).
+    """
+    lanes[:] = 0.0
+    wall_rows_start(acc, nb)
+    bad = 0
+    nonfinite = 0
+    far = 0
+    hh = 0.5 * h
+    hr = h * rate
+    for k in range(tiles.size - 1):
+        bad += pair_rows_range(pos, pi8, pj8, S, iS, L, rate * h, t, lanes, tiles[k], tiles[k + 1], mask)
+        wall_rows_add(pj8, t, mask, wpairs, wfirst[k], wfirst[k + 1], acc)
+        k0, k1 = first[k], first[k + 1]
+        if k1 == k0:
+            continue
+        pull_rows_range(rowptr, jptr, jq, t, acc, order, k0, k1, mask)
+        for kk in range(k0, k1):
+            i = order[kk]
+            if explicit:
+                d0 = h * (acc[i, 0] + rate * (pos[i, 1] - 0.5 * H))
+                d1 = h * acc[i, 1]
+            else:
+                d0, d1 = block_bubble(acc, pos, i, h, hh, hr, rate, H, minv, du)
+            if final:
+                nonfinite += not (abs(d0) < np.inf and abs(d1) < np.inf)
+                x = pos[i, 0] + d0
+                y = pos[i, 1] + d1
+                out[i, 0] = x
+                out[i, 1] = y
+                ux = x - ref[i, 0] - dgamma * (ref[i, 1] - 0.5 * H)
+                uy = y - ref[i, 1]
+                far += ux * ux + uy * uy > thr2
+    wall_rows_finish(acc, nb)
+    if final:
+        far += _move_walls(pos, out, ref, nb, nw, wall_dx, dgamma, H, thr2)
+    res[0] = bad
+    res[1] = nonfinite
+    res[2] = 1 if far > 0 or thr2 < 0.0 else 0
 
 
 @jit
@@ -533,10 +596,15 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         integ = TRAP_BLOCK  # the same block solve, followed by `sweeps` Jacobi corrections
     fused = d == 2 and closure == MEAN_FIELD and (integ == EULER or integ == TRAP_BLOCK)
     # the harmonic 2-D mean-field pass in vector lanes (pairpass.py); other alpha keep the scalar pass
-    fast = fused and alpha == 2.0
+    fast = fused and alpha == 2.0 and ip[IP_KERNEL] == 0
     S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
+    tiles, first, order, wpairs, wfirst = tile_plan(rowptr, jptr, pj, nb, S.size)
+    rmask = ring_mask(rowptr, jptr, jq, nb, S.size, sweeps > 0)
+    trows = aligned_rows(rmask + 1)
     acc = aligned_rows(n)
-    eout = np.zeros(1)
+    lanes = np.zeros(8)
+    pnew = np.empty_like(pos)  # the vector path writes the step here, then copies it into pos
+    tres = np.zeros(3, np.int64)
     kp = np.zeros((3, pi.size))
     du = np.zeros((n, 2))  # rows for the walls stay zero (jacobi_rows reads them)
     bxx = np.zeros(nb)
@@ -568,6 +636,9 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             sinv = inverse_contact_distance(radius, pi, pj)
             if fast:
                 S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
+                tiles, first, order, wpairs, wfirst = tile_plan(rowptr, jptr, pj, nb, S.size)
+                rmask = ring_mask(rowptr, jptr, jq, nb, S.size, sweeps > 0)
+                trows = aligned_rows(rmask + 1)
         if kb.shape[0] != pi.size:
             kb = np.zeros((pi.size, d, d))
             contact = np.zeros(pi.size, np.bool_)
@@ -577,9 +648,12 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         if clipped:
             h = t_end - t
         if fast:
-            nbad = pair_rows(pos, pi8, pj8, S, iS, L, rate * h, trows, eout)
-            pull_rows(rowptr, jptr, jq, trows, acc)
-            e = eout[0]
+            dg1 = strain + rate * h - fs[FS_SREF]  # strain since the build after this step
+            _tiled_step(pos, pnew, pi8, pj8, S, iS, L, h, rate, H, trows, rmask, rowptr, jptr, jq, tiles, first, order,
+                        wpairs, wfirst, acc, nb, nw, lanes, minv, du, integ == EULER, sweeps == 0, ref, vw_top * h, dg1,
+                        rebuild_threshold2(dg1, skin, ycut), tres)
+            nbad = tres[0]
+            e = lane_total(lanes)
             worst = 1.0 if nbad > 0 else 0.0
         elif fused:
             if sweeps > 0 and kp.shape[1] != pi.size:
@@ -646,22 +720,23 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             break
         # --- one step
         if fast:
-            if integ == EULER:
-                nonfinite = euler_rows(acc, pos, nb, h, rate, H, dr)
+            if sweeps == 0:
+                if tres[1] > 0:
+                    status = BLOWUP
+                    break
+                due = tres[2]
             else:
-                nonfinite = block_rows(acc, pos, nb, h, rate, H, minv, du, dr, sweeps == 0)
                 for sweep in range(sweeps):
                     if sweep % 2 == 0:
                         jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du, du2, nb, h)
                     else:
                         jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du2, du, nb, h)
-                if sweeps > 0:
-                    nonfinite = _affine_add(du2 if sweeps % 2 == 1 else du, pos, nb, h, rate, H, dr)
-            if nonfinite > 0:
-                status = BLOWUP
-                break
-            thr2 = rebuild_threshold2(strain + rate * h - fs[FS_SREF], skin, ycut)
-            due = _move(pos, dr, drprev, ref, nb, nw, vw_top * h, strain + rate * h - fs[FS_SREF], H, thr2)
+                if _affine_add(du2 if sweeps % 2 == 1 else du, pos, nb, h, rate, H, dr) > 0:
+                    status = BLOWUP
+                    break
+                thr2 = rebuild_threshold2(strain + rate * h - fs[FS_SREF], skin, ycut)
+                due = _move(pos, pnew, dr, ref, nb, nw, vw_top * h, strain + rate * h - fs[FS_SREF], H, thr2)
+            pos[:] = pnew
             fs[FS_T] = t + h
             fs[FS_STRAIN] = strain + rate * h
             istate[IS_STEP] = step + 1
@@ -844,6 +919,13 @@ class IntegratorSettings:
         Relative residual and iteration cap of the sparse solves.
     sweeps : int
         Block-Jacobi corrections of 'trapezoid-jacobi' (1 gives second order).
+    kernel : {'vector', 'scalar'}
+        How the forces are evaluated for 2-D, mean-field, harmonic (alpha = 2)
+        runs with 'euler', 'trapezoid-block' or 'trapezoid-jacobi': 'vector'
+        (default) uses the tiled vector pass of ``simcore.pairpass``; 'scalar'
+        the one-sweep scalar pass ``mf_pass_2d`` (the previous kernel, kept as
+        a check: same physics, other summation order).  Other scenes have one
+        kernel and ignore this.
     """
 
     integrator: str = "trapezoid-jacobi"
@@ -856,8 +938,11 @@ class IntegratorSettings:
     cg_tol: float = 1e-13
     cg_maxit: int = 2000
     sweeps: int = 2
+    kernel: str = "vector"
 
     def __post_init__(self):
+        if self.kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {sorted(KERNELS)}, got {self.kernel!r}")
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {sorted(INTEGRATORS)}, got {self.integrator!r}")
         if self.drag not in CLOSURES:
@@ -967,9 +1052,9 @@ class Runner:
             math.inf, e_wall, settings.cg_tol]
         self.ip = np.zeros(N_IP, np.int64)
         self.ip[[IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL,
-                 IP_EXTREMA, IP_SWEEPS]] = [
+                 IP_EXTREMA, IP_SWEEPS, IP_KERNEL]] = [
             p.n_bulk, p.n_wall, CLOSURES[settings.drag], INTEGRATORS[settings.integrator], 0, stride, frame_every,
-            settings.cg_maxit, 1, int(extrema), settings.sweeps]
+            settings.cg_maxit, 1, int(extrema), settings.sweeps, KERNELS[settings.kernel]]
         self.fs = np.zeros(N_FS)
         self.fs[FS_H] = settings.dt
         self.fs[FS_STRAIN] = strain0

@@ -89,26 +89,26 @@ def _broadcast(builder, x):
 
 
 @intrinsic
-def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, eout):
-    """Vector body of :func:`pair_rows` (pair arrays padded to a multiple of 8)."""
-    sig = types.int64(pos, pi, pj, S, iS, L, hr, t, eout)
+def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask):
+    """Vector body of :func:`pair_rows_range`: blocks ``b0:b1`` of 8 pairs, rows at ``q & mask``."""
+    sig = types.int64(pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask)
 
     def codegen(context, builder, sig, args):
         arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
                 for ty, v in zip(sig.args, args)]
-        posa, pia, pja, sa, isa, _, _, ta, ea = arrs
+        posa, pia, pja, sa, isa, _, _, ta, ea = arrs[:9]
+        b0, b1, mask = args[9], args[10], args[11]
         vL = _broadcast(builder, args[5])
         vhalf = builder.fmul(_splat(0.5), vL)
         vmhalf = builder.fsub(_splat(0.0), vhalf)
         vhr = _broadcast(builder, args[6])
         base = builder.ptrtoint(posa.data, _I64)
-        nblk = builder.udiv(builder.extract_value(sa.shape, 0), ir.Constant(_I64, 8))
         sqrt = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_V8, [_V8]), "llvm.sqrt.v8f64")
         vi64 = ir.VectorType(_I64, 8)
         bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
-        esum = cgutils.alloca_once_value(builder, _splat(0.0))
-        with cgutils.for_range(builder, nblk) as loop:
-            b = loop.index
+        lanes_ptr = builder.bitcast(ea.data, _V8.as_pointer())
+        esum = cgutils.alloca_once_value(builder, builder.load(lanes_ptr, align=8))
+        with cgutils.for_range_slice(builder, b0, b1, ir.Constant(_I64, 1)) as (b, _):
             vi = builder.load(builder.bitcast(builder.gep(pia.data, [builder.mul(b, ir.Constant(_I64, 8))]),
                                               vi64.as_pointer()), align=8)
             vj = builder.load(builder.bitcast(builder.gep(pja.data, [builder.mul(b, ir.Constant(_I64, 8))]),
@@ -146,7 +146,7 @@ def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, eout):
             for k in (0, 1, 4, 5):
                 u[k] = _shuffle(builder, tt[k], tt[k + 2], [0, 1, 8, 9, 4, 5, 12, 13])
                 u[k + 2] = _shuffle(builder, tt[k], tt[k + 2], [2, 3, 10, 11, 6, 7, 14, 15])
-            row0 = builder.mul(b, ir.Constant(_I64, 8))
+            row0 = builder.and_(builder.mul(b, ir.Constant(_I64, 8)), mask)
             for k in range(4):
                 lo = _shuffle(builder, u[k], u[k + 4], [0, 1, 2, 3, 8, 9, 10, 11])
                 hi = _shuffle(builder, u[k], u[k + 4], [4, 5, 6, 7, 12, 13, 14, 15])
@@ -154,25 +154,23 @@ def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, eout):
                 builder.store(hi, _vptr(builder, ta.data, builder.add(row0, ir.Constant(_I64, k + 4))), align=8)
         tot = ir.Constant(_I64, 0)
         vb = builder.load(bad)
-        ve = builder.load(esum)
-        etot = ir.Constant(_D, 0.0)
         for k in range(8):
             tot = builder.add(tot, builder.extract_element(vb, ir.Constant(_I32, k)))
-            etot = builder.fadd(etot, builder.extract_element(ve, ir.Constant(_I32, k)))
-        builder.store(etot, ea.data)
+        builder.store(builder.load(esum), lanes_ptr, align=8)
         return tot
 
     return sig, codegen
 
 
 @intrinsic
-def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign):
-    """Vector body of :func:`pull_rows`."""
-    sig = types.void(rowptr, jptr, jq, t, acc, sign)
+def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign, order, k0, k1, mask):
+    """Vector body of :func:`pull_rows_range`: bubbles ``order[k0:k1]``, rows at ``q & mask``."""
+    sig = types.void(rowptr, jptr, jq, t, acc, sign, order, k0, k1, mask)
 
     def codegen(context, builder, sig, args):
-        ra, jpa, jqa, ta, aa, sa = [context.make_array(ty)(context, builder, v) for ty, v in zip(sig.args, args)]
-        n = builder.sub(builder.extract_value(ra.shape, 0), ir.Constant(_I64, 1))
+        ra, jpa, jqa, ta, aa, sa, oa = [context.make_array(ty)(context, builder, v)
+                                        for ty, v in zip(sig.args[:7], args[:7])]
+        k0, k1, mask = args[7], args[8], args[9]
         sg = builder.load(builder.bitcast(sa.data, _V8.as_pointer()), align=8)
         one = ir.Constant(_I64, 1)
 
@@ -190,10 +188,10 @@ def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign):
             builder.cbranch(builder.icmp_signed("<", s, hi), body, done)
             builder.position_at_end(body)
             if indexed:
-                row = builder.fmul(sg, builder.load(_vptr(builder, ta.data, builder.load(builder.gep(jqa.data, [s]))),
-                                                    align=8))
+                q = builder.and_(builder.load(builder.gep(jqa.data, [s])), mask)
+                row = builder.fmul(sg, builder.load(_vptr(builder, ta.data, q), align=8))
             else:
-                row = builder.load(_vptr(builder, ta.data, s), align=8)
+                row = builder.load(_vptr(builder, ta.data, builder.and_(s, mask)), align=8)
             nxt = builder.fadd(acc_, row)
             s.add_incoming(builder.add(s, one), builder.block)
             acc_.add_incoming(nxt, builder.block)
@@ -201,12 +199,12 @@ def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign):
             builder.position_at_end(done)
             return acc_
 
-        with cgutils.for_range(builder, n) as loop:
-            i = loop.index
-            i1 = builder.add(i, one)
-            vj = segment(builder.load(builder.gep(jpa.data, [i])), builder.load(builder.gep(jpa.data, [i1])),
+        with cgutils.for_range_slice(builder, k0, k1, one) as (k, _):
+            i = builder.load(builder.gep(oa.data, [k]))
+            ip1 = builder.add(i, one)
+            vj = segment(builder.load(builder.gep(jpa.data, [i])), builder.load(builder.gep(jpa.data, [ip1])),
                          _splat(0.0), True)
-            vi = segment(builder.load(builder.gep(ra.data, [i])), builder.load(builder.gep(ra.data, [i1])),
+            vi = segment(builder.load(builder.gep(ra.data, [i])), builder.load(builder.gep(ra.data, [ip1])),
                          _splat(0.0), False)
             builder.store(builder.fadd(vj, vi), _vptr(builder, aa.data, i), align=8)
         return context.get_dummy_value()
@@ -399,17 +397,43 @@ def pull_structure(pi, pj, radius, n):
 
 
 @jit
-def pair_rows(pos, pi8, pj8, S, iS, L, hr, t, eout):
-    """Rows ``t[q]`` of every pair, eight pairs per vector; returns the number of pairs overlapping by more than S/2.
+def pair_rows_range(pos, pi8, pj8, S, iS, L, hr, t, lanes, b0, b1, mask):
+    """Rows of the pairs in blocks ``b0:b1`` (pairs ``8 b0 : 8 b1``) into ``t[q & mask]``.
 
-    Gathers the positions of both partners, takes the minimum image along x,
-    and evaluates the harmonic force (alpha = 2) ``F_ij = (1/r - 1/S) r_ij``
-    for ``r < S``; out of contact every term is an exact zero.  ``eout[0]``
-    receives the total energy: per-lane partial sums over the blocks of 8
-    pairs, then the 8 lanes in order.  The pair arrays come from
-    :func:`pull_structure` (length a multiple of 8); ``t`` is (len, 8).
+    Gathers both partners' positions, takes the minimum image along x, and
+    evaluates the harmonic force (alpha = 2) ``F_ij = (1/r - 1/S) r_ij`` for
+    ``r < S``; out of contact every term is an exact zero.  ``lanes`` (8,)
+    carries the energy's per-lane partial sums from call to call (lane ``k``
+    holds the pairs ``q = k mod 8``), so a pass split into ranges sums in the
+    same order as one call.  Returns the number of pairs overlapping by more
+    than ``S/2``.  ``mask = -1`` writes row ``q`` to ``t[q]``; a power-of-two
+    ring of rows uses ``mask = size - 1``.
     """
-    return _pair_rows8(pos, pi8, pj8, S, iS, L, hr, t, eout)
+    return _pair_rows8(pos, pi8, pj8, S, iS, L, hr, t, lanes, b0, b1, mask)
+
+
+@jit
+def lane_total(lanes):
+    """The energy from :func:`pair_rows_range`'s lane sums: lanes 0..7 in order."""
+    e = 0.0
+    for k in range(8):
+        e += lanes[k]
+    return e
+
+
+@jit
+def pair_rows(pos, pi8, pj8, S, iS, L, hr, t, eout):
+    """:func:`pair_rows_range` over the whole list into ``t[q]``; ``eout[0]`` receives the energy."""
+    lanes = np.zeros(8)
+    bad = _pair_rows8(pos, pi8, pj8, S, iS, L, hr, t, lanes, 0, S.size // 8, -1)
+    eout[0] = lane_total(lanes)
+    return bad
+
+
+@jit
+def pull_rows_range(rowptr, jptr, jq, t, acc, order, k0, k1, mask):
+    """:func:`pull_rows` for the bubbles ``order[k0:k1]``, reading row ``q`` at ``t[q & mask]``."""
+    _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN, order, k0, k1, mask)
 
 
 @jit
@@ -419,7 +443,8 @@ def pull_rows(rowptr, jptr, jq, t, acc):
     Each of the two sums runs over its pairs in list order, in its own
     register (two independent chains), and they are added at the end.
     """
-    _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN)
+    n = rowptr.size - 1
+    _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN, np.arange(n), 0, n, -1)
 
 
 @jit
@@ -436,6 +461,32 @@ def euler_rows(acc, pos, nb, h, rate, H, dr):
 
 
 @jit
+def block_bubble(acc, pos, i, h, hh, hr, rate, H, minv, du):
+    """One bubble of :func:`block_rows`: stores ``minv[i]``, ``du[i]`` and returns ``dr_i = du_i + a_i``."""
+    bxy = acc[i, 3]
+    m00 = 1.0 - hh * acc[i, 2]
+    m01 = -hh * (bxy + rate)  # D_i holds d v_x / d y = rate too
+    m10 = -hh * bxy
+    m11 = 1.0 - hh * acc[i, 4]
+    idet = 1.0 / (m00 * m11 - m01 * m10)
+    a00 = m11 * idet
+    a01 = -m01 * idet
+    a10 = -m10 * idet
+    a11 = m00 * idet
+    minv[i, 0] = a00
+    minv[i, 1] = a01
+    minv[i, 2] = a10
+    minv[i, 3] = a11
+    b0 = h * acc[i, 0] + hh * acc[i, 5]
+    b1 = h * acc[i, 1] + hh * acc[i, 6]
+    u0 = a00 * b0 + a01 * b1
+    u1 = a10 * b0 + a11 * b1
+    du[i, 0] = u0
+    du[i, 1] = u1
+    return u0 + hr * (pos[i, 1] - 0.5 * H), u1
+
+
+@jit
 def block_rows(acc, pos, nb, h, rate, H, minv, du, dr, final):
     """Co-moving block trapezoid from the bubble sums: ``(I - h/2 D_i) du_i = h F_i + h/2 c_i``.
 
@@ -445,34 +496,51 @@ def block_rows(acc, pos, nb, h, rate, H, minv, du, dr, final):
     of non-finite displacements.
     """
     hh = 0.5 * h
+    hr = h * rate
     bad = 0
     for i in range(nb):
-        bxy = acc[i, 3]
-        m00 = 1.0 - hh * acc[i, 2]
-        m01 = -hh * (bxy + rate)
-        m10 = -hh * bxy
-        m11 = 1.0 - hh * acc[i, 4]
-        idet = 1.0 / (m00 * m11 - m01 * m10)
-        a00 = m11 * idet
-        a01 = -m01 * idet
-        a10 = -m10 * idet
-        a11 = m00 * idet
-        minv[i, 0] = a00
-        minv[i, 1] = a01
-        minv[i, 2] = a10
-        minv[i, 3] = a11
-        b0 = h * acc[i, 0] + hh * acc[i, 5]
-        b1 = h * acc[i, 1] + hh * acc[i, 6]
-        u0 = a00 * b0 + a01 * b1
-        u1 = a10 * b0 + a11 * b1
-        du[i, 0] = u0
-        du[i, 1] = u1
+        d0, d1 = block_bubble(acc, pos, i, h, hh, hr, rate, H, minv, du)
         if final:
-            d0 = u0 + h * rate * (pos[i, 1] - 0.5 * H)
             dr[i, 0] = d0
-            dr[i, 1] = u1
-            bad += not (abs(d0) < np.inf and abs(u1) < np.inf)
+            dr[i, 1] = d1
+            bad += not (abs(d0) < np.inf and abs(d1) < np.inf)
     return bad
+
+
+@jit
+def row_terms(pos, i, j, s, invs, L, hr, row):
+    """One pair's row, in scalar: the operations of one lane of :func:`pair_rows_range`.
+
+    Writes ``row[0:8]``; returns 1 if the pair overlaps by more than ``S/2``.
+    """
+    halfL = 0.5 * L
+    dx = pos[i, 0] - pos[j, 0]
+    if dx > halfL:
+        dx -= L
+    elif dx < -halfL:
+        dx += L
+    dy = pos[i, 1] - pos[j, 1]
+    r2 = dx * dx + dy * dy
+    on = r2 < s * s
+    deep = 1 if r2 < 0.25 * s * s else 0
+    r2s = r2 if on else 1.0
+    ir = 1.0 / np.sqrt(r2s)
+    g = ir - invs if on else 0.0
+    c = ir * ir * ir if on else 0.0
+    xi = s - r2s * ir
+    kxx = g - c * dx * dx
+    kxy = (0.0 - c) * dx * dy
+    kyy = g - c * dy * dy
+    a = hr * dy
+    row[0] = g * dx
+    row[1] = g * dy
+    row[2] = kxx
+    row[3] = kxy
+    row[4] = kyy
+    row[5] = kxx * a
+    row[6] = kxy * a
+    row[7] = (0.5 * xi) * (xi * invs) if on else 0.0
+    return deep
 
 
 @jit
@@ -480,45 +548,179 @@ def pair_rows_reference(pos, pi8, pj8, S, iS, L, hr, t, eout):
     """Scalar twin of :func:`pair_rows`, operation for operation (the tests' bitwise reference)."""
     bad = 0
     lanes = np.zeros(8)
-    halfL = 0.5 * L
     for q in range(S.size):
-        i = pi8[q]
-        j = pj8[q]
-        dx = pos[i, 0] - pos[j, 0]
-        if dx > halfL:
-            dx -= L
-        elif dx < -halfL:
-            dx += L
-        dy = pos[i, 1] - pos[j, 1]
-        s = S[q]
-        invs = iS[q]
-        r2 = dx * dx + dy * dy
-        on = r2 < s * s
-        if r2 < 0.25 * s * s:
-            bad += 1
-        r2s = r2 if on else 1.0
-        ir = 1.0 / np.sqrt(r2s)
-        g = ir - invs if on else 0.0
-        c = ir * ir * ir if on else 0.0
-        xi = s - r2s * ir
-        kxx = g - c * dx * dx
-        kxy = (0.0 - c) * dx * dy
-        kyy = g - c * dy * dy
-        a = hr * dy
-        t[q, 0] = g * dx
-        t[q, 1] = g * dy
-        t[q, 2] = kxx
-        t[q, 3] = kxy
-        t[q, 4] = kyy
-        t[q, 5] = kxx * a
-        t[q, 6] = kxy * a
-        e = (0.5 * xi) * (xi * invs) if on else 0.0
-        t[q, 7] = e
-        lanes[q % 8] += e
-    etot = 0.0
-    for k in range(8):
-        etot += lanes[k]
-    eout[0] = etot
+        bad += row_terms(pos, pi8[q], pj8[q], S[q], iS[q], L, hr, t[q])
+        lanes[q % 8] += t[q, 7]
+    eout[0] = lane_total(lanes)
+    return bad
+
+
+@jit
+def wall_rows(pos, pi8, pj8, S, iS, L, hr, jptr, jq, acc, nb):
+    """The sums of the wall bubbles (``i >= nb``), recomputing their pairs' rows in scalar.
+
+    Walls come after the bulk in the list order, so a wall is always the
+    second partner of its pairs, and the tiled pass (:func:`step_rows`) has
+    overwritten those rows in its ring by the time the walls could be pulled.
+    These are a few pairs per wall bubble; :func:`row_terms` does the lane
+    operations, so the result is bit for bit that of :func:`pull_rows`.
+    """
+    n = acc.shape[0]
+    row = np.empty(8)
+    vj = np.empty(8)
+    for w in range(nb, n):
+        vj[:] = 0.0
+        for s in range(jptr[w], jptr[w + 1]):
+            q = jq[s]
+            row_terms(pos, pi8[q], pj8[q], S[q], iS[q], L, hr, row)
+            for k in range(8):
+                vj[k] += PULL_SIGN[k] * row[k]
+        for k in range(8):
+            acc[w, k] = vj[k] + 0.0
+
+
+@jit
+def wall_rows_start(acc, nb):
+    """Zero the walls' sums before a tiled pass (:func:`wall_rows_add`)."""
+    for w in range(nb, acc.shape[0]):
+        for k in range(8):
+            acc[w, k] = 0.0
+
+
+@jit
+def wall_rows_add(pj, t, mask, wpairs, w0, w1, acc):
+    """Add the rows of the wall pairs ``wpairs[w0:w1]`` (just computed) to their walls' sums.
+
+    A wall is always the second partner, so this is :func:`pull_rows`'s
+    second-partner sum, in the same (list) order; :func:`wall_rows_finish`
+    then adds the empty first-partner sum, so the bits are those of
+    :func:`pull_rows`.
+    """
+    for c in range(w0, w1):
+        q = wpairs[c]
+        w = pj[q]
+        r = q & mask
+        for k in range(8):
+            acc[w, k] += PULL_SIGN[k] * t[r, k]
+
+
+@jit
+def wall_rows_finish(acc, nb):
+    """``vj + vi`` with an empty ``vi`` (see :func:`wall_rows_add`)."""
+    for w in range(nb, acc.shape[0]):
+        for k in range(8):
+            acc[w, k] = acc[w, k] + 0.0
+
+
+#: pairs per tile of :func:`step_rows` (a multiple of 8): the rows of a tile (64 kB) stay in L2
+TILE_PAIRS = 1024
+
+
+@jit
+def ring_mask(rowptr, jptr, jq, nb, m8, full):
+    """Size - 1 of the ring of rows that :func:`step_rows` needs (a power of two).
+
+    Bubble ``i`` is pulled once the rows up to the end of its tile are
+    written; its earliest pair is ``jq[jptr[i]]``, so the ring must span
+    ``rowptr[i+1] - jq[jptr[i]]`` plus a tile.  With ``full`` (the Jacobi sweeps
+    read every pair's block after the pass) the ring holds the whole list.
+    """
+    need = m8
+    if not full:
+        back = 0
+        for i in range(nb):
+            if jptr[i + 1] > jptr[i]:
+                back = max(back, rowptr[i + 1] - jq[jptr[i]])
+        need = min(m8, back + TILE_PAIRS + 16)
+    size = 8
+    while size < need:
+        size *= 2
+    return size - 1
+
+
+@jit
+def tile_plan(rowptr, jptr, pj, nb, m8):
+    """Per-rebuild schedule of :func:`step_rows`.
+
+    Returns ``tiles`` (k + 1,): tile ``t`` covers the pair blocks
+    ``tiles[t]:tiles[t+1]`` and completes the bulk bubbles ``order[first[t]:first[t+1]]``;
+    ``wpairs[wfirst[t]:wfirst[t+1]]`` are its pairs with a wall bubble (always
+    the second partner), in list order; and ``order``: within each tile the bubbles sorted (stably) by their
+    numbers of pairs as second and as first partner.  The pull's two loops
+    then run the same trip counts many times in a row, which the branch
+    predictor follows; in index order the counts vary from bubble to bubble,
+    and beyond a few thousand bubbles (too long a pattern to learn) every
+    bubble cost a mispredicted loop exit or two, tripling the pull's time
+    at N = 100.  The sums themselves do not depend on the order.
+    """
+    nblk = m8 // 8
+    tb = TILE_PAIRS // 8
+    k = (nblk + tb - 1) // tb
+    tiles = np.zeros(k + 1, np.int64)
+    first = np.zeros(k + 1, np.int64)
+    done = 0
+    for t in range(k):
+        b1 = min((t + 1) * tb, nblk)
+        tiles[t + 1] = b1
+        upto = done
+        while upto < nb and rowptr[upto + 1] <= 8 * b1:
+            upto += 1
+        if t == k - 1:
+            upto = nb
+        first[t + 1] = upto
+        done = upto
+    m = pj.size
+    wfirst = np.zeros(k + 1, np.int64)
+    nwp = 0
+    for q in range(m):
+        if pj[q] >= nb:
+            nwp += 1
+    wpairs = np.empty(nwp, np.int64)
+    c = 0
+    for q in range(m):
+        if pj[q] >= nb:
+            wpairs[c] = q
+            c += 1
+    c = 0
+    for t in range(k):
+        while c < nwp and wpairs[c] < 8 * tiles[t + 1]:
+            c += 1
+        wfirst[t + 1] = c
+    order = np.arange(nb)
+    key = np.empty(nb, np.int64)
+    for i in range(nb):
+        key[i] = (jptr[i + 1] - jptr[i]) * 1024 + (rowptr[i + 1] - rowptr[i])
+    for t in range(k):
+        lo, hi = first[t], first[t + 1]
+        if hi - lo > 1:
+            sub = np.argsort(key[lo:hi], kind="mergesort")
+            order[lo:hi] = lo + sub
+    return tiles, first, order, wpairs, wfirst
+
+
+@jit
+def step_rows(pos, pi8, pj8, S, iS, L, hr, t, mask, rowptr, jptr, jq, tiles, first, order, wpairs, wfirst, acc, nb,
+              lanes):
+    """The whole pass, tiled: the rows of a tile of pairs, then the bulk bubbles they complete.
+
+    Bubble ``i < nb`` is complete once the rows up to ``rowptr[i+1]`` are
+    written (its pairs as second partner come earlier in the list); it is
+    pulled right after the tile that completes it (:func:`tile_plan`), while
+    the rows are in cache, so ``t`` can be a ring (``mask``, :func:`ring_mask`)
+    and the pass streams through memory once however large the system.  The
+    walls' sums are accumulated tile by tile (:func:`wall_rows_add`).  Same bits as :func:`pair_rows` +
+    :func:`pull_rows`.  Returns the number of pairs overlapping by more than
+    ``S/2``; the energy is ``lane_total(lanes)``.
+    """
+    lanes[:] = 0.0
+    wall_rows_start(acc, nb)
+    bad = 0
+    for k in range(tiles.size - 1):
+        bad += _pair_rows8(pos, pi8, pj8, S, iS, L, hr, t, lanes, tiles[k], tiles[k + 1], mask)
+        wall_rows_add(pj8, t, mask, wpairs, wfirst[k], wfirst[k + 1], acc)
+        if first[k + 1] > first[k]:
+            _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN, order, first[k], first[k + 1], mask)
+    wall_rows_finish(acc, nb)
     return bad
 
 

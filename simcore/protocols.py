@@ -80,7 +80,7 @@ def _parameters(params, settings, protocol, **extra):
     d["h_over_l"] = params.h_over_l if params.h_over_l is not None else "default"
     d.update(dim=params.dim, L=params.L, H=params.H, protocol=protocol, drag=settings.drag,
              integrator=settings.integrator, dt=settings.dt, tolerance=settings.tol, dt_max=settings.dt_max,
-             beta=settings.beta, skin=settings.skin, sweeps=settings.sweeps)
+             beta=settings.beta, skin=settings.skin, sweeps=settings.sweeps, kernel=settings.kernel)
     d.update(extra)
     return d
 
@@ -219,7 +219,8 @@ def resume(path, progress=None):
     settings = IntegratorSettings(integrator=params_attrs["integrator"], dt=float(params_attrs["dt"]),
                                   tol=float(params_attrs["tolerance"]), dt_max=float(params_attrs["dt_max"]),
                                   drag=params_attrs["drag"], beta=float(params_attrs["beta"]),
-                                  skin=float(params_attrs["skin"]), sweeps=int(params_attrs.get("sweeps", 2)))
+                                  skin=float(params_attrs["skin"]), sweeps=int(params_attrs.get("sweeps", 2)),
+                                  kernel=str(params_attrs.get("kernel", "vector")))
     runfile.truncate_to_checkpoint(path, counts, SERIES, frames=True)
     system = build_system(params)
     t_end = float(params_attrs["t_end"])
@@ -229,7 +230,11 @@ def resume(path, progress=None):
                     frame_every=fe if fe else 10**18, grid=_grid_of(params_attrs),
                     extrema=bool(params_attrs.get("extrema", True)))
     for k, v in state.items():
-        setattr(runner, k, np.array(v, dtype=getattr(runner, k).dtype))
+        mine = getattr(runner, k)
+        v = np.array(v, dtype=mine.dtype)
+        if k == "ip" and v.size < mine.size:  # a file from before IP_KERNEL: keep this runner's trailing entries
+            v = np.concatenate([v, mine[v.size:]])
+        setattr(runner, k, v)
     writer = runfile.Writer(path, SERIES, frames=True)
     _Driver(runner, writer, t_end, progress).run()
     writer.finish({"steps": runner.step, "rebuilds": runner.rebuilds, "rejected_steps": int(runner.istate[7]),
