@@ -91,6 +91,8 @@ def build_pairs(pos, radius, L, skin, exclude_group):
     w1 = (ymax - ymin) / nc1 if ymax > ymin else 1.0
     w2 = L / nc2
     ncell = nc0 * nc1 * nc2
+    if d == 2:
+        return _build_pairs_2d(pos, radius, L, skin, exclude_group, nc0, nc1, w0, w1, ymin)
     head = -np.ones(ncell, np.int64)
     nxt = -np.ones(n, np.int64)
     c0 = np.empty(n, np.int64)
@@ -122,6 +124,117 @@ def build_pairs(pos, radius, L, skin, exclude_group):
         if m >= 0:
             return pi[:m].copy(), pj[:m].copy()
         cap *= 2
+
+
+@jit
+def _build_pairs_2d(pos, radius, L, skin, exclude_group, nc0, nc1, w0, w1, ymin):
+    """:func:`build_pairs` in 2-D: cells as contiguous runs, rows of cells as ranges, a branch-free test.
+
+    Cells are numbered x fastest and filled by a counting sort, so the three
+    cells ``k0 - 1, k0, k0 + 1`` of a row are one run of memory (two across
+    the periodic seam) holding their members' coordinates, radii and roles.
+    Each candidate is tested without a branch (the pair is written and the
+    count advanced by the test's outcome): in the pointer-chasing version
+    the unpredictable ``j > i`` and distance tests cost a mispredicted branch
+    every other candidate.  Pairs come sorted by ``pi``; within one ``pi`` in
+    the order of the cell runs.
+    """
+    n = pos.shape[0]
+    ncell = nc0 * nc1
+    cell = np.empty(n, np.int64)
+    start = np.zeros(ncell + 1, np.int64)
+    for i in range(n):
+        k0 = min(max(int((pos[i, 0] % L) / w0), 0), nc0 - 1)
+        k1 = min(max(int((pos[i, 1] - ymin) / w1), 0), nc1 - 1)
+        c = k1 * nc0 + k0
+        cell[i] = c
+        start[c + 1] += 1
+    cmax = 0
+    for c in range(ncell):
+        cmax = max(cmax, start[c + 1])
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    member = np.empty(n, np.int64)
+    sx = np.empty(n)
+    sy = np.empty(n)
+    sr = np.empty(n)
+    sg = np.empty(n, np.int64)
+    for i in range(n):
+        c = cell[i]
+        k = fill[c]
+        fill[c] += 1
+        member[k] = i
+        sx[k] = pos[i, 0]
+        sy[k] = pos[i, 1]
+        sr[k] = radius[i]
+        sg[k] = exclude_group[i] != 0
+    cap = 8 * n + 16
+    while True:
+        pi = np.empty(cap, np.int64)
+        pj = np.empty(cap, np.int64)
+        m = _sweep_2d(pos, radius, L, skin, exclude_group, cell, start, member, sx, sy, sr, sg, nc0, nc1,
+                      9 * cmax, pi, pj)
+        if m >= 0:
+            return pi[:m].copy(), pj[:m].copy()
+        cap *= 2
+
+
+@jit
+def _run(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
+    """Test the candidates ``lo:hi`` of one run against bubble ``i`` (branch-free); returns the new count."""
+    for k in range(lo, hi):
+        j = member[k]
+        u = xi - sx[k]
+        u -= L * np.floor(u * invL + 0.5)
+        v = yi - sy[k]
+        cut = ri + sr[k]
+        ok = (j > i) & ((gi & sg[k]) == 0) & (u * u + v * v < cut * cut)
+        pi[m] = i
+        pj[m] = j
+        m += ok
+    return m
+
+
+@jit
+def _sweep_2d(pos, radius, L, skin, exclude_group, cell, start, member, sx, sy, sr, sg, nc0, nc1, most, pi, pj):
+    """The pair sweep of :func:`_build_pairs_2d`; -1 if the buffers are too small.
+
+    ``most`` bounds the candidates of one bubble (9 cells of the fullest
+    size): the buffers must hold that many past the last accepted pair,
+    since every candidate is written before its test decides.
+    """
+    n = pos.shape[0]
+    cap = pi.size
+    invL = 1.0 / L
+    m = 0
+    for i in range(n):
+        if m + most > cap:
+            return -1
+        gi = 1 if exclude_group[i] != 0 else 0
+        ri = radius[i] + skin
+        xi = pos[i, 0]
+        yi = pos[i, 1]
+        ci1 = cell[i] // nc0
+        ci0 = cell[i] % nc0
+        for dy in range(-1, 2):
+            cy = ci1 + dy
+            if cy < 0 or cy >= nc1:
+                continue
+            row = cy * nc0
+            if nc0 <= 3:  # every cell of the row is a neighbour (each once)
+                m = _run(i, xi, yi, ri, gi, start[row], start[row + nc0], member, sx, sy, sr, sg, L, invL, pi, pj, m)
+            elif ci0 == 0:
+                m = _run(i, xi, yi, ri, gi, start[row], start[row + 2], member, sx, sy, sr, sg, L, invL, pi, pj, m)
+                m = _run(i, xi, yi, ri, gi, start[row + nc0 - 1], start[row + nc0], member, sx, sy, sr, sg, L, invL,
+                         pi, pj, m)
+            elif ci0 == nc0 - 1:
+                m = _run(i, xi, yi, ri, gi, start[row], start[row + 1], member, sx, sy, sr, sg, L, invL, pi, pj, m)
+                m = _run(i, xi, yi, ri, gi, start[row + nc0 - 2], start[row + nc0], member, sx, sy, sr, sg, L, invL,
+                         pi, pj, m)
+            else:
+                m = _run(i, xi, yi, ri, gi, start[row + ci0 - 1], start[row + ci0 + 2], member, sx, sy, sr, sg, L,
+                         invL, pi, pj, m)
+    return m
 
 
 @jit
