@@ -1,8 +1,9 @@
 """Numba compile settings, in one place.
 
-``cache=True`` writes compiled kernels next to the sources (``__pycache__``), so
-only the first process on a machine pays the compile time; later runs, test
-sessions and Dask workers load the machine code from disk.  ``fastmath`` stays
+``cache=True`` writes compiled kernels to disk (:data:`CACHE_DIR`, one
+directory per state of the sources), so only the first process on a machine
+pays the compile time; later runs, test sessions and Dask workers load the
+machine code from disk.  ``fastmath`` stays
 off: the events of interest are 1e-7 of a bubble's energy and reassociation
 would change bits between kernels that must agree.  No ``parallel=True``: the
 systems of the paper are small, and one process per run (Dask) is the right
@@ -11,7 +12,36 @@ the same seed gives the same bits.
 """
 from __future__ import annotations
 
+import hashlib
+import os
+import pathlib
+
 import numba
+
+
+def _source_key() -> str:
+    """A hash of every module that numba compiles here (simcore, analysis) and of numba's version.
+
+    numba keys a cached function by its own file's time stamp only, so a
+    kernel cached in ``integrate.py`` that inlines one from ``pairpass.py``
+    would go on running the old code after ``pairpass.py`` changed (a helper
+    hit exactly that).  One cache directory per state of the sources rules
+    that out: any edit or upgrade starts a fresh cache.
+    """
+    root = pathlib.Path(__file__).resolve().parent.parent
+    h = hashlib.sha1(numba.__version__.encode())
+    for pkg in ("simcore", "analysis"):
+        for f in sorted((root / pkg).glob("*.py")):
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+#: where the compiled kernels go: $NUMBA_CACHE_DIR (or ~/.cache/bubblemodel) / numba-<source hash>
+CACHE_DIR = os.path.join(os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache",
+                                                                           "bubblemodel"),
+                         "numba-" + _source_key())
+numba.config.CACHE_DIR = CACHE_DIR
 
 NJIT = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")
 

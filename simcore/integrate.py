@@ -52,7 +52,7 @@ import numpy as np
 from .cells import build_pairs, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
-from .pairpass import (aligned_rows, block_bubble, jacobi_rows, lane_total, pair_rows_range, pull_rows_range,
+from .pairpass import (MAX_RELATIVE_OVERLAP, aligned_rows, block_bubble, jacobi_rows, lane_total, pair_rows_range, pull_rows_range,
                        pull_structure, ring_mask, tile_plan, wall_rows_add, wall_rows_finish,
                        wall_rows_start)
 
@@ -65,8 +65,7 @@ CLOSURES = {"mean-field": MEAN_FIELD, "contact": CONTACT}
 # status codes of run_chunk
 RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED = 0, 1, 2, 3, 4
 
-#: blow-up bound: an overlap beyond this fraction of R_i + R_j is not a foam any more.
-MAX_RELATIVE_OVERLAP = 0.5
+# blow-up bound (an overlap beyond this fraction of R_i + R_j is not a foam any more): pairpass.MAX_RELATIVE_OVERLAP
 
 # layout of the float parameter vector
 FP_L, FP_H, FP_ALPHA, FP_SKIN, FP_RATE, FP_BETA, FP_H0, FP_TOL, FP_HMAX, FP_TEND, FP_EWALL, FP_CGTOL = range(12)
@@ -377,13 +376,14 @@ def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hr, f, 
                 kp[0, k] = kxx
                 kp[1, k] = kxy
                 kp[2, k] = kyy
-            bxx[i] += kxx
-            bxy[i] += kxy
-            byy[i] += kyy
             # K_ij times the relative affine displacement h rate (y_i - y_j) x_hat
             a = hr * dy
-            cx[i] += kxx * a
-            cy[i] += kxy * a
+            if i < nb:  # always, for a list built with the roles (no wall-wall pairs)
+                bxx[i] += kxx
+                bxy[i] += kxy
+                byy[i] += kyy
+                cx[i] += kxx * a
+                cy[i] += kxy * a
             if j < nb:
                 bxx[j] += kxx
                 bxy[j] += kxy

@@ -45,6 +45,11 @@ from numba.extending import intrinsic
 
 from .config import jit
 
+#: blow-up bound: an overlap beyond this fraction of R_i + R_j is not a foam any more
+MAX_RELATIVE_OVERLAP = 0.5
+#: ... i.e. ``r^2 < DEEP * S^2``
+DEEP = (1.0 - MAX_RELATIVE_OVERLAP) ** 2
+
 #: row layout of the per-pair and per-bubble terms
 ROW_FX, ROW_FY, ROW_BXX, ROW_BXY, ROW_BYY, ROW_CX, ROW_CY, ROW_E = range(8)
 #: sign with which a pair's row enters the sum of its second partner
@@ -54,6 +59,14 @@ _D = ir.DoubleType()
 _V8 = ir.VectorType(_D, 8)
 _I64 = ir.IntType(64)
 _I32 = ir.IntType(32)
+
+
+def _require(ty, ndim, dtype, name):
+    """Typing-time check for the intrinsics: they read raw memory, so only C-contiguous arrays of the exact dtype."""
+    from numba.core.errors import TypingError
+
+    if not (isinstance(ty, types.Array) and ty.ndim == ndim and ty.dtype == dtype and ty.layout == "C"):
+        raise TypingError(f"pairpass: {name} must be a C-contiguous {ndim}-d {dtype} array, got {ty}")
 
 
 def _vptr(builder, base, index):
@@ -91,6 +104,12 @@ def _broadcast(builder, x):
 @intrinsic
 def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask):
     """Vector body of :func:`pair_rows_range`: blocks ``b0:b1`` of 8 pairs, rows at ``q & mask``."""
+    _require(pos, 2, types.float64, "pos")
+    _require(pi, 1, types.int64, "pi8")
+    _require(pj, 1, types.int64, "pj8")
+    for a, name in ((S, "S"), (iS, "iS"), (lanes, "lanes")):
+        _require(a, 1, types.float64, name)
+    _require(t, 2, types.float64, "t")
     sig = types.int64(pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask)
 
     def codegen(context, builder, sig, args):
@@ -121,8 +140,9 @@ def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask):
             s = builder.load(_vptr(builder, sa.data, b), align=8)
             invs = builder.load(_vptr(builder, isa.data, b), align=8)
             r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
-            on = builder.fcmp_ordered("<", r2, builder.fmul(s, s))
-            deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(_splat(0.25), s), s))
+            # "not r2 >= S^2": a NaN separation counts as a contact, so NaN reaches the energy
+            on = builder.fcmp_unordered("<", r2, builder.fmul(s, s))
+            deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(_splat(DEEP), s), s))
             builder.store(builder.add(builder.load(bad), builder.zext(deep, vi64)), bad)
             r2s = builder.select(on, r2, _splat(1.0))
             ir_ = builder.fdiv(_splat(1.0), builder.call(sqrt, [r2s]))
@@ -165,6 +185,11 @@ def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask):
 @intrinsic
 def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign, order, k0, k1, mask):
     """Vector body of :func:`pull_rows_range`: bubbles ``order[k0:k1]``, rows at ``q & mask``."""
+    for a, name in ((rowptr, "rowptr"), (jptr, "jptr"), (jq, "jq"), (order, "order")):
+        _require(a, 1, types.int64, name)
+    _require(t, 2, types.float64, "t")
+    _require(acc, 2, types.float64, "acc")
+    _require(sign, 1, types.float64, "sign")
     sig = types.void(rowptr, jptr, jq, t, acc, sign, order, k0, k1, mask)
 
     def codegen(context, builder, sig, args):
@@ -219,6 +244,10 @@ _V2 = ir.VectorType(_D, 2)
 @intrinsic
 def _jacobi_rows4(typingctx, rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h):
     """Vector body of :func:`jacobi_rows`."""
+    for a, name in ((rowptr, "rowptr"), (jptr, "jptr"), (jq, "jq"), (pi, "pi"), (pj, "pj")):
+        _require(a, 1, types.int64, name)
+    for a, name in ((t, "t"), (acc, "acc"), (minv, "minv"), (du, "du"), (out, "out")):
+        _require(a, 2, types.float64, name)
     sig = types.void(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h)
 
     def codegen(context, builder, sig, args):
@@ -314,7 +343,10 @@ def jacobi_rows(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h):
     The four products ``[kxx du0, kxy du1, kxy du0, kyy du1]`` of each pair are
     summed as one vector (pairs in which i comes second, then first, in two
     registers), so ``(O du)_x = lane0 + lane1`` and ``(O du)_y = lane2 + lane3``.
+    ``t`` must hold every pair's row (a ring of rows would not do).
     """
+    if t.shape[0] < jq.size:
+        raise ValueError("jacobi_rows: t must hold the rows of every pair")
     _jacobi_rows4(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h)
 
 
@@ -409,6 +441,8 @@ def pair_rows_range(pos, pi8, pj8, S, iS, L, hr, t, lanes, b0, b1, mask):
     than ``S/2``.  ``mask = -1`` writes row ``q`` to ``t[q]``; a power-of-two
     ring of rows uses ``mask = size - 1``.
     """
+    if S.size % 8 != 0 or pi8.size != S.size or pj8.size != S.size or pos.shape[1] != 2:
+        raise ValueError("pair_rows_range: use the padded arrays of pull_structure and (n, 2) positions")
     return _pair_rows8(pos, pi8, pj8, S, iS, L, hr, t, lanes, b0, b1, mask)
 
 
@@ -425,6 +459,8 @@ def lane_total(lanes):
 def pair_rows(pos, pi8, pj8, S, iS, L, hr, t, eout):
     """:func:`pair_rows_range` over the whole list into ``t[q]``; ``eout[0]`` receives the energy."""
     lanes = np.zeros(8)
+    if S.size % 8 != 0 or pi8.size != S.size or pj8.size != S.size or pos.shape[1] != 2 or t.shape[0] < S.size:
+        raise ValueError("pair_rows: use the padded arrays of pull_structure and (n, 2) positions")
     bad = _pair_rows8(pos, pi8, pj8, S, iS, L, hr, t, lanes, 0, S.size // 8, -1)
     eout[0] = lane_total(lanes)
     return bad
@@ -521,8 +557,8 @@ def row_terms(pos, i, j, s, invs, L, hr, row):
         dx += L
     dy = pos[i, 1] - pos[j, 1]
     r2 = dx * dx + dy * dy
-    on = r2 < s * s
-    deep = 1 if r2 < 0.25 * s * s else 0
+    on = not (r2 >= s * s)  # NaN counts as a contact, as in the vector lanes
+    deep = 1 if r2 < DEEP * s * s else 0
     r2s = r2 if on else 1.0
     ir = 1.0 / np.sqrt(r2s)
     g = ir - invs if on else 0.0
@@ -629,8 +665,10 @@ def ring_mask(rowptr, jptr, jq, nb, m8, full):
     if not full:
         back = 0
         for i in range(nb):
+            first_q = rowptr[i]  # its earliest pair: as second partner if it has one, else its own first
             if jptr[i + 1] > jptr[i]:
-                back = max(back, rowptr[i + 1] - jq[jptr[i]])
+                first_q = min(first_q, jq[jptr[i]])
+            back = max(back, rowptr[i + 1] - first_q)
         need = min(m8, back + TILE_PAIRS + 16)
     size = 8
     while size < need:

@@ -1,0 +1,597 @@
+"""The split 2-D mean-field pass (simcore.pairpass): vector lanes against their scalar twins (bit for bit),
+against the O(N^2) oracle (tests/naive.py) and the old fused scalar kernel (mf_pass_2d), its edge cases, the
+step kernels, run_chunk's vector path against its scalar one, and the tiled pass (step_rows, ring of rows)."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from simcore import pairpass as pp
+from simcore.cells import build_pairs
+from simcore.forces import jacobian_sparse
+from simcore.integrate import (IntegratorSettings, Runner, _jacobi_sweep, inverse_contact_distance,
+                               mf_pass_2d)
+from simcore.minimize import equilibrate
+from simcore.system import SystemParams, build_system
+
+import naive
+
+SKIN = 0.3
+
+
+# ----------------------------------------------------------------------------- helpers
+
+def random_system(n_side, phi, w, seed, shift=0.37, unwrap=True):
+    """A wall-bounded system with the bulk placed uniformly at random (deep overlaps, rattlers), everything
+    shifted along x by ``shift * L`` so that many bubbles straddle the seam.
+
+    Returns the system (positions wrapped, for the list build) and the positions the kernels see: with
+    ``unwrap`` some bubbles near x = L are moved to just below x = 0 (legal between rebuilds, |dx| < 1.5 L).
+    """
+    s = build_system(SystemParams(n=n_side, phi=phi, w=w, seed=seed))
+    rng = np.random.default_rng(seed + 1000)
+    nb = s.n_bulk
+    s.pos[:nb, 0] = rng.uniform(0, s.L, nb)
+    s.pos[:nb, 1] = rng.uniform(0, s.H, nb)
+    s.pos[:, 0] = (s.pos[:, 0] + shift * s.L) % s.L
+    # a few bubbles right on the seam
+    k = max(2, nb // 8)
+    s.pos[:k, 0] = rng.uniform(-0.5, 0.5, k) % s.L
+    pos = s.pos.copy()
+    if unwrap:
+        far = pos[:, 0] > s.L - 0.8
+        pos[far, 0] -= s.L
+    return s, np.ascontiguousarray(pos)
+
+
+def equilibrated_system(n_side=8, phi=1.0, w=0.75, seed=3, noise=0.0):
+    s = build_system(SystemParams(n=n_side, phi=phi, w=w, seed=seed))
+    equilibrate(s)
+    if noise:
+        s.pos[: s.n_bulk] += np.random.default_rng(seed).normal(0, noise, size=(s.n_bulk, 2))
+    return s
+
+
+def split_pass(pos, radius, pi, pj, L, hr, kernel="vector"):
+    """Both stages of the split pass; returns the tables, the rows, the bubble sums, the bad count and E."""
+    n = pos.shape[0]
+    S, iS, pi8, pj8, rowptr, jptr, jq, t = pp.pull_structure(pi, pj, radius, n)
+    t[:] = np.nan  # every row must be written by the pass
+    acc = pp.aligned_rows(n)
+    acc[:] = np.nan
+    eout = np.full(1, np.nan)
+    if kernel == "vector":
+        bad = pp.pair_rows(pos, pi8, pj8, S, iS, L, hr, t, eout)
+        pp.pull_rows(rowptr, jptr, jq, t, acc)
+    else:
+        bad = pp.pair_rows_reference(pos, pi8, pj8, S, iS, L, hr, t, eout)
+        pp.pull_rows_reference(rowptr, jptr, jq, t, acc)
+    return dict(S=S, iS=iS, pi8=pi8, pj8=pj8, rowptr=rowptr, jptr=jptr, jq=jq, t=t, acc=acc, bad=int(bad),
+                e=float(eout[0]))
+
+
+def bits(a):
+    return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
+
+
+def assert_bitwise(a, b, what):
+    a, b = np.atleast_1d(np.asarray(a, np.float64)), np.atleast_1d(np.asarray(b, np.float64))
+    assert a.shape == b.shape, what
+    diff = bits(a) != bits(b)
+    assert not diff.any(), f"{what}: {int(diff.sum())} entries differ, e.g. {a[diff][:3]} vs {b[diff][:3]}"
+
+
+def dense_oracle(pos, radius, L, role, hr):
+    """O(N^2) NumPy: forces and energy from tests/naive.py, and the harmonic pair blocks
+    ``K_ij = dF_ij / d r_ij = (1/r - 1/S) I - r_ij r_ij^T / r^3`` summed into the diagonal blocks and the
+    co-moving terms ``c_i = sum_j K_ij (a_i - a_j)``, ``a = hr y x_hat``.  Wall-wall pairs are left out (as
+    in build_pairs with the roles)."""
+    n = pos.shape[0]
+    walls = lambda i, j: role[i] != 0 and role[j] != 0  # noqa: E731
+    e, f = naive.energy_forces(pos, radius, L, 2.0, skip=walls)
+    d = naive.separations(pos, L)
+    r = np.linalg.norm(d, axis=2)
+    S = radius[:, None] + radius[None, :]
+    on = (r < S) & ~np.eye(n, dtype=bool) & ~((role[:, None] != 0) & (role[None, :] != 0))
+    rs = np.where(on, r, 1.0)
+    g = np.where(on, 1 / rs - 1 / S, 0.0)
+    c = np.where(on, rs**-3, 0.0)
+    K = g[..., None, None] * np.eye(2) - c[..., None, None] * d[..., :, None] * d[..., None, :]
+    D = K.sum(axis=1)
+    rel = hr * (pos[:, None, 1] - pos[None, :, 1])
+    cc = (K[..., :, 0] * rel[..., None]).sum(axis=1)
+    return e, f, D, cc, on, r, S
+
+
+def pair_scale(t, cols):
+    """Largest magnitude of a pair term (sums over a bubble's pairs lose a few ulps of this)."""
+    return np.max(np.abs(t[:, cols])) if t.size else 0.0
+
+
+CASES = [(8, 1.0, 0.75, 0), (8, 0.85, 0.1, 1), (12, 1.0, 0.1, 2), (12, 0.85, 0.75, 3)]
+
+
+# ----------------------------------------------------------------------------- 1. bitwise twins
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(n_side=st.sampled_from([4, 6, 9, 14]), phi=st.sampled_from([0.85, 1.0]), w=st.sampled_from([0.75, 0.1]),
+       seed=st.integers(0, 10_000), shift=st.floats(0.0, 1.0, exclude_max=True),
+       hr=st.sampled_from([0.0, 1e-4, 3e-2]), unwrap=st.booleans())
+def test_vector_lanes_equal_scalar_twins_bit_for_bit(n_side, phi, w, seed, shift, hr, unwrap):
+    s, pos = random_system(n_side, phi, w, seed, shift, unwrap)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    v = split_pass(pos, s.radius, pi, pj, s.L, hr, "vector")
+    r = split_pass(pos, s.radius, pi, pj, s.L, hr, "scalar")
+    assert_bitwise(v["t"], r["t"], "pair rows")
+    assert v["bad"] == r["bad"]
+    assert_bitwise(v["e"], r["e"], "energy")
+    assert_bitwise(v["acc"], r["acc"], "bubble sums")
+    # one Jacobi correction: random du in the bulk rows, zero wall rows, random inverse blocks
+    nb, n = s.n_bulk, pos.shape[0]
+    rng = np.random.default_rng(seed)
+    du = np.zeros((n, 2))
+    du[:nb] = rng.normal(0, 0.1, size=(nb, 2))
+    minv = rng.normal(1.0, 0.3, size=(nb, 4))
+    h = 0.1
+    outs = []
+    for fn in (pp.jacobi_rows, pp.jacobi_rows_reference):
+        out = np.full((n, 2), np.nan)
+        fn(v["rowptr"], v["jptr"], v["jq"], pi, pj, v["t"], v["acc"], minv, du, out, nb, h)
+        outs.append(out)
+    assert np.isfinite(outs[0][:nb]).all()
+    assert_bitwise(outs[0][:nb], outs[1][:nb], "jacobi")
+    assert np.isnan(outs[0][nb:]).all() and np.isnan(outs[1][nb:]).all(), "wall rows written"
+
+
+@pytest.mark.parametrize("n_side,phi,w,seed", CASES)
+def test_pull_structure_tables(n_side, phi, w, seed):
+    s, _ = random_system(n_side, phi, w, seed)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    n, m = s.pos.shape[0], pi.size
+    S, iS, pi8, pj8, rowptr, jptr, jq, t = pp.pull_structure(pi, pj, s.radius, n)
+    m8 = -(-m // 8) * 8
+    assert S.shape == iS.shape == pi8.shape == pj8.shape == (m8,) and t.shape == (m8, 8)
+    assert t.ctypes.data % 64 == 0 and t.flags.c_contiguous
+    np.testing.assert_array_equal(S[:m], s.radius[pi] + s.radius[pj])
+    np.testing.assert_array_equal(iS[:m], 1.0 / (s.radius[pi] + s.radius[pj]))
+    np.testing.assert_array_equal(pi8[:m], pi)
+    np.testing.assert_array_equal(pj8[:m], pj)
+    assert not S[m:].any() and not iS[m:].any() and not pi8[m:].any() and not pj8[m:].any()
+    assert rowptr[0] == 0 and rowptr[-1] == m and jptr[0] == 0 and jptr[-1] == m
+    for i in range(n):
+        np.testing.assert_array_equal(pi[rowptr[i]:rowptr[i + 1]], i)
+        np.testing.assert_array_equal(jq[jptr[i]:jptr[i + 1]], np.flatnonzero(pj == i))
+
+
+@pytest.mark.parametrize("rows", [0, 1, 7, 8, 9, 33])
+def test_aligned_rows(rows):
+    a = pp.aligned_rows(rows)
+    assert a.shape == (rows, 8) and a.dtype == np.float64 and a.flags.c_contiguous
+    assert a.ctypes.data % 64 == 0
+    assert not a.any()
+
+
+# ----------------------------------------------------------------------------- 2. physics
+
+@pytest.mark.parametrize("n_side,phi,w,seed", CASES)
+def test_split_pass_matches_naive_oracle(n_side, phi, w, seed):
+    s, pos = random_system(n_side, phi, w, seed)
+    hr = 2e-3
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    v = split_pass(pos, s.radius, pi, pj, s.L, hr)
+    e_ref, f_ref, D, cc, on, r, S = dense_oracle(pos, s.radius, s.L, s.role, hr)
+    acc, t = v["acc"], v["t"]
+    assert v["e"] == pytest.approx(e_ref, rel=1e-12)
+    assert pp.energy_of_rows(acc) == pytest.approx(e_ref, rel=1e-12)
+    sf = max(np.max(np.abs(f_ref)), pair_scale(t, [0, 1]))
+    assert np.max(np.abs(acc[:, :2] - f_ref)) <= 1e-12 * sf
+    sb = max(np.max(np.abs(D)), pair_scale(t, [2, 3, 4]))
+    np.testing.assert_array_less(np.abs(acc[:, [2, 3, 4]] - D[:, [0, 0, 1], [0, 1, 1]]), 1e-12 * sb + 1e-300)
+    assert np.max(np.abs(D[:, 0, 1] - D[:, 1, 0])) <= 1e-12 * sb  # the oracle's blocks are symmetric
+    sc = max(np.max(np.abs(cc)), pair_scale(t, [5, 6]))
+    assert sc > 0
+    assert np.max(np.abs(acc[:, 5:7] - cc)) <= 1e-12 * sc
+    # the count of pairs closer than S/2 (the blow-up bound)
+    iu = np.triu_indices(pos.shape[0], 1)
+    deep = (r[iu] < 0.5 * S[iu]) & on[iu]
+    assert v["bad"] == int(deep.sum())
+    if phi == 1.0 and n_side == 12:
+        assert v["bad"] > 0  # random placement does overlap deeply somewhere
+    # contacts across the periodic seam (raw |x_i - x_j| > L/2) are part of the check
+    ci, cj = np.nonzero(np.triu(on, 1))
+    assert np.any(np.abs(pos[ci, 0] - pos[cj, 0]) > 0.5 * s.L)
+
+
+def test_dense_oracle_blocks_are_derivatives_of_naive_forces():
+    # the blocks of the oracle above are checked against finite differences of tests/naive.py
+    s, pos = random_system(6, 1.0, 0.75, 5)
+    _, _, D, _, _, _, _ = dense_oracle(pos, s.radius, s.L, s.role, 0.0)
+    walls = lambda i, j: s.role[i] != 0 and s.role[j] != 0  # noqa: E731
+    eps = 1e-6
+    for i in range(0, s.n_bulk, 3):
+        for a in range(2):
+            p, m = pos.copy(), pos.copy()
+            p[i, a] += eps
+            m[i, a] -= eps
+            fd = (naive.energy_forces(p, s.radius, s.L, skip=walls)[1][i]
+                  - naive.energy_forces(m, s.radius, s.L, skip=walls)[1][i]) / (2 * eps)
+            np.testing.assert_allclose(D[i, :, a], fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(D[i]).max()))
+
+
+@pytest.mark.parametrize("which", ["random", "equilibrated"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_split_pass_matches_fused_scalar_kernel(which, seed):
+    if which == "random":
+        s, pos = random_system(10, 1.0, 0.75, seed)
+    else:
+        s = equilibrated_system(8, 1.0, 0.75, seed, noise=0.02)
+        pos = s.pos
+    hr = 1e-3
+    nb, nw, n = s.n_bulk, s.n_wall, pos.shape[0]
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    v = split_pass(pos, s.radius, pi, pj, s.L, hr)
+    f = np.zeros((n, 2))
+    arr = [np.zeros(nb) for _ in range(5)]
+    kp = np.zeros((3, pi.size))
+    e, worst = mf_pass_2d(pos, s.radius, inverse_contact_distance(s.radius, pi, pj), pi, pj, s.L, 2.0, nb, nw,
+                          True, hr, f, *arr, True, kp)
+    bxx, bxy, byy, cx, cy = arr
+    acc, t = v["acc"], v["t"]
+    assert v["e"] == pytest.approx(e, rel=1e-13)
+    assert (v["bad"] > 0) == (worst > 0.5)
+    sf = max(np.max(np.abs(f)), pair_scale(t, [0, 1]))
+    assert np.max(np.abs(acc[:, :2] - f)) <= 1e-13 * sf
+    sb = pair_scale(t, [2, 3, 4])
+    assert np.max(np.abs(acc[:nb, 2:5] - np.c_[bxx, bxy, byy])) <= 1e-13 * sb
+    sc = pair_scale(t, [5, 6])
+    assert np.max(np.abs(acc[:nb, 5:7] - np.c_[cx, cy])) <= 1e-13 * sc
+    # pair by pair: the same blocks as the stored ones of the scalar kernel
+    assert np.max(np.abs(t[:pi.size, 2:5] - kp.T)) <= 1e-14 * sb
+
+
+# ----------------------------------------------------------------------------- 3. edge cases
+
+def _two_body(xj, yj, rj, L=10.0, ri=1.0):
+    pos = np.array([[1.0, 1.0], [xj, yj]])
+    radius = np.array([ri, rj])
+    return pos, radius, np.array([0]), np.array([1]), L
+
+
+def test_padded_and_out_of_contact_rows_are_exact_zeros():
+    s, pos = random_system(9, 0.85, 0.75, 7)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    v = split_pass(pos, s.radius, pi, pj, s.L, 1e-3)
+    m, t = pi.size, v["t"]
+    assert m % 8 != 0  # there is padding to check
+    assert np.all(t[m:] == 0.0)
+    d = pos[pi] - pos[pj]
+    d[:, 0] -= s.L * np.round(d[:, 0] / s.L)
+    r = np.hypot(d[:, 0], d[:, 1])
+    off = r >= s.radius[pi] + s.radius[pj]
+    assert off.any() and (~off).any()
+    assert np.all(t[:m][off] == 0.0)
+    assert np.all(t[:m][~off, 0:2].any(axis=1)) and np.all(t[:m][~off, 7] > 0)
+
+
+def test_touching_pair_is_out_and_deep_pair_counted():
+    # r == S exactly: not a contact; r just below S: a contact; r == S/2: not counted; just below: counted
+    for xj, contact, deep in [(3.0, False, False), (3.0 - 1e-9, True, False), (2.0, True, False),
+                              (np.nextafter(2.0, 0), True, True), (1.3, True, True)]:
+        pos, radius, pi, pj, L = _two_body(xj, 1.0, 1.0)
+        for kernel in ("vector", "scalar"):
+            v = split_pass(pos, radius, pi, pj, L, 0.0, kernel)
+            assert v["t"][0].any() == contact and (v["e"] > 0) == contact
+            assert v["bad"] == int(deep), (xj, kernel)
+            assert np.all(v["t"][1:] == 0.0)
+
+
+@pytest.mark.parametrize("dx,dy", [(1.2, 0.7), (-0.4, 1.1), (9.3 - 1.0, 0.5)])  # the last across the seam
+def test_single_pair(dx, dy):
+    L, hr = 10.0, 0.01
+    pos = np.array([[1.0, 1.0], [1.0 + dx, 1.0 + dy]])
+    radius = np.array([1.1, 0.7])
+    pi, pj = np.array([0]), np.array([1])
+    v = split_pass(pos, radius, pi, pj, L, hr)
+    e_ref, f_ref, D, cc, *_ = dense_oracle(pos, radius, L, np.zeros(2, np.int8), hr)
+    acc = v["acc"]
+    assert e_ref > 0
+    assert v["e"] == pytest.approx(e_ref, rel=1e-14)
+    np.testing.assert_allclose(acc[:, :2], f_ref, rtol=1e-14, atol=1e-16)
+    np.testing.assert_allclose(acc[:, 2:5], D[:, [0, 0, 1], [0, 1, 1]], rtol=1e-14, atol=1e-16)
+    np.testing.assert_allclose(acc[:, 5:7], cc, rtol=1e-14, atol=1e-18)
+    # Newton's third law and the signs of the pull, exactly
+    assert_bitwise(acc[1, [0, 1, 5, 6]], -acc[0, [0, 1, 5, 6]], "antisymmetric terms")
+    assert_bitwise(acc[1, 2:5], acc[0, 2:5], "blocks")
+    assert acc[0, 7] == v["e"] and acc[1, 7] == 0.0
+    assert np.all(v["t"][1:] == 0.0)
+
+
+def test_list_length_already_a_multiple_of_8():
+    s, pos = random_system(9, 1.0, 0.75, 11)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    m = pi.size // 8 * 8
+    pi, pj = pi[:m].copy(), pj[:m].copy()  # still sorted by pi
+    v = split_pass(pos, s.radius, pi, pj, s.L, 1e-3)
+    r = split_pass(pos, s.radius, pi, pj, s.L, 1e-3, "scalar")
+    assert v["t"].shape == (m, 8)
+    assert_bitwise(v["t"], r["t"], "rows")
+    assert_bitwise(v["acc"], r["acc"], "sums")
+    assert v["bad"] == r["bad"] and v["e"] == r["e"]
+    # against the scalar fused kernel on the same (truncated) list
+    n, nb, nw = pos.shape[0], s.n_bulk, s.n_wall
+    f = np.zeros((n, 2))
+    arr = [np.zeros(nb) for _ in range(5)]
+    e, _ = mf_pass_2d(pos, s.radius, inverse_contact_distance(s.radius, pi, pj), pi, pj, s.L, 2.0, nb, nw, True,
+                      1e-3, f, *arr, False, np.zeros((3, 0)))
+    assert v["e"] == pytest.approx(e, rel=1e-13)
+    assert np.max(np.abs(v["acc"][:, :2] - f)) <= 1e-13 * pair_scale(v["t"], [0, 1])
+
+
+def test_empty_list():
+    pos = np.array([[1.0, 1.0], [5.0, 1.0]])
+    radius = np.array([1.0, 1.0])
+    e = np.zeros(0, np.int64)
+    for kernel in ("vector", "scalar"):
+        v = split_pass(pos, radius, e, e.copy(), 10.0, 0.0, kernel)
+        assert v["t"].shape == (0, 8) and v["bad"] == 0 and v["e"] == 0.0
+        assert np.all(v["acc"] == 0.0)
+
+
+@pytest.mark.parametrize("n_side,phi,w,seed", CASES[:2])
+def test_jacobi_with_zero_du_is_the_block_solution(n_side, phi, w, seed):
+    s, pos = random_system(n_side, phi, w, seed)
+    nb, n = s.n_bulk, pos.shape[0]
+    h, rate, H = 0.1, 1e-3, s.H
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    v = split_pass(pos, s.radius, pi, pj, s.L, rate * h)
+    minv = np.zeros((nb, 4))
+    du = np.zeros((n, 2))
+    dr = np.full((n, 2), np.nan)
+    assert pp.block_rows(v["acc"], pos, nb, h, rate, H, minv, du, dr, False) == 0
+    assert np.isnan(dr).all()  # final=False leaves dr alone
+    for fn in (pp.jacobi_rows, pp.jacobi_rows_reference):
+        out = np.full((n, 2), np.nan)
+        fn(v["rowptr"], v["jptr"], v["jq"], pi, pj, v["t"], v["acc"], minv, np.zeros((n, 2)), out, nb, h)
+        assert_bitwise(out[:nb], du[:nb], fn.__name__)
+
+
+# ----------------------------------------------------------------------------- 4. the step kernels
+
+@pytest.mark.parametrize("n_side,phi,w,seed", CASES[:3])
+def test_block_rows_solves_the_block_system(n_side, phi, w, seed):
+    s = equilibrated_system(n_side, phi, w, seed, noise=0.05) if seed == 0 else random_system(n_side, phi, w, seed)[0]
+    pos = s.pos
+    nb, n = s.n_bulk, pos.shape[0]
+    h, rate, H = 0.1, 0.03, s.H
+    pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
+    acc = split_pass(pos, s.radius, pi, pj, s.L, rate * h)["acc"]
+    minv = np.zeros((nb, 4))
+    du = np.zeros((n, 2))
+    dr = np.full((n, 2), 7.0)
+    assert pp.block_rows(acc, pos, nb, h, rate, H, minv, du, dr, True) == 0
+    D = np.empty((nb, 2, 2))
+    D[:, 0, 0], D[:, 0, 1], D[:, 1, 0], D[:, 1, 1] = acc[:nb, 2], acc[:nb, 3] + rate, acc[:nb, 3], acc[:nb, 4]
+    M = np.eye(2) - 0.5 * h * D
+    b = h * acc[:nb, 0:2] + 0.5 * h * acc[:nb, 5:7]
+    res = np.einsum("iab,ib->ia", M, du[:nb]) - b
+    scale = np.abs(b) + np.einsum("iab,ib->ia", np.abs(M), np.abs(du[:nb]))
+    assert np.all(np.abs(res) <= 4e-16 * scale + 1e-300)
+    np.testing.assert_allclose(minv.reshape(nb, 2, 2) @ M, np.broadcast_to(np.eye(2), (nb, 2, 2)), atol=1e-14)
+    assert np.all(du[nb:] == 0.0)
+    np.testing.assert_array_equal(dr[:nb, 0], du[:nb, 0] + h * rate * (pos[:nb, 1] - 0.5 * H))
+    np.testing.assert_array_equal(dr[:nb, 1], du[:nb, 1])
+    assert np.all(dr[nb:] == 7.0)
+    # a non-finite row is reported
+    acc[3, 0] = np.inf
+    acc[5, 1] = np.nan
+    assert pp.block_rows(acc, pos, nb, h, rate, H, minv, du, dr, True) == 2
+
+
+def test_euler_rows():
+    s, pos = random_system(8, 1.0, 0.75, 4, unwrap=False)
+    nb, n, h, rate = s.n_bulk, pos.shape[0], 0.07, 0.02
+    pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
+    acc = split_pass(pos, s.radius, pi, pj, s.L, rate * h)["acc"]
+    dr = np.full((n, 2), 7.0)
+    assert pp.euler_rows(acc, pos, nb, h, rate, s.H, dr) == 0
+    np.testing.assert_array_equal(dr[:nb, 0], h * (acc[:nb, 0] + rate * (pos[:nb, 1] - 0.5 * s.H)))
+    np.testing.assert_array_equal(dr[:nb, 1], h * acc[:nb, 1])
+    assert np.all(dr[nb:] == 7.0)
+    acc[2, 1] = -np.inf
+    assert pp.euler_rows(acc, pos, nb, h, rate, s.H, dr) == 1
+
+
+def test_jacobi_sweeps_converge_to_the_full_trapezoid_system():
+    s = equilibrated_system(8, 1.0, 0.75, 2, noise=0.05)
+    pos, nb, n = s.pos, s.n_bulk, s.pos.shape[0]
+    h, rate = 0.1, 0.05
+    pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
+    v = split_pass(pos, s.radius, pi, pj, s.L, rate * h)
+    acc = v["acc"]
+    minv = np.zeros((nb, 4))
+    du = np.zeros((n, 2))
+    pp.block_rows(acc, pos, nb, h, rate, s.H, minv, du, np.zeros((n, 2)), False)
+    # one sweep equals the scalar sweep of the fused path (different summation order)
+    du_old = du[:nb].copy()
+    f = acc[:, :2].copy()
+    kp = v["t"][:pi.size, 2:5].T.copy()
+    _jacobi_sweep(pi, pj, kp, nb, 0.5 * h, rate, h, f, acc[:nb, 5].copy(), acc[:nb, 6].copy(), acc[:nb, 2].copy(),
+                  acc[:nb, 3].copy(), acc[:nb, 4].copy(), du_old, np.zeros((n, 2)))
+    du2 = np.zeros((n, 2))
+    pp.jacobi_rows(v["rowptr"], v["jptr"], v["jq"], pi, pj, v["t"], acc, minv, du, du2, nb, h)
+    assert np.max(np.abs(du2[:nb] - du_old)) <= 1e-13 * np.max(np.abs(du_old))
+    assert np.max(np.abs(du2[:nb] - du[:nb])) > 1e-6 * np.max(np.abs(du[:nb]))  # the sweep did correct something
+    # many sweeps: the solution of (I - h/2 J) du = h F + h/2 c over the bulk, J the full Jacobian (with rate)
+    J = jacobian_sparse(pos, s.radius, pi, pj, s.L, 2.0, rate=rate, dofs=np.arange(nb)).toarray()
+    b = (h * acc[:nb, 0:2] + 0.5 * h * acc[:nb, 5:7]).ravel()
+    ref = np.linalg.solve(np.eye(2 * nb) - 0.5 * h * J, b).reshape(nb, 2)
+    a, c = du, du2
+    for _ in range(40):
+        pp.jacobi_rows(v["rowptr"], v["jptr"], v["jq"], pi, pj, v["t"], acc, minv, a, c, nb, h)
+        a, c = c, a
+    assert np.all(a[nb:] == 0.0)
+    assert np.max(np.abs(a[:nb] - ref)) <= 1e-12 * np.max(np.abs(ref))
+
+
+# ----------------------------------------------------------------------------- 5. run_chunk's vector path
+
+@pytest.fixture(scope="module")
+def sheared_system():
+    return equilibrated_system(10, 1.0, 0.75, 3)
+
+
+@pytest.mark.parametrize("integrator,sweeps,rate,steps", [
+    ("euler", 2, 1e-3, 200), ("trapezoid-block", 2, 1e-3, 200), ("trapezoid-jacobi", 2, 1e-3, 200),
+    ("trapezoid-jacobi", 1, 1e-3, 200), ("trapezoid-jacobi", 3, 2e-2, 300), ("trapezoid-block", 2, 2e-2, 300),
+    ("euler", 2, 2e-2, 300)])
+def test_run_chunk_fast_path_follows_the_scalar_path(sheared_system, integrator, sweeps, rate, steps):
+    s = sheared_system
+    runs = {}
+    for kernel in ("vector", "scalar"):  # 'scalar': the one-sweep mf_pass_2d, other summation order
+        r = Runner(s, IntegratorSettings(integrator=integrator, dt=0.1, sweeps=sweeps, kernel=kernel), rate=rate,
+                   stride=1)
+        runs[kernel] = (r, r.advance(steps=steps))
+    (fast, a), (slow, b) = runs["vector"], runs["scalar"]
+    assert fast.step == slow.step == steps
+    np.testing.assert_array_equal(a["step"], np.arange(steps + 1))
+    np.testing.assert_array_equal(a["step"], b["step"])
+    assert fast.rebuilds == slow.rebuilds
+    if rate > 1e-2:
+        assert fast.rebuilds > 1  # the list was rebuilt inside the run (pull_structure redone)
+    pa, pb = fast.unwrapped(), slow.unwrapped()
+    assert np.max(np.abs(pa - pb)) <= 1e-10
+    assert not np.array_equal(pa, pb)  # the two runs really went through different kernels
+    moved = np.max(np.abs(pa - s.pos))
+    assert moved > 1e-4
+    np.testing.assert_allclose(a["energy"], b["energy"], rtol=1e-11)
+    for key in ("stress", "pressure"):
+        assert np.max(np.abs(a[key] - b[key])) <= 1e-9 * np.max(np.abs(b[key]))
+
+
+@pytest.mark.parametrize("integrator,sweeps", [("euler", 2), ("trapezoid-block", 2), ("trapezoid-jacobi", 1),
+                                               ("trapezoid-jacobi", 2)])
+def test_run_chunk_step_is_the_composition_of_the_pairpass_kernels(integrator, sweeps):
+    """Bit for bit: one step of the Runner equals pair_rows -> pull_rows -> euler/block (+ Jacobi) called here.
+
+    Besides the wiring (hr = rate h, which buffer the odd sweep leaves the result in, wall motion) this catches
+    a stale numba cache: run_chunk's cached machine code has the pairpass kernels compiled in, and numba does
+    not invalidate it when only pairpass.py changes.
+    """
+    from simcore.integrate import _affine_add
+
+    s = equilibrated_system(10, 1.0, 0.75, 3, noise=0.05)  # forces O(1e-2): a wrong dr shows in pos + dr
+    h, rate = 0.1, 3e-3
+    r = Runner(s, IntegratorSettings(integrator=integrator, dt=h, sweeps=sweeps), rate=rate, stride=1)
+    pos, pi, pj = r.pos.copy(), r.pi.copy(), r.pj.copy()
+    out = r.advance(steps=1)
+    assert r.rebuilds == 1  # no rebuild at step 0: the list is the one built by the constructor
+    nb, nw, n, H = s.n_bulk, s.n_wall, pos.shape[0], s.H
+    v = split_pass(pos, s.radius, pi, pj, s.L, rate * h)
+    assert_bitwise(out["energy"][0], v["e"], "energy of step 0")
+    dr = np.zeros((n, 2))
+    if integrator == "euler":
+        assert pp.euler_rows(v["acc"], pos, nb, h, rate, H, dr) == 0
+    else:
+        js = sweeps if integrator == "trapezoid-jacobi" else 0
+        minv, du, du2 = np.zeros((nb, 4)), np.zeros((n, 2)), np.zeros((n, 2))
+        pp.block_rows(v["acc"], pos, nb, h, rate, H, minv, du, dr, js == 0)
+        for k in range(js):
+            a, b = (du, du2) if k % 2 == 0 else (du2, du)
+            pp.jacobi_rows(v["rowptr"], v["jptr"], v["jq"], pi, pj, v["t"], v["acc"], minv, a, b, nb, h)
+        if js:
+            _affine_add(du2 if js % 2 else du, pos, nb, h, rate, H, dr)
+    want = pos.copy()
+    want[:nb] += dr[:nb]
+    wall_dx = 0.5 * rate * H * h
+    want[nb:nb + nw, 0] -= wall_dx
+    want[nb + nw:, 0] += wall_dx
+    assert_bitwise(r.pos, want, "positions after one step")
+
+
+# ----------------------------------------------------------------------------- 6. the tiled pass (step_rows)
+
+def lattice_system(n_side, w, seed, noise=0.1, shift=0.37):
+    """Lattice order kept (bubble indices follow the rows), so that the tiled pass's ring of rows wraps."""
+    s = build_system(SystemParams(n=n_side, phi=1.0, w=w, seed=seed))
+    s.pos[: s.n_bulk] += np.random.default_rng(seed).normal(0, noise, size=(s.n_bulk, 2))
+    s.pos[:, 0] = (s.pos[:, 0] + shift * s.L) % s.L
+    return s
+
+
+def tiled(s, pi, pj, hr, full):
+    n, nb = s.pos.shape[0], s.n_bulk
+    S, iS, pi8, pj8, rowptr, jptr, jq, _ = pp.pull_structure(pi, pj, s.radius, n)
+    tiles, first, order, wpairs, wfirst = pp.tile_plan(rowptr, jptr, pj, nb, S.size)
+    mask = pp.ring_mask(rowptr, jptr, jq, nb, S.size, full)
+    t = pp.aligned_rows(mask + 1)
+    t[:] = np.nan
+    acc = pp.aligned_rows(n)
+    acc[:] = np.nan
+    lanes = np.full(8, np.nan)
+    bad = pp.step_rows(s.pos, pi8, pj8, S, iS, s.L, hr, t, mask, rowptr, jptr, jq, tiles, first, order, wpairs,
+                       wfirst, acc, nb, lanes)
+    return dict(acc=acc, t=t, mask=mask, bad=int(bad), e=pp.lane_total(lanes), tiles=tiles, first=first,
+                order=order, wpairs=wpairs, wfirst=wfirst, rowptr=rowptr, jptr=jptr, jq=jq, m8=S.size)
+
+
+def tiled_case(n_side, w, seed):
+    """seed < 0: bubbles placed at random, so a bubble's partners have far-away indices (a long back reach)."""
+    return random_system(n_side, 1.0, w, -seed, unwrap=False)[0] if seed < 0 else lattice_system(n_side, w, seed)
+
+
+@pytest.mark.parametrize("n_side,w,seed", [(32, 0.75, 1), (32, 0.1, 2), (40, 0.75, 3), (48, 0.75, -1)])
+@pytest.mark.parametrize("full", [False, True])
+def test_tiled_pass_equals_the_whole_pass_bit_for_bit(n_side, w, seed, full):
+    s = tiled_case(n_side, w, seed)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    hr = 1e-3
+    tp = tiled(s, pi, pj, hr, full)
+    whole = split_pass(s.pos, s.radius, pi, pj, s.L, hr)
+    assert tp["tiles"].size - 1 >= 3  # several tiles
+    if full:
+        assert tp["mask"] + 1 >= tp["m8"]
+        assert_bitwise(tp["t"][:tp["m8"]], whole["t"], "rows (full ring)")
+    elif seed > 0:
+        assert tp["mask"] + 1 < tp["m8"]  # the ring really wraps (in lattice order the back reach is short)
+    assert_bitwise(tp["acc"], whole["acc"], "bubble sums, walls included")
+    assert_bitwise(tp["e"], whole["e"], "energy")
+    assert tp["bad"] == whole["bad"]
+    # the scalar recomputation of the walls' sums gives the same bits as well
+    acc = whole["acc"].copy()
+    acc[s.n_bulk:] = np.nan
+    S, iS, pi8, pj8, *_ = pp.pull_structure(pi, pj, s.radius, s.pos.shape[0])
+    pp.wall_rows(s.pos, pi8, pj8, S, iS, s.L, hr, whole["jptr"], whole["jq"], acc, s.n_bulk)
+    assert_bitwise(acc, whole["acc"], "wall_rows")
+
+
+@pytest.mark.parametrize("n_side,w,seed", [(32, 0.75, 1), (40, 0.1, 4), (12, 0.75, 5), (48, 0.75, -2)])
+def test_tile_plan_and_ring_cover_every_row_a_bubble_reads(n_side, w, seed):
+    """Each bulk bubble is pulled once, after the tile that completes it, and every row it reads (as first and
+    as second partner) is still in the ring then; each wall pair is added in the tile that wrote it."""
+    s = tiled_case(n_side, w, seed)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    nb, m = s.n_bulk, pi.size
+    tp = tiled(s, pi, pj, 0.0, False)
+    tiles, first, order, rowptr, jptr, jq = (tp[k] for k in ("tiles", "first", "order", "rowptr", "jptr", "jq"))
+    ring = tp["mask"] + 1
+    assert ring & (ring - 1) == 0 and ring >= pp.TILE_PAIRS or ring >= tp["m8"]
+    assert tiles[0] == 0 and tiles[-1] == tp["m8"] // 8 and np.all(np.diff(tiles) > 0)
+    assert first[0] == 0 and first[-1] == nb and np.all(np.diff(first) >= 0)
+    np.testing.assert_array_equal(np.sort(order), np.arange(nb))
+    worst = 0
+    for k in range(tiles.size - 1):
+        seg = order[first[k]:first[k + 1]]
+        np.testing.assert_array_equal(np.sort(seg), np.arange(first[k], first[k + 1]))  # a permutation in place
+        end = 8 * tiles[k + 1]
+        for i in seg:
+            assert rowptr[i + 1] <= end  # complete
+            if k > 0:
+                assert rowptr[i + 1] > 8 * tiles[k]  # and not complete a tile earlier
+            lo = min([rowptr[i]] + ([jq[jptr[i]]] if jptr[i + 1] > jptr[i] else []))
+            if jptr[i + 1] > jptr[i] or rowptr[i + 1] > rowptr[i]:
+                worst = max(worst, end - lo)
+        w0, w1 = tp["wfirst"][k], tp["wfirst"][k + 1]
+        wp = tp["wpairs"][w0:w1]
+        assert np.all((wp >= 8 * tiles[k]) & (wp < end))
+    np.testing.assert_array_equal(tp["wpairs"], np.flatnonzero(pj >= nb))
+    assert worst <= ring, f"ring of {ring} rows, a bubble reads back {worst}"
+    assert m > 0
