@@ -52,9 +52,8 @@ import numpy as np
 from .cells import build_pairs, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
-from .pairpass import (MAX_RELATIVE_OVERLAP, aligned_rows, block_bubble, jacobi_rows, lane_total, pair_rows_range, pull_rows_range,
-                       pull_structure, ring_mask, tile_plan, wall_rows_add, wall_rows_finish,
-                       wall_rows_start)
+from .pairpass import (MAX_RELATIVE_OVERLAP, aligned_rows, block_rows, euler_rows, jacobi_rows, pair_rows, pull_rows,
+                       pull_structure)
 
 EULER, TRAP_BLOCK, TRAP_FULL, ADAPTIVE, TRAP_JACOBI = 0, 1, 2, 3, 4
 INTEGRATORS = {"euler": EULER, "trapezoid-block": TRAP_BLOCK, "trapezoid": TRAP_FULL, "adaptive": ADAPTIVE,
@@ -74,8 +73,12 @@ N_FP = 12
 IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL, IP_EXTREMA, \
     IP_SWEEPS, IP_KERNEL = range(12)
 N_IP = 12
-#: ``IntegratorSettings.kernel``: the vector pass of pairpass.py where it applies, or the scalar pass everywhere
-KERNELS = {"vector": 0, "scalar": 1}
+#: ``IntegratorSettings.kernel``; ``ip[IP_KERNEL]`` holds 0 (vector pass of pairpass.py) or 1 (scalar pass)
+KERNELS = ("auto", "vector", "scalar")
+#: 'auto' uses the vector pass up to this many bubbles (N = 80): beyond, its rows (64 bytes per pair
+#: per step) no longer fit in L2 and the scalar pass, which moves a third of the bytes, is as fast
+#: or faster (docs/performance.md)
+VECTOR_MAX_BUBBLES = 6400
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build
 FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P, FS_SREF = range(9)
 N_FS = 9
@@ -478,58 +481,6 @@ def _move_walls(pos, out, ref, nb, nw, wall_dx, dgamma, H, thr2):
 
 
 @jit
-def _tiled_step(pos, out, pi8, pj8, S, iS, L, h, rate, H, t, mask, rowptr, jptr, jq, tiles, first, order, wpairs,
-                wfirst, acc, nb, nw, lanes, minv, du, explicit, final, ref, wall_dx, dgamma, thr2, res):
-    """Forces and the step in one sweep over the tiles of :func:`pairpass.step_rows`.
-
-    After each tile's rows and pull, the bubbles it completed take their
-    step right away, from sums still in cache: ``explicit`` the Euler step,
-    else the block trapezoid (:func:`pairpass.block_rows`, bit for bit);
-    with ``final`` the new positions go to ``out`` (``pos`` itself is not
-    touched: later tiles still gather from it, and a failed step must leave
-    the state as it was), else only ``minv``/``du`` are kept for the Jacobi
-    sweeps.  ``res`` receives (pairs overlapping by more than S/2, non-finite
-    displacements, rebuild verdict for the next step).
-    """
-    lanes[:] = 0.0
-    wall_rows_start(acc, nb)
-    bad = 0
-    nonfinite = 0
-    far = 0
-    hh = 0.5 * h
-    hr = h * rate
-    for k in range(tiles.size - 1):
-        bad += pair_rows_range(pos, pi8, pj8, S, iS, L, rate * h, t, lanes, tiles[k], tiles[k + 1], mask)
-        wall_rows_add(pj8, t, mask, wpairs, wfirst[k], wfirst[k + 1], acc)
-        k0, k1 = first[k], first[k + 1]
-        if k1 == k0:
-            continue
-        pull_rows_range(rowptr, jptr, jq, t, acc, order, k0, k1, mask)
-        for kk in range(k0, k1):
-            i = order[kk]
-            if explicit:
-                d0 = h * (acc[i, 0] + rate * (pos[i, 1] - 0.5 * H))
-                d1 = h * acc[i, 1]
-            else:
-                d0, d1 = block_bubble(acc, pos, i, h, hh, hr, rate, H, minv, du)
-            if final:
-                nonfinite += not (abs(d0) < np.inf and abs(d1) < np.inf)
-                x = pos[i, 0] + d0
-                y = pos[i, 1] + d1
-                out[i, 0] = x
-                out[i, 1] = y
-                ux = x - ref[i, 0] - dgamma * (ref[i, 1] - 0.5 * H)
-                uy = y - ref[i, 1]
-                far += ux * ux + uy * uy > thr2
-    wall_rows_finish(acc, nb)
-    if final:
-        far += _move_walls(pos, out, ref, nb, nw, wall_dx, dgamma, H, thr2)
-    res[0] = bad
-    res[1] = nonfinite
-    res[2] = 1 if far > 0 or thr2 < 0.0 else 0
-
-
-@jit
 def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, istate,
               grid, rec_step, rec_val, frame_step, frame_time, frames, counts):
     """Advance the system until the step budget, the end time or a full buffer.
@@ -598,13 +549,8 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     # the harmonic 2-D mean-field pass in vector lanes (pairpass.py); other alpha keep the scalar pass
     fast = fused and alpha == 2.0 and ip[IP_KERNEL] == 0
     S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
-    tiles, first, order, wpairs, wfirst = tile_plan(rowptr, jptr, pj, nb, S.size)
-    rmask = ring_mask(rowptr, jptr, jq, nb, S.size, sweeps > 0)
-    trows = aligned_rows(rmask + 1)
     acc = aligned_rows(n)
-    lanes = np.zeros(8)
-    pnew = np.empty_like(pos)  # the vector path writes the step here, then copies it into pos
-    tres = np.zeros(3, np.int64)
+    eout = np.zeros(1)
     kp = np.zeros((3, pi.size))
     du = np.zeros((n, 2))  # rows for the walls stay zero (jacobi_rows reads them)
     bxx = np.zeros(nb)
@@ -636,9 +582,6 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             sinv = inverse_contact_distance(radius, pi, pj)
             if fast:
                 S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
-                tiles, first, order, wpairs, wfirst = tile_plan(rowptr, jptr, pj, nb, S.size)
-                rmask = ring_mask(rowptr, jptr, jq, nb, S.size, sweeps > 0)
-                trows = aligned_rows(rmask + 1)
         if kb.shape[0] != pi.size:
             kb = np.zeros((pi.size, d, d))
             contact = np.zeros(pi.size, np.bool_)
@@ -648,12 +591,9 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         if clipped:
             h = t_end - t
         if fast:
-            dg1 = strain + rate * h - fs[FS_SREF]  # strain since the build after this step
-            _tiled_step(pos, pnew, pi8, pj8, S, iS, L, h, rate, H, trows, rmask, rowptr, jptr, jq, tiles, first, order,
-                        wpairs, wfirst, acc, nb, nw, lanes, minv, du, integ == EULER, sweeps == 0, ref, vw_top * h, dg1,
-                        rebuild_threshold2(dg1, skin, ycut), tres)
-            nbad = tres[0]
-            e = lane_total(lanes)
+            nbad = pair_rows(pos, pi8, pj8, S, iS, L, rate * h, trows, eout)
+            pull_rows(rowptr, jptr, jq, trows, acc)
+            e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
         elif fused:
             if sweeps > 0 and kp.shape[1] != pi.size:
@@ -720,23 +660,22 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             break
         # --- one step
         if fast:
-            if sweeps == 0:
-                if tres[1] > 0:
-                    status = BLOWUP
-                    break
-                due = tres[2]
+            if integ == EULER:
+                nonfinite = euler_rows(acc, pos, nb, h, rate, H, dr)
             else:
+                nonfinite = block_rows(acc, pos, nb, h, rate, H, minv, du, dr, sweeps == 0)
                 for sweep in range(sweeps):
                     if sweep % 2 == 0:
                         jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du, du2, nb, h)
                     else:
                         jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du2, du, nb, h)
-                if _affine_add(du2 if sweeps % 2 == 1 else du, pos, nb, h, rate, H, dr) > 0:
-                    status = BLOWUP
-                    break
-                thr2 = rebuild_threshold2(strain + rate * h - fs[FS_SREF], skin, ycut)
-                due = _move(pos, pnew, dr, ref, nb, nw, vw_top * h, strain + rate * h - fs[FS_SREF], H, thr2)
-            pos[:] = pnew
+                if sweeps > 0:
+                    nonfinite = _affine_add(du2 if sweeps % 2 == 1 else du, pos, nb, h, rate, H, dr)
+            if nonfinite > 0:
+                status = BLOWUP
+                break
+            thr2 = rebuild_threshold2(strain + rate * h - fs[FS_SREF], skin, ycut)
+            due = _move(pos, pos, dr, ref, nb, nw, vw_top * h, strain + rate * h - fs[FS_SREF], H, thr2)
             fs[FS_T] = t + h
             fs[FS_STRAIN] = strain + rate * h
             istate[IS_STEP] = step + 1
@@ -919,13 +858,14 @@ class IntegratorSettings:
         Relative residual and iteration cap of the sparse solves.
     sweeps : int
         Block-Jacobi corrections of 'trapezoid-jacobi' (1 gives second order).
-    kernel : {'vector', 'scalar'}
+    kernel : {'auto', 'vector', 'scalar'}
         How the forces are evaluated for 2-D, mean-field, harmonic (alpha = 2)
         runs with 'euler', 'trapezoid-block' or 'trapezoid-jacobi': 'vector'
-        (default) uses the tiled vector pass of ``simcore.pairpass``; 'scalar'
-        the one-sweep scalar pass ``mf_pass_2d`` (the previous kernel, kept as
-        a check: same physics, other summation order).  Other scenes have one
-        kernel and ignore this.
+        uses the vector pass of ``simcore.pairpass``; 'scalar' the one-sweep
+        scalar pass ``mf_pass_2d`` (same physics, other summation order);
+        'auto' (default) the vector pass up to ``VECTOR_MAX_BUBBLES`` bubbles
+        and the scalar one above, whichever measured faster.  Other scenes
+        have one kernel and ignore this.
     """
 
     integrator: str = "trapezoid-jacobi"
@@ -938,11 +878,11 @@ class IntegratorSettings:
     cg_tol: float = 1e-13
     cg_maxit: int = 2000
     sweeps: int = 2
-    kernel: str = "vector"
+    kernel: str = "auto"
 
     def __post_init__(self):
         if self.kernel not in KERNELS:
-            raise ValueError(f"kernel must be one of {sorted(KERNELS)}, got {self.kernel!r}")
+            raise ValueError(f"kernel must be one of {list(KERNELS)}, got {self.kernel!r}")
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {sorted(INTEGRATORS)}, got {self.integrator!r}")
         if self.drag not in CLOSURES:
@@ -1054,7 +994,7 @@ class Runner:
         self.ip[[IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL,
                  IP_EXTREMA, IP_SWEEPS, IP_KERNEL]] = [
             p.n_bulk, p.n_wall, CLOSURES[settings.drag], INTEGRATORS[settings.integrator], 0, stride, frame_every,
-            settings.cg_maxit, 1, int(extrema), settings.sweeps, KERNELS[settings.kernel]]
+            settings.cg_maxit, 1, int(extrema), settings.sweeps, _kernel_code(settings.kernel, n)]
         self.fs = np.zeros(N_FS)
         self.fs[FS_H] = settings.dt
         self.fs[FS_STRAIN] = strain0
@@ -1152,6 +1092,13 @@ class Runner:
         if on_chunk is None:
             return _concat(kept)
         return None
+
+
+def _kernel_code(kernel, n):
+    """``ip[IP_KERNEL]`` for ``IntegratorSettings.kernel`` and ``n`` bubbles: 0 vector, 1 scalar."""
+    if kernel == "auto":
+        return 0 if n <= VECTOR_MAX_BUBBLES else 1
+    return 0 if kernel == "vector" else 1
 
 
 def _concat(kept):

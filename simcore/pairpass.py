@@ -103,7 +103,7 @@ def _broadcast(builder, x):
 
 @intrinsic
 def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask):
-    """Vector body of :func:`pair_rows_range`: blocks ``b0:b1`` of 8 pairs, rows at ``q & mask``."""
+    """Vector body of :func:`pair_rows`: blocks ``b0:b1`` of 8 pairs, row ``q`` written at ``t[q & mask]``."""
     _require(pos, 2, types.float64, "pos")
     _require(pi, 1, types.int64, "pi8")
     _require(pj, 1, types.int64, "pj8")
@@ -184,7 +184,7 @@ def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask):
 
 @intrinsic
 def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign, order, k0, k1, mask):
-    """Vector body of :func:`pull_rows_range`: bubbles ``order[k0:k1]``, rows at ``q & mask``."""
+    """Vector body of :func:`pull_rows`: bubbles ``order[k0:k1]``, row ``q`` read at ``t[q & mask]``."""
     for a, name in ((rowptr, "rowptr"), (jptr, "jptr"), (jq, "jq"), (order, "order")):
         _require(a, 1, types.int64, name)
     _require(t, 2, types.float64, "t")
@@ -343,7 +343,7 @@ def jacobi_rows(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h):
     The four products ``[kxx du0, kxy du1, kxy du0, kyy du1]`` of each pair are
     summed as one vector (pairs in which i comes second, then first, in two
     registers), so ``(O du)_x = lane0 + lane1`` and ``(O du)_y = lane2 + lane3``.
-    ``t`` must hold every pair's row (a ring of rows would not do).
+    ``t`` must hold every pair's row.
     """
     if t.shape[0] < jq.size:
         raise ValueError("jacobi_rows: t must hold the rows of every pair")
@@ -429,26 +429,8 @@ def pull_structure(pi, pj, radius, n):
 
 
 @jit
-def pair_rows_range(pos, pi8, pj8, S, iS, L, hr, t, lanes, b0, b1, mask):
-    """Rows of the pairs in blocks ``b0:b1`` (pairs ``8 b0 : 8 b1``) into ``t[q & mask]``.
-
-    Gathers both partners' positions, takes the minimum image along x, and
-    evaluates the harmonic force (alpha = 2) ``F_ij = (1/r - 1/S) r_ij`` for
-    ``r < S``; out of contact every term is an exact zero.  ``lanes`` (8,)
-    carries the energy's per-lane partial sums from call to call (lane ``k``
-    holds the pairs ``q = k mod 8``), so a pass split into ranges sums in the
-    same order as one call.  Returns the number of pairs overlapping by more
-    than ``S/2``.  ``mask = -1`` writes row ``q`` to ``t[q]``; a power-of-two
-    ring of rows uses ``mask = size - 1``.
-    """
-    if S.size % 8 != 0 or pi8.size != S.size or pj8.size != S.size or pos.shape[1] != 2:
-        raise ValueError("pair_rows_range: use the padded arrays of pull_structure and (n, 2) positions")
-    return _pair_rows8(pos, pi8, pj8, S, iS, L, hr, t, lanes, b0, b1, mask)
-
-
-@jit
 def lane_total(lanes):
-    """The energy from :func:`pair_rows_range`'s lane sums: lanes 0..7 in order."""
+    """The energy from the per-lane partial sums of :func:`pair_rows`: lanes 0..7 in order."""
     e = 0.0
     for k in range(8):
         e += lanes[k]
@@ -457,19 +439,23 @@ def lane_total(lanes):
 
 @jit
 def pair_rows(pos, pi8, pj8, S, iS, L, hr, t, eout):
-    """:func:`pair_rows_range` over the whole list into ``t[q]``; ``eout[0]`` receives the energy."""
+    """The row ``t[q]`` of every pair, eight pairs per vector; returns the number overlapping by more than S/2.
+
+    Gathers both partners' positions, takes the minimum image along x, and
+    evaluates the harmonic force (alpha = 2) ``F_ij = (1/r - 1/S) r_ij`` for
+    ``r < S``; out of contact every term is an exact zero, and a NaN
+    separation counts as a contact so that NaN reaches the energy.
+    ``eout[0]`` receives the energy, summed per lane (lane ``k`` holds the
+    pairs ``q = k mod 8``) and then over the lanes in order.  The pair
+    arrays are those of :func:`pull_structure` (padded to a multiple of 8);
+    ``t`` has a row per padded pair.
+    """
     lanes = np.zeros(8)
     if S.size % 8 != 0 or pi8.size != S.size or pj8.size != S.size or pos.shape[1] != 2 or t.shape[0] < S.size:
         raise ValueError("pair_rows: use the padded arrays of pull_structure and (n, 2) positions")
     bad = _pair_rows8(pos, pi8, pj8, S, iS, L, hr, t, lanes, 0, S.size // 8, -1)
     eout[0] = lane_total(lanes)
     return bad
-
-
-@jit
-def pull_rows_range(rowptr, jptr, jq, t, acc, order, k0, k1, mask):
-    """:func:`pull_rows` for the bubbles ``order[k0:k1]``, reading row ``q`` at ``t[q & mask]``."""
-    _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN, order, k0, k1, mask)
 
 
 @jit
@@ -545,7 +531,7 @@ def block_rows(acc, pos, nb, h, rate, H, minv, du, dr, final):
 
 @jit
 def row_terms(pos, i, j, s, invs, L, hr, row):
-    """One pair's row, in scalar: the operations of one lane of :func:`pair_rows_range`.
+    """One pair's row, in scalar: the operations of one lane of :func:`pair_rows`.
 
     Writes ``row[0:8]``; returns 1 if the pair overlaps by more than ``S/2``.
     """
@@ -592,177 +578,6 @@ def pair_rows_reference(pos, pi8, pj8, S, iS, L, hr, t, eout):
 
 
 @jit
-def wall_rows(pos, pi8, pj8, S, iS, L, hr, jptr, jq, acc, nb):
-    """The sums of the wall bubbles (``i >= nb``), recomputing their pairs' rows in scalar.
-
-    Walls come after the bulk in the list order, so a wall is always the
-    second partner of its pairs, and the tiled pass (:func:`step_rows`) has
-    overwritten those rows in its ring by the time the walls could be pulled.
-    These are a few pairs per wall bubble; :func:`row_terms` does the lane
-    operations, so the result is bit for bit that of :func:`pull_rows`.
-    """
-    n = acc.shape[0]
-    row = np.empty(8)
-    vj = np.empty(8)
-    for w in range(nb, n):
-        vj[:] = 0.0
-        for s in range(jptr[w], jptr[w + 1]):
-            q = jq[s]
-            row_terms(pos, pi8[q], pj8[q], S[q], iS[q], L, hr, row)
-            for k in range(8):
-                vj[k] += PULL_SIGN[k] * row[k]
-        for k in range(8):
-            acc[w, k] = vj[k] + 0.0
-
-
-@jit
-def wall_rows_start(acc, nb):
-    """Zero the walls' sums before a tiled pass (:func:`wall_rows_add`)."""
-    for w in range(nb, acc.shape[0]):
-        for k in range(8):
-            acc[w, k] = 0.0
-
-
-@jit
-def wall_rows_add(pj, t, mask, wpairs, w0, w1, acc):
-    """Add the rows of the wall pairs ``wpairs[w0:w1]`` (just computed) to their walls' sums.
-
-    A wall is always the second partner, so this is :func:`pull_rows`'s
-    second-partner sum, in the same (list) order; :func:`wall_rows_finish`
-    then adds the empty first-partner sum, so the bits are those of
-    :func:`pull_rows`.
-    """
-    for c in range(w0, w1):
-        q = wpairs[c]
-        w = pj[q]
-        r = q & mask
-        for k in range(8):
-            acc[w, k] += PULL_SIGN[k] * t[r, k]
-
-
-@jit
-def wall_rows_finish(acc, nb):
-    """``vj + vi`` with an empty ``vi`` (see :func:`wall_rows_add`)."""
-    for w in range(nb, acc.shape[0]):
-        for k in range(8):
-            acc[w, k] = acc[w, k] + 0.0
-
-
-#: pairs per tile of :func:`step_rows` (a multiple of 8): the rows of a tile (64 kB) stay in L2
-TILE_PAIRS = 1024
-
-
-@jit
-def ring_mask(rowptr, jptr, jq, nb, m8, full):
-    """Size - 1 of the ring of rows that :func:`step_rows` needs (a power of two).
-
-    Bubble ``i`` is pulled once the rows up to the end of its tile are
-    written; its earliest pair is ``jq[jptr[i]]``, so the ring must span
-    ``rowptr[i+1] - jq[jptr[i]]`` plus a tile.  With ``full`` (the Jacobi sweeps
-    read every pair's block after the pass) the ring holds the whole list.
-    """
-    need = m8
-    if not full:
-        back = 0
-        for i in range(nb):
-            first_q = rowptr[i]  # its earliest pair: as second partner if it has one, else its own first
-            if jptr[i + 1] > jptr[i]:
-                first_q = min(first_q, jq[jptr[i]])
-            back = max(back, rowptr[i + 1] - first_q)
-        need = min(m8, back + TILE_PAIRS + 16)
-    size = 8
-    while size < need:
-        size *= 2
-    return size - 1
-
-
-@jit
-def tile_plan(rowptr, jptr, pj, nb, m8):
-    """Per-rebuild schedule of :func:`step_rows`.
-
-    Returns ``tiles`` (k + 1,): tile ``t`` covers the pair blocks
-    ``tiles[t]:tiles[t+1]`` and completes the bulk bubbles ``order[first[t]:first[t+1]]``;
-    ``wpairs[wfirst[t]:wfirst[t+1]]`` are its pairs with a wall bubble (always
-    the second partner), in list order; and ``order``: within each tile the bubbles sorted (stably) by their
-    numbers of pairs as second and as first partner.  The pull's two loops
-    then run the same trip counts many times in a row, which the branch
-    predictor follows; in index order the counts vary from bubble to bubble,
-    and beyond a few thousand bubbles (too long a pattern to learn) every
-    bubble cost a mispredicted loop exit or two, tripling the pull's time
-    at N = 100.  The sums themselves do not depend on the order.
-    """
-    nblk = m8 // 8
-    tb = TILE_PAIRS // 8
-    k = (nblk + tb - 1) // tb
-    tiles = np.zeros(k + 1, np.int64)
-    first = np.zeros(k + 1, np.int64)
-    done = 0
-    for t in range(k):
-        b1 = min((t + 1) * tb, nblk)
-        tiles[t + 1] = b1
-        upto = done
-        while upto < nb and rowptr[upto + 1] <= 8 * b1:
-            upto += 1
-        if t == k - 1:
-            upto = nb
-        first[t + 1] = upto
-        done = upto
-    m = pj.size
-    wfirst = np.zeros(k + 1, np.int64)
-    nwp = 0
-    for q in range(m):
-        if pj[q] >= nb:
-            nwp += 1
-    wpairs = np.empty(nwp, np.int64)
-    c = 0
-    for q in range(m):
-        if pj[q] >= nb:
-            wpairs[c] = q
-            c += 1
-    c = 0
-    for t in range(k):
-        while c < nwp and wpairs[c] < 8 * tiles[t + 1]:
-            c += 1
-        wfirst[t + 1] = c
-    order = np.arange(nb)
-    key = np.empty(nb, np.int64)
-    for i in range(nb):
-        key[i] = (jptr[i + 1] - jptr[i]) * 1024 + (rowptr[i + 1] - rowptr[i])
-    for t in range(k):
-        lo, hi = first[t], first[t + 1]
-        if hi - lo > 1:
-            sub = np.argsort(key[lo:hi], kind="mergesort")
-            order[lo:hi] = lo + sub
-    return tiles, first, order, wpairs, wfirst
-
-
-@jit
-def step_rows(pos, pi8, pj8, S, iS, L, hr, t, mask, rowptr, jptr, jq, tiles, first, order, wpairs, wfirst, acc, nb,
-              lanes):
-    """The whole pass, tiled: the rows of a tile of pairs, then the bulk bubbles they complete.
-
-    Bubble ``i < nb`` is complete once the rows up to ``rowptr[i+1]`` are
-    written (its pairs as second partner come earlier in the list); it is
-    pulled right after the tile that completes it (:func:`tile_plan`), while
-    the rows are in cache, so ``t`` can be a ring (``mask``, :func:`ring_mask`)
-    and the pass streams through memory once however large the system.  The
-    walls' sums are accumulated tile by tile (:func:`wall_rows_add`).  Same bits as :func:`pair_rows` +
-    :func:`pull_rows`.  Returns the number of pairs overlapping by more than
-    ``S/2``; the energy is ``lane_total(lanes)``.
-    """
-    lanes[:] = 0.0
-    wall_rows_start(acc, nb)
-    bad = 0
-    for k in range(tiles.size - 1):
-        bad += _pair_rows8(pos, pi8, pj8, S, iS, L, hr, t, lanes, tiles[k], tiles[k + 1], mask)
-        wall_rows_add(pj8, t, mask, wpairs, wfirst[k], wfirst[k + 1], acc)
-        if first[k + 1] > first[k]:
-            _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN, order, first[k], first[k + 1], mask)
-    wall_rows_finish(acc, nb)
-    return bad
-
-
-@jit
 def pull_rows_reference(rowptr, jptr, jq, t, acc):
     """Scalar twin of :func:`pull_rows`."""
     n = rowptr.size - 1
@@ -780,12 +595,3 @@ def pull_rows_reference(rowptr, jptr, jq, t, acc):
                 vi[k] += t[q, k]
         for k in range(8):
             acc[i, k] = vj[k] + vi[k]
-
-
-@jit
-def energy_of_rows(acc):
-    """Total elastic energy: the sum of the bubbles' shares, in bubble order."""
-    e = 0.0
-    for i in range(acc.shape[0]):
-        e += acc[i, ROW_E]
-    return e

@@ -220,7 +220,7 @@ def resume(path, progress=None):
                                   tol=float(params_attrs["tolerance"]), dt_max=float(params_attrs["dt_max"]),
                                   drag=params_attrs["drag"], beta=float(params_attrs["beta"]),
                                   skin=float(params_attrs["skin"]), sweeps=int(params_attrs.get("sweeps", 2)),
-                                  kernel=str(params_attrs.get("kernel", "vector")))
+                                  kernel=str(params_attrs.get("kernel", "auto")))
     runfile.truncate_to_checkpoint(path, counts, SERIES, frames=True)
     system = build_system(params)
     t_end = float(params_attrs["t_end"])

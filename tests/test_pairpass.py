@@ -1,6 +1,6 @@
 """The split 2-D mean-field pass (simcore.pairpass): vector lanes against their scalar twins (bit for bit),
 against the O(N^2) oracle (tests/naive.py) and the old fused scalar kernel (mf_pass_2d), its edge cases, the
-step kernels, run_chunk's vector path against its scalar one, and the tiled pass (step_rows, ring of rows)."""
+step kernels, and run_chunk's vector path against its scalar one."""
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -181,7 +181,7 @@ def test_split_pass_matches_naive_oracle(n_side, phi, w, seed):
     e_ref, f_ref, D, cc, on, r, S = dense_oracle(pos, s.radius, s.L, s.role, hr)
     acc, t = v["acc"], v["t"]
     assert v["e"] == pytest.approx(e_ref, rel=1e-12)
-    assert pp.energy_of_rows(acc) == pytest.approx(e_ref, rel=1e-12)
+    assert acc[:, pp.ROW_E].sum() == pytest.approx(e_ref, rel=1e-12)  # the per-bubble shares add up
     sf = max(np.max(np.abs(f_ref)), pair_scale(t, [0, 1]))
     assert np.max(np.abs(acc[:, :2] - f_ref)) <= 1e-12 * sf
     sb = max(np.max(np.abs(D)), pair_scale(t, [2, 3, 4]))
@@ -505,93 +505,3 @@ def test_run_chunk_step_is_the_composition_of_the_pairpass_kernels(integrator, s
     want[nb:nb + nw, 0] -= wall_dx
     want[nb + nw:, 0] += wall_dx
     assert_bitwise(r.pos, want, "positions after one step")
-
-
-# ----------------------------------------------------------------------------- 6. the tiled pass (step_rows)
-
-def lattice_system(n_side, w, seed, noise=0.1, shift=0.37):
-    """Lattice order kept (bubble indices follow the rows), so that the tiled pass's ring of rows wraps."""
-    s = build_system(SystemParams(n=n_side, phi=1.0, w=w, seed=seed))
-    s.pos[: s.n_bulk] += np.random.default_rng(seed).normal(0, noise, size=(s.n_bulk, 2))
-    s.pos[:, 0] = (s.pos[:, 0] + shift * s.L) % s.L
-    return s
-
-
-def tiled(s, pi, pj, hr, full):
-    n, nb = s.pos.shape[0], s.n_bulk
-    S, iS, pi8, pj8, rowptr, jptr, jq, _ = pp.pull_structure(pi, pj, s.radius, n)
-    tiles, first, order, wpairs, wfirst = pp.tile_plan(rowptr, jptr, pj, nb, S.size)
-    mask = pp.ring_mask(rowptr, jptr, jq, nb, S.size, full)
-    t = pp.aligned_rows(mask + 1)
-    t[:] = np.nan
-    acc = pp.aligned_rows(n)
-    acc[:] = np.nan
-    lanes = np.full(8, np.nan)
-    bad = pp.step_rows(s.pos, pi8, pj8, S, iS, s.L, hr, t, mask, rowptr, jptr, jq, tiles, first, order, wpairs,
-                       wfirst, acc, nb, lanes)
-    return dict(acc=acc, t=t, mask=mask, bad=int(bad), e=pp.lane_total(lanes), tiles=tiles, first=first,
-                order=order, wpairs=wpairs, wfirst=wfirst, rowptr=rowptr, jptr=jptr, jq=jq, m8=S.size)
-
-
-def tiled_case(n_side, w, seed):
-    """seed < 0: bubbles placed at random, so a bubble's partners have far-away indices (a long back reach)."""
-    return random_system(n_side, 1.0, w, -seed, unwrap=False)[0] if seed < 0 else lattice_system(n_side, w, seed)
-
-
-@pytest.mark.parametrize("n_side,w,seed", [(32, 0.75, 1), (32, 0.1, 2), (40, 0.75, 3), (48, 0.75, -1)])
-@pytest.mark.parametrize("full", [False, True])
-def test_tiled_pass_equals_the_whole_pass_bit_for_bit(n_side, w, seed, full):
-    s = tiled_case(n_side, w, seed)
-    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
-    hr = 1e-3
-    tp = tiled(s, pi, pj, hr, full)
-    whole = split_pass(s.pos, s.radius, pi, pj, s.L, hr)
-    assert tp["tiles"].size - 1 >= 3  # several tiles
-    if full:
-        assert tp["mask"] + 1 >= tp["m8"]
-        assert_bitwise(tp["t"][:tp["m8"]], whole["t"], "rows (full ring)")
-    elif seed > 0:
-        assert tp["mask"] + 1 < tp["m8"]  # the ring really wraps (in lattice order the back reach is short)
-    assert_bitwise(tp["acc"], whole["acc"], "bubble sums, walls included")
-    assert_bitwise(tp["e"], whole["e"], "energy")
-    assert tp["bad"] == whole["bad"]
-    # the scalar recomputation of the walls' sums gives the same bits as well
-    acc = whole["acc"].copy()
-    acc[s.n_bulk:] = np.nan
-    S, iS, pi8, pj8, *_ = pp.pull_structure(pi, pj, s.radius, s.pos.shape[0])
-    pp.wall_rows(s.pos, pi8, pj8, S, iS, s.L, hr, whole["jptr"], whole["jq"], acc, s.n_bulk)
-    assert_bitwise(acc, whole["acc"], "wall_rows")
-
-
-@pytest.mark.parametrize("n_side,w,seed", [(32, 0.75, 1), (40, 0.1, 4), (12, 0.75, 5), (48, 0.75, -2)])
-def test_tile_plan_and_ring_cover_every_row_a_bubble_reads(n_side, w, seed):
-    """Each bulk bubble is pulled once, after the tile that completes it, and every row it reads (as first and
-    as second partner) is still in the ring then; each wall pair is added in the tile that wrote it."""
-    s = tiled_case(n_side, w, seed)
-    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
-    nb, m = s.n_bulk, pi.size
-    tp = tiled(s, pi, pj, 0.0, False)
-    tiles, first, order, rowptr, jptr, jq = (tp[k] for k in ("tiles", "first", "order", "rowptr", "jptr", "jq"))
-    ring = tp["mask"] + 1
-    assert ring & (ring - 1) == 0 and ring >= pp.TILE_PAIRS or ring >= tp["m8"]
-    assert tiles[0] == 0 and tiles[-1] == tp["m8"] // 8 and np.all(np.diff(tiles) > 0)
-    assert first[0] == 0 and first[-1] == nb and np.all(np.diff(first) >= 0)
-    np.testing.assert_array_equal(np.sort(order), np.arange(nb))
-    worst = 0
-    for k in range(tiles.size - 1):
-        seg = order[first[k]:first[k + 1]]
-        np.testing.assert_array_equal(np.sort(seg), np.arange(first[k], first[k + 1]))  # a permutation in place
-        end = 8 * tiles[k + 1]
-        for i in seg:
-            assert rowptr[i + 1] <= end  # complete
-            if k > 0:
-                assert rowptr[i + 1] > 8 * tiles[k]  # and not complete a tile earlier
-            lo = min([rowptr[i]] + ([jq[jptr[i]]] if jptr[i + 1] > jptr[i] else []))
-            if jptr[i + 1] > jptr[i] or rowptr[i + 1] > rowptr[i]:
-                worst = max(worst, end - lo)
-        w0, w1 = tp["wfirst"][k], tp["wfirst"][k + 1]
-        wp = tp["wpairs"][w0:w1]
-        assert np.all((wp >= 8 * tiles[k]) & (wp < end))
-    np.testing.assert_array_equal(tp["wpairs"], np.flatnonzero(pj >= nb))
-    assert worst <= ring, f"ring of {ring} rows, a bubble reads back {worst}"
-    assert m > 0

@@ -155,6 +155,9 @@ def _final(path):
 
 def test_killed_runs_resume_to_the_same_bits(tmp_path):
     ref = tmp_path / "ref.h5"
+    # a first run fills the numba cache (a fresh cache directory compiles for ~30 s, which would make the
+    # kill times below land after the end of a cached run); the second one gives the run's duration
+    assert _cli(*_sim_args(tmp_path / "warm.h5")).returncode == 0
     t0 = time.perf_counter()
     assert _cli(*_sim_args(ref)).returncode == 0
     duration = time.perf_counter() - t0
