@@ -4,9 +4,11 @@ LAMMPS (serial, ``pair_style harmonic/cut``, ``fix brownian ... rng none``:
 r += dt F / gamma with the noise switched off, the overdamped harmonic step;
 this LAMMPS refuses temperature 0, and ``rng none`` is its noiseless form) on 900
 monodisperse discs (R = 1) in a periodic 2-D box at phi = 0.9, against this
-project's explicit Euler and 'trapezoid-jacobi' steps on a 30 x 30 system at
-phi = 0.9 (w = 0.75, walls, equilibrated).  Runs alternate (ours, LAMMPS,
-ours, ...) so that both see the same machine load; figures are medians of 5.
+project's explicit Euler, the paper's block trapezoid (both with the vector
+and the scalar force kernel) and the default 'trapezoid-jacobi' on a 30 x 30
+system at phi = 0.9 (w = 0.75, walls, equilibrated).  Runs alternate (LAMMPS,
+ours, ours, ..., LAMMPS, ...) so that all see the same machine load; figures
+are medians of 5.
 
 Needs the ``bench`` extra (``pip install -e .[bench]``).  LAMMPS' pip wheel
 links the MPICH library shipped in the virtual environment's ``lib/``; it is
@@ -69,10 +71,10 @@ run 200
     return wall / steps / n * 1e9
 
 
-def ours_run(system, integrator, steps, dt):
+def ours_run(system, integrator, steps, dt, kernel="auto"):
     from simcore.integrate import IntegratorSettings, Runner
 
-    r = Runner(system, IntegratorSettings(integrator=integrator, dt=dt), rate=1e-4, stride=0)
+    r = Runner(system, IntegratorSettings(integrator=integrator, dt=dt, kernel=kernel), rate=1e-4, stride=0)
     r.advance(steps=10)
     t0 = time.perf_counter()
     r.advance(steps=steps)
@@ -92,11 +94,15 @@ def main(argv=None):
     lammps = load_lammps()
     system = build_system(SystemParams(n=30, phi=0.9, w=0.75, seed=1))
     equilibrate(system, FireSettings(ftol=1e-9))
-    res = {"lammps brownian (N=900, periodic)": [], "ours euler (30x30)": [], "ours trapezoid-jacobi (30x30)": []}
+    ours = [("euler", "vector"), ("euler", "scalar"), ("trapezoid-block", "vector"), ("trapezoid-block", "scalar"),
+            ("trapezoid-jacobi", "vector")]
+    res = {"lammps brownian (N=900, periodic)": []}
+    for integ, kern in ours:
+        res[f"ours {integ} {kern} (30x30)"] = []
     for _ in range(args.repeats):
-        res["ours euler (30x30)"].append(ours_run(system, "euler", args.steps, 0.1))
         res["lammps brownian (N=900, periodic)"].append(lammps_run(lammps, 900, 0.9, args.steps, 0.1))
-        res["ours trapezoid-jacobi (30x30)"].append(ours_run(system, "trapezoid-jacobi", args.steps, 0.1))
+        for integ, kern in ours:
+            res[f"ours {integ} {kern} (30x30)"].append(ours_run(system, integ, args.steps, 0.1, kern))
     base = statistics.median(res["lammps brownian (N=900, periodic)"])
     os.makedirs(os.path.dirname(args.output), exist_ok=True)
     with open(args.output, "w") as fh:

@@ -3,7 +3,11 @@
 For N = 12, 30, 100, 300 (2-D, w = 0.75, phi = 1.0 and 0.85) each integrator
 advances an equilibrated system at a shear rate of 1e-3 (so the Verlet list is
 rebuilt now and then) for a fixed number of steps; the wall time of that call
-is divided by steps x bubbles.  "no rebuild" subtracts the measured cost of
+is divided by steps x bubbles.  'euler', 'trapezoid-block' and
+'trapezoid-jacobi' run with both force kernels (``IntegratorSettings.kernel``:
+the vector pass of simcore/pairpass.py and the scalar pass), alternating run
+by run so that the ratio is measured side by side ('auto', the default, picks
+between them by integrator and size: ``simcore.integrate.VECTOR_MAX_BUBBLES``).  "no rebuild" subtracts the measured cost of
 the rebuilds that happened (rebuild count x the median time of one
 ``build_pairs`` call on the same system).  Each figure is the median of 5
 runs; compile time is measured once, in a fresh process, before any timing.
@@ -27,6 +31,7 @@ from simcore.minimize import equilibrate  # noqa: E402
 from simcore.system import SystemParams, build_system  # noqa: E402
 
 INTEGRATORS = ["euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive"]
+TWO_KERNELS = ("euler", "trapezoid-block", "trapezoid-jacobi")
 
 
 _WARM = """
@@ -78,34 +83,44 @@ def equilibrated(n, phi):
 
 
 def bench(n, phi, integrator, steps, repeats=5, rate=1e-3):
+    """{kernel: (ns per bubble-step, same without rebuilds, rebuilds, us per rebuild)}; kernels alternate."""
     s = equilibrated(n, phi)
-    settings = IntegratorSettings(integrator=integrator, dt=0.1, tol=1e-6)
-    runs, rebuilds = [], []
+    kernels = ("vector", "scalar") if integrator in TWO_KERNELS else ("auto",)
+    runs = {k: [] for k in kernels}
+    rebuilds = {k: [] for k in kernels}
     for _ in range(repeats):
-        r = Runner(s, settings, rate=rate, stride=1000)
-        r.advance(steps=1)
-        b0 = r.rebuilds
-        t0 = time.perf_counter()
-        r.advance(steps=steps)
-        runs.append(time.perf_counter() - t0)
-        rebuilds.append(r.rebuilds - b0)
+        for kern in kernels:
+            settings = IntegratorSettings(integrator=integrator, dt=0.1, tol=1e-6, kernel=kern)
+            r = Runner(s, settings, rate=rate, stride=1000)
+            r.advance(steps=1)
+            b0 = r.rebuilds
+            t0 = time.perf_counter()
+            r.advance(steps=steps)
+            runs[kern].append(time.perf_counter() - t0)
+            rebuilds[kern].append(r.rebuilds - b0)
     tb = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        build_pairs(s.pos, s.radius, s.L, settings.skin, s.role)
+        build_pairs(s.pos, s.radius, s.L, 0.3, s.role)
         tb.append(time.perf_counter() - t0)
     nbub = s.pos.shape[0]
-    med = statistics.median(runs)
-    reb = statistics.median(rebuilds)
-    per = med / steps / nbub * 1e9
-    per_no = (med - reb * statistics.median(tb)) / steps / nbub * 1e9
-    return per, per_no, reb, statistics.median(tb) * 1e6
+    out = {}
+    for kern in kernels:
+        med = statistics.median(runs[kern])
+        reb = statistics.median(rebuilds[kern])
+        per = med / steps / nbub * 1e9
+        per_no = (med - reb * statistics.median(tb)) / steps / nbub * 1e9
+        out[kern] = (per, per_no, reb, statistics.median(tb) * 1e6)
+    return out
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer steps (a smoke run)")
     ap.add_argument("--sizes", type=int, nargs="+", default=[12, 30, 100, 300])
+    ap.add_argument("--phis", type=float, nargs="+", default=[1.0, 0.85])
+    ap.add_argument("--big-below-jamming", action="store_true",
+                    help="also run N >= 300 below phi = 1 (FIRE on 90 000 bubbles near jamming takes long)")
     ap.add_argument("-o", "--output", default=os.path.join(os.path.dirname(__file__), "results", "step.csv"))
     args = ap.parse_args(argv)
     sys.stdout.reconfigure(line_buffering=True)
@@ -113,20 +128,25 @@ def main(argv=None):
     print(f"compile: first call of every kernel in a fresh process {cold:.1f} s with an empty numba cache, "
           f"{warm:.1f} s from the cache")
     rows = []
-    print(f"{'N':>4} {'phi':>5} {'integrator':>16} {'ns/bubble-step':>15} {'no rebuild':>11} {'rebuilds':>9} {'us/rebuild':>10}")
+    print(f"{'N':>4} {'phi':>5} {'integrator':>16} {'kernel':>7} {'ns/bubble-step':>15} {'no rebuild':>11} "
+          f"{'rebuilds':>9} {'us/rebuild':>10}")
     for n in args.sizes:
-        for phi in (1.0, 0.85):
+        for phi in args.phis:
+            if n >= 300 and phi < 1.0 and not args.big_below_jamming:
+                continue
             for integ in INTEGRATORS:
-                work = 3e6 if integ in ("euler", "trapezoid-block", "trapezoid-jacobi") else 6e5
+                work = 3e6 if integ in TWO_KERNELS else 6e5
                 steps = max(20, int(work / n**2))
                 if args.quick:
                     steps = max(10, steps // 20)
-                per, per_no, reb, tb = bench(n, phi, integ, steps)
-                rows.append((n, phi, integ, per, per_no, reb, tb, steps))
-                print(f"{n:>4} {phi:>5} {integ:>16} {per:>15.1f} {per_no:>11.1f} {reb:>9.0f} {tb:>10.1f}", flush=True)
+                for kern, (per, per_no, reb, tb) in bench(n, phi, integ, steps).items():
+                    rows.append((n, phi, integ, kern, per, per_no, reb, tb, steps))
+                    print(f"{n:>4} {phi:>5} {integ:>16} {kern:>7} {per:>15.1f} {per_no:>11.1f} {reb:>9.0f} {tb:>10.1f}",
+                          flush=True)
     os.makedirs(os.path.dirname(args.output), exist_ok=True)
     with open(args.output, "w") as fh:
-        fh.write("n,phi,integrator,ns_per_bubble_step,ns_per_bubble_step_no_rebuild,rebuilds,us_per_rebuild,steps\n")
+        fh.write("n,phi,integrator,kernel,ns_per_bubble_step,ns_per_bubble_step_no_rebuild,rebuilds,us_per_rebuild,"
+                 "steps\n")
         for r in rows:
             fh.write(",".join(str(x) for x in r) + "\n")
     print(f"wrote {args.output}")

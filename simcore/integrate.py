@@ -75,10 +75,11 @@ IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY
 N_IP = 12
 #: ``IntegratorSettings.kernel``; ``ip[IP_KERNEL]`` holds 0 (vector pass of pairpass.py) or 1 (scalar pass)
 KERNELS = ("auto", "vector", "scalar")
-#: 'auto' uses the vector pass up to this many bubbles (N = 80): beyond, its rows (64 bytes per pair
-#: per step) no longer fit in L2 and the scalar pass, which moves a third of the bytes, is as fast
-#: or faster (docs/performance.md)
-VECTOR_MAX_BUBBLES = 6400
+#: 'auto' uses the vector pass up to this many bubbles: beyond, its rows (64 bytes per pair per step)
+#: no longer fit in L2 and the scalar pass, which moves a third of the bytes, catches up.  Measured
+#: (benchmarks/results/step.csv): the explicit step is faster with the scalar pass from N = 100 on,
+#: the trapezoids at N = 100 still 1.1-1.4x faster with the vector pass, even at N = 300
+VECTOR_MAX_BUBBLES = {"euler": 6400, "trapezoid-block": 10000, "trapezoid-jacobi": 10000}
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build
 FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P, FS_SREF = range(9)
 N_FS = 9
@@ -864,7 +865,7 @@ class IntegratorSettings:
         uses the vector pass of ``simcore.pairpass``; 'scalar' the one-sweep
         scalar pass ``mf_pass_2d`` (same physics, other summation order);
         'auto' (default) the vector pass up to ``VECTOR_MAX_BUBBLES`` bubbles
-        and the scalar one above, whichever measured faster.  Other scenes
+        (per integrator) and the scalar one above, whichever measured faster.  Other scenes
         have one kernel and ignore this.
     """
 
@@ -994,7 +995,7 @@ class Runner:
         self.ip[[IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL,
                  IP_EXTREMA, IP_SWEEPS, IP_KERNEL]] = [
             p.n_bulk, p.n_wall, CLOSURES[settings.drag], INTEGRATORS[settings.integrator], 0, stride, frame_every,
-            settings.cg_maxit, 1, int(extrema), settings.sweeps, _kernel_code(settings.kernel, n)]
+            settings.cg_maxit, 1, int(extrema), settings.sweeps, _kernel_code(settings.kernel, settings.integrator, n)]
         self.fs = np.zeros(N_FS)
         self.fs[FS_H] = settings.dt
         self.fs[FS_STRAIN] = strain0
@@ -1094,10 +1095,10 @@ class Runner:
         return None
 
 
-def _kernel_code(kernel, n):
-    """``ip[IP_KERNEL]`` for ``IntegratorSettings.kernel`` and ``n`` bubbles: 0 vector, 1 scalar."""
+def _kernel_code(kernel, integrator, n):
+    """``ip[IP_KERNEL]`` for ``IntegratorSettings.kernel``, the integrator and ``n`` bubbles: 0 vector, 1 scalar."""
     if kernel == "auto":
-        return 0 if n <= VECTOR_MAX_BUBBLES else 1
+        return 0 if n <= VECTOR_MAX_BUBBLES.get(integrator, 0) else 1
     return 0 if kernel == "vector" else 1
 
 

@@ -18,8 +18,18 @@ This module splits the pass in two, each in the form the CPU does best:
 2. **pull** (:func:`pull_rows`): each bubble sums, in a vector register, the
    rows of the pairs in which it is the second partner (with the signs
    ``(-, -, +, +, +, -, -, 0)``: Newton's third law; the block and the energy
-   are counted once) and then those in which it is the first.  No stores but
-   one row per bubble, so none of the store-to-load chains of the scatter.
+   are counted once) and, in a second register, those in which it is the
+   first, and adds the two.  No stores but one row per bubble, so none of
+   the store-to-load chains of the scatter.
+
+The step then reads the sums: :func:`euler_rows`, :func:`block_rows` (the
+co-moving block trapezoid) and :func:`jacobi_rows` (a block-Jacobi sweep
+towards the full trapezoid system, in vector lanes too, from the pair blocks
+kept in the rows).  At N = 30 the whole block-trapezoid step costs about half
+of the scalar one (docs/performance.md).  The rows are 64 bytes per pair and
+per step, three times what the scalar pass moves; past about 6400 bubbles
+they no longer fit in L2 and the scalar pass is as fast, which is why
+``IntegratorSettings(kernel='auto')`` switches there.
 
 Both are written as numba intrinsics in plain LLVM vector IR
 (``<8 x double>``, ``llvm.sqrt``, ``llvm.masked.gather``, ``shufflevector``): no target-specific
