@@ -101,7 +101,7 @@ def bench(n, phi, integrator, steps, repeats=5, rate=1e-3):
     tb = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        build_pairs(s.pos, s.radius, s.L, 0.3, s.role)
+        build_pairs(s.pos, s.radius, s.L, IntegratorSettings().skin, s.role)
         tb.append(time.perf_counter() - t0)
     nbub = s.pos.shape[0]
     out = {}

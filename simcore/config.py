@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import os
 import pathlib
+import tempfile
 
 import numba
 
@@ -22,7 +23,7 @@ import numba
 def _source_key() -> str:
     """A hash of every module that numba compiles here (simcore, analysis) and of numba's version.
 
-    numba keys a cached function by its own file's time stamp only, so a
+    numba keys a cached function by its own source file only, so a
     kernel cached in ``integrate.py`` that inlines one from ``pairpass.py``
     would go on running the old code after ``pairpass.py`` changed (a helper
     hit exactly that).  One cache directory per state of the sources rules
@@ -37,17 +38,37 @@ def _source_key() -> str:
     return h.hexdigest()[:16]
 
 
-#: where the compiled kernels go: $NUMBA_CACHE_DIR (or ~/.cache/bubblemodel) / numba-<source hash>
-CACHE_DIR = os.path.join(os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache",
-                                                                           "bubblemodel"),
-                         "numba-" + _source_key())
+def _cache_dir(key: str) -> str:
+    """``$NUMBA_CACHE_DIR`` (else ``$XDG_CACHE_HOME/bubblemodel``, else ``~/.cache/bubblemodel``) / numba-<key>.
+
+    The directory is created and tested for writing here: numba, given a
+    directory it cannot use, would silently fall back to caching next to the
+    sources, by file, which is the staleness this scheme avoids.  If it is
+    not writable, a per-user directory under the system's temporary one is
+    used instead.
+    """
+    base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "bubblemodel")
+    for root in (base, os.path.join(tempfile.gettempdir(), f"bubblemodel-{os.getuid() if hasattr(os, 'getuid') else 0}")):
+        path = os.path.abspath(os.path.join(root, "numba-" + key))
+        try:
+            os.makedirs(path, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=path):
+                pass
+            return path
+        except OSError:
+            continue
+    raise RuntimeError(f"simcore: no writable directory for numba's cache (tried {base!r} and the temp dir); "
+                       "set NUMBA_CACHE_DIR")
+
+
+#: where the compiled kernels go (:func:`_cache_dir`); old ``numba-*`` siblings can be deleted at will
+CACHE_DIR = _cache_dir(_source_key())
 numba.config.CACHE_DIR = CACHE_DIR
 
 NJIT = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")
 
-njit = numba.njit(**NJIT)
-
-
 def jit(fn):
     """Decorate ``fn`` with the project's numba settings."""
+    numba.config.CACHE_DIR = CACHE_DIR  # numba reloads its config from the environment at each compile
     return numba.njit(**NJIT)(fn)

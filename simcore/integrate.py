@@ -77,8 +77,9 @@ N_IP = 12
 KERNELS = ("auto", "vector", "scalar")
 #: 'auto' uses the vector pass up to this many bubbles: beyond, its rows (64 bytes per pair per step)
 #: no longer fit in L2 and the scalar pass, which moves a third of the bytes, catches up.  Measured
-#: (benchmarks/results/step.csv): the explicit step is faster with the scalar pass from N = 100 on,
-#: the trapezoids at N = 100 still 1.1-1.4x faster with the vector pass, even at N = 300
+#: (benchmarks/results/step.csv): at N = 100 the explicit step is about as fast with either pass
+#: (scalar 12 % faster at phi = 1, vector 13 % at 0.85) and the trapezoids 1.1-1.5x faster with the
+#: vector pass; at N = 300 the scalar pass is as fast or faster for all three
 VECTOR_MAX_BUBBLES = {"euler": 6400, "trapezoid-block": 10000, "trapezoid-jacobi": 10000}
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build
 FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P, FS_SREF = range(9)
@@ -493,7 +494,8 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     group : (n,) int8 roles, used to leave the frozen wall-internal springs out of the list
     pi, pj : Verlet list (returned, possibly rebuilt)
     vel : (n, d) velocities of the last step (warm start of the contact solve)
-    drprev : (n, d) last step's displacement (warm start and lagged affine term)
+    drprev : (n, d) last step's displacement (warm start and lagged affine term of the sparse solves;
+        the vector path, which has neither, does not keep it)
     fp, ip : float / int parameters (``FP_*`` and ``IP_*`` layouts)
     fs, istate : float / int state (``FS_*``, ``IS_*``)
     grid : (g,) sorted times at which a sample is forced (log grids), may be empty
@@ -549,18 +551,21 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     fused = d == 2 and closure == MEAN_FIELD and (integ == EULER or integ == TRAP_BLOCK)
     # the harmonic 2-D mean-field pass in vector lanes (pairpass.py); other alpha keep the scalar pass
     fast = fused and alpha == 2.0 and ip[IP_KERNEL] == 0
-    S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
-    acc = aligned_rows(n)
+    # the vector pass's tables (pairpass.pull_structure); empty ones when the scalar pass runs
+    nf8 = n if fast else 0
+    S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi[:pi.size if fast else 0], pj[:pj.size if fast else 0],
+                                                              radius, nf8)
+    acc = aligned_rows(nf8)
     eout = np.zeros(1)
-    kp = np.zeros((3, pi.size))
+    kp = np.zeros((3, 0 if fast else pi.size))
     du = np.zeros((n, 2))  # rows for the walls stay zero (jacobi_rows reads them)
     bxx = np.zeros(nb)
     bxy = np.zeros(nb)
     byy = np.zeros(nb)
     cx = np.zeros(nb)
     cy = np.zeros(nb)
-    minv = np.zeros((nb, 4))
-    du2 = np.zeros((n, 2))
+    minv = np.zeros((nb if fast else 0, 4))
+    du2 = np.zeros((nf8, 2))
     due = -1  # rebuild verdict for this step: -1 unknown (test it), 0 no, 1 yes
     status = RUNNING
     while True:
@@ -580,10 +585,11 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             pi, pj = build_pairs(pos, radius, L, skin, group)
             ref[:] = pos
             istate[IS_REBUILDS] += 1
-            sinv = inverse_contact_distance(radius, pi, pj)
             if fast:
                 S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
-        if kb.shape[0] != pi.size:
+            else:
+                sinv = inverse_contact_distance(radius, pi, pj)
+        if not fast and kb.shape[0] != pi.size:
             kb = np.zeros((pi.size, d, d))
             contact = np.zeros(pi.size, np.bool_)
         # --- forces, energy and wall stresses at t
@@ -902,7 +908,7 @@ class IntegratorSettings:
 def default_settings(dim: int = 2, drag: str = "mean-field", **kw) -> IntegratorSettings:
     """The recommended integrator for a scene (docs/integrators.md).
 
-    2-D mean-field: 'trapezoid-jacobi' at h = 0.1 (second order, about 1.5x
+    2-D mean-field: 'trapezoid-jacobi' at h = 0.1 (second order, about 2x
     the cost of an Euler step, 15x smaller error).  Otherwise (3-D, contact
     drag): the full 'trapezoid', whose sparse solve handles both.
     """

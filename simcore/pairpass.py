@@ -27,9 +27,10 @@ co-moving block trapezoid) and :func:`jacobi_rows` (a block-Jacobi sweep
 towards the full trapezoid system, in vector lanes too, from the pair blocks
 kept in the rows).  At N = 30 the whole block-trapezoid step costs about half
 of the scalar one (docs/performance.md).  The rows are 64 bytes per pair and
-per step, three times what the scalar pass moves; past about 6400 bubbles
-they no longer fit in L2 and the scalar pass is as fast, which is why
-``IntegratorSettings(kernel='auto')`` switches there.
+per step, three times what the scalar pass moves; past several thousand
+bubbles they no longer fit in L2 and the scalar pass catches up, which is
+why ``IntegratorSettings(kernel='auto')`` switches to it there
+(``integrate.VECTOR_MAX_BUBBLES``).
 
 Both are written as numba intrinsics in plain LLVM vector IR
 (``<8 x double>``, ``llvm.sqrt``, ``llvm.masked.gather``, ``shufflevector``): no target-specific
@@ -112,21 +113,21 @@ def _broadcast(builder, x):
 
 
 @intrinsic
-def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask):
-    """Vector body of :func:`pair_rows`: blocks ``b0:b1`` of 8 pairs, row ``q`` written at ``t[q & mask]``."""
+def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes):
+    """Vector body of :func:`pair_rows` (every block of 8 pairs)."""
     _require(pos, 2, types.float64, "pos")
     _require(pi, 1, types.int64, "pi8")
     _require(pj, 1, types.int64, "pj8")
     for a, name in ((S, "S"), (iS, "iS"), (lanes, "lanes")):
         _require(a, 1, types.float64, name)
     _require(t, 2, types.float64, "t")
-    sig = types.int64(pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask)
+    sig = types.int64(pos, pi, pj, S, iS, L, hr, t, lanes)
 
     def codegen(context, builder, sig, args):
         arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
                 for ty, v in zip(sig.args, args)]
-        posa, pia, pja, sa, isa, _, _, ta, ea = arrs[:9]
-        b0, b1, mask = args[9], args[10], args[11]
+        posa, pia, pja, sa, isa, _, _, ta, ea = arrs
+        nblk = builder.udiv(builder.extract_value(sa.shape, 0), ir.Constant(_I64, 8))
         vL = _broadcast(builder, args[5])
         vhalf = builder.fmul(_splat(0.5), vL)
         vmhalf = builder.fsub(_splat(0.0), vhalf)
@@ -137,7 +138,8 @@ def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask):
         bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
         lanes_ptr = builder.bitcast(ea.data, _V8.as_pointer())
         esum = cgutils.alloca_once_value(builder, builder.load(lanes_ptr, align=8))
-        with cgutils.for_range_slice(builder, b0, b1, ir.Constant(_I64, 1)) as (b, _):
+        with cgutils.for_range(builder, nblk) as loop:
+            b = loop.index
             vi = builder.load(builder.bitcast(builder.gep(pia.data, [builder.mul(b, ir.Constant(_I64, 8))]),
                                               vi64.as_pointer()), align=8)
             vj = builder.load(builder.bitcast(builder.gep(pja.data, [builder.mul(b, ir.Constant(_I64, 8))]),
@@ -176,7 +178,7 @@ def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask):
             for k in (0, 1, 4, 5):
                 u[k] = _shuffle(builder, tt[k], tt[k + 2], [0, 1, 8, 9, 4, 5, 12, 13])
                 u[k + 2] = _shuffle(builder, tt[k], tt[k + 2], [2, 3, 10, 11, 6, 7, 14, 15])
-            row0 = builder.and_(builder.mul(b, ir.Constant(_I64, 8)), mask)
+            row0 = builder.mul(b, ir.Constant(_I64, 8))
             for k in range(4):
                 lo = _shuffle(builder, u[k], u[k + 4], [0, 1, 2, 3, 8, 9, 10, 11])
                 hi = _shuffle(builder, u[k], u[k + 4], [4, 5, 6, 7, 12, 13, 14, 15])
@@ -193,19 +195,18 @@ def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes, b0, b1, mask):
 
 
 @intrinsic
-def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign, order, k0, k1, mask):
-    """Vector body of :func:`pull_rows`: bubbles ``order[k0:k1]``, row ``q`` read at ``t[q & mask]``."""
-    for a, name in ((rowptr, "rowptr"), (jptr, "jptr"), (jq, "jq"), (order, "order")):
+def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign):
+    """Vector body of :func:`pull_rows`."""
+    for a, name in ((rowptr, "rowptr"), (jptr, "jptr"), (jq, "jq")):
         _require(a, 1, types.int64, name)
     _require(t, 2, types.float64, "t")
     _require(acc, 2, types.float64, "acc")
     _require(sign, 1, types.float64, "sign")
-    sig = types.void(rowptr, jptr, jq, t, acc, sign, order, k0, k1, mask)
+    sig = types.void(rowptr, jptr, jq, t, acc, sign)
 
     def codegen(context, builder, sig, args):
-        ra, jpa, jqa, ta, aa, sa, oa = [context.make_array(ty)(context, builder, v)
-                                        for ty, v in zip(sig.args[:7], args[:7])]
-        k0, k1, mask = args[7], args[8], args[9]
+        ra, jpa, jqa, ta, aa, sa = [context.make_array(ty)(context, builder, v) for ty, v in zip(sig.args, args)]
+        n = builder.sub(builder.extract_value(ra.shape, 0), ir.Constant(_I64, 1))
         sg = builder.load(builder.bitcast(sa.data, _V8.as_pointer()), align=8)
         one = ir.Constant(_I64, 1)
 
@@ -223,10 +224,10 @@ def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign, order, k0, k1, mask):
             builder.cbranch(builder.icmp_signed("<", s, hi), body, done)
             builder.position_at_end(body)
             if indexed:
-                q = builder.and_(builder.load(builder.gep(jqa.data, [s])), mask)
+                q = builder.load(builder.gep(jqa.data, [s]))
                 row = builder.fmul(sg, builder.load(_vptr(builder, ta.data, q), align=8))
             else:
-                row = builder.load(_vptr(builder, ta.data, builder.and_(s, mask)), align=8)
+                row = builder.load(_vptr(builder, ta.data, s), align=8)
             nxt = builder.fadd(acc_, row)
             s.add_incoming(builder.add(s, one), builder.block)
             acc_.add_incoming(nxt, builder.block)
@@ -234,8 +235,8 @@ def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign, order, k0, k1, mask):
             builder.position_at_end(done)
             return acc_
 
-        with cgutils.for_range_slice(builder, k0, k1, one) as (k, _):
-            i = builder.load(builder.gep(oa.data, [k]))
+        with cgutils.for_range(builder, n) as loop:
+            i = loop.index
             ip1 = builder.add(i, one)
             vj = segment(builder.load(builder.gep(jpa.data, [i])), builder.load(builder.gep(jpa.data, [ip1])),
                          _splat(0.0), True)
@@ -355,9 +356,10 @@ def jacobi_rows(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h):
     registers), so ``(O du)_x = lane0 + lane1`` and ``(O du)_y = lane2 + lane3``.
     ``t`` must hold every pair's row.
     """
-    if t.shape[0] < jq.size:
-        raise ValueError("jacobi_rows: t must hold the rows of every pair")
-    _jacobi_rows4(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h)
+    n = rowptr.size - 1
+    if t.shape[0] < jq.size or du.shape[0] != n or out.shape[0] != n or minv.shape[0] < nb or acc.shape[0] != n:
+        raise ValueError("jacobi_rows: t must hold every pair's row, du and out a row per bubble, minv one per bulk bubble")
+    _jacobi_rows4(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, np.float64(h))
 
 
 @jit
@@ -461,9 +463,10 @@ def pair_rows(pos, pi8, pj8, S, iS, L, hr, t, eout):
     ``t`` has a row per padded pair.
     """
     lanes = np.zeros(8)
-    if S.size % 8 != 0 or pi8.size != S.size or pj8.size != S.size or pos.shape[1] != 2 or t.shape[0] < S.size:
+    if S.size % 8 != 0 or pi8.size != S.size or pj8.size != S.size or pos.shape[1] != 2 or t.shape[0] < S.size \
+            or t.shape[1] != 8:
         raise ValueError("pair_rows: use the padded arrays of pull_structure and (n, 2) positions")
-    bad = _pair_rows8(pos, pi8, pj8, S, iS, L, hr, t, lanes, 0, S.size // 8, -1)
+    bad = _pair_rows8(pos, pi8, pj8, S, iS, np.float64(L), np.float64(hr), t, lanes)
     eout[0] = lane_total(lanes)
     return bad
 
@@ -475,8 +478,9 @@ def pull_rows(rowptr, jptr, jq, t, acc):
     Each of the two sums runs over its pairs in list order, in its own
     register (two independent chains), and they are added at the end.
     """
-    n = rowptr.size - 1
-    _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN, np.arange(n), 0, n, -1)
+    if acc.shape[0] != rowptr.size - 1 or acc.shape[1] != 8 or t.shape[1] != 8 or t.shape[0] < jq.size:
+        raise ValueError("pull_rows: acc must be (n, 8) and t hold a row per pair")
+    _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN)
 
 
 @jit

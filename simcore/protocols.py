@@ -201,7 +201,13 @@ def step_strain(path, params: SystemParams, settings: IntegratorSettings | None 
 
 
 def resume(path, progress=None):
-    """Continue an interrupted steady-shear or step-strain run to its planned end, bit for bit."""
+    """Continue an interrupted steady-shear or step-strain run to its planned end, bit for bit.
+
+    Bit for bit with the same version of the code: a file written before the
+    ``kernel`` setting existed (and before the 2-D list order and the vector
+    pass) continues with ``kernel='auto'`` from its checkpoint, on the same
+    physics but with other summation orders.
+    """
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"{path} does not exist")
