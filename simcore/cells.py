@@ -277,23 +277,29 @@ def _sweep(pos, radius, L, skin, exclude_group, head, nxt, c0, c1, c2, nc0, nc1,
 
 
 @jit
-def comoving_displacement2(pos, ref, dgamma, H):
-    """Largest squared displacement since the build, measured in the affine frame.
+def comoving_u2(pos, ref, i, dgamma, H):
+    """Squared displacement of bubble ``i`` since the build, in the affine (co-moving) frame.
 
     ``u_i = r_i - r_i^ref - dgamma (y_i^ref - H/2) x_hat``: under imposed shear
     the affine part moves neighbours together and does not close gaps except
-    through the strain itself, which the rebuild rule counts separately.
+    through the strain itself, which the rebuild rule counts separately.  One
+    function for every caller, so that their verdicts agree to the bit.
     """
-    n, d = pos.shape
+    s = 0.0
+    for a in range(pos.shape[1]):
+        u = pos[i, a] - ref[i, a]
+        if a == 0:
+            u -= dgamma * (ref[i, 1] - 0.5 * H)
+        s += u * u
+    return s
+
+
+@jit
+def comoving_displacement2(pos, ref, dgamma, H):
+    """Largest :func:`comoving_u2` over the bubbles."""
     best = 0.0
-    for i in range(n):
-        s = 0.0
-        for a in range(d):
-            u = pos[i, a] - ref[i, a]
-            if a == 0:
-                u -= dgamma * (ref[i, 1] - 0.5 * H)
-            s += u * u
-        best = max(best, s)
+    for i in range(pos.shape[0]):
+        best = max(best, comoving_u2(pos, ref, i, dgamma, H))
     return best
 
 
@@ -316,15 +322,8 @@ def rebuild_due(pos, ref, dgamma, H, skin, ycut):
     thr2 = rebuild_threshold2(dgamma, skin, ycut)
     if thr2 < 0.0:
         return True
-    n, d = pos.shape
-    for i in range(n):
-        s = 0.0
-        for a in range(d):
-            u = pos[i, a] - ref[i, a]
-            if a == 0:
-                u -= dgamma * (ref[i, 1] - 0.5 * H)
-            s += u * u
-        if s > thr2:
+    for i in range(pos.shape[0]):
+        if comoving_u2(pos, ref, i, dgamma, H) > thr2:
             return True
     return False
 

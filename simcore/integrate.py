@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cells import build_pairs, rebuild_due, rebuild_threshold2, wrap
+from .cells import build_pairs, comoving_u2, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
 from .pairpass import (MAX_RELATIVE_OVERLAP, aligned_rows, block_rows, euler_rows, jacobi_rows, pair_rows, pull_rows,
@@ -450,36 +450,22 @@ def _move(pos, out, dr, ref, nb, nw, wall_dx, dgamma, H, thr2):
     """``out = pos`` advanced by the step (bulk by ``dr``, walls rigidly by ``-+wall_dx``); the next rebuild verdict.
 
     ``out`` may be ``pos``.  The verdict is the rule of :func:`cells.rebuild_due`
-    evaluated on the new positions with the strain since the build ``dgamma``
-    (``thr2`` from :func:`cells.rebuild_threshold2`): 1 if some bubble moved
-    too far in the co-moving frame, else 0.
+    (the same :func:`cells.comoving_u2`) evaluated on the new positions with
+    the strain since the build ``dgamma`` (``thr2`` from
+    :func:`cells.rebuild_threshold2`): 1 if some bubble moved too far in the
+    co-moving frame, else 0.
     """
-    far = 0
-    for i in range(nb):
-        x = pos[i, 0] + dr[i, 0]
-        y = pos[i, 1] + dr[i, 1]
-        out[i, 0] = x
-        out[i, 1] = y
-        ux = x - ref[i, 0] - dgamma * (ref[i, 1] - 0.5 * H)
-        uy = y - ref[i, 1]
-        far += ux * ux + uy * uy > thr2
-    far += _move_walls(pos, out, ref, nb, nw, wall_dx, dgamma, H, thr2)
-    return 1 if far > 0 or thr2 < 0.0 else 0
-
-
-@jit
-def _move_walls(pos, out, ref, nb, nw, wall_dx, dgamma, H, thr2):
-    """The walls' part of :func:`_move`; returns how many moved too far."""
     n = pos.shape[0]
     far = 0
+    for i in range(nb):
+        out[i, 0] = pos[i, 0] + dr[i, 0]
+        out[i, 1] = pos[i, 1] + dr[i, 1]
+        far += comoving_u2(out, ref, i, dgamma, H) > thr2
     for i in range(nb, n):
-        x = pos[i, 0] - wall_dx if i < nb + nw else pos[i, 0] + wall_dx
-        out[i, 0] = x
+        out[i, 0] = pos[i, 0] - wall_dx if i < nb + nw else pos[i, 0] + wall_dx
         out[i, 1] = pos[i, 1]
-        ux = x - ref[i, 0] - dgamma * (ref[i, 1] - 0.5 * H)
-        uy = pos[i, 1] - ref[i, 1]
-        far += ux * ux + uy * uy > thr2
-    return far
+        far += comoving_u2(out, ref, i, dgamma, H) > thr2
+    return 1 if far > 0 or thr2 < 0.0 else 0
 
 
 @jit

@@ -107,6 +107,28 @@ def _gather(builder, base_int, index, offset):
                              ir.Constant(_V8, ir.Undefined)])
 
 
+def _segment_sum(builder, lo, hi, vtype, term, name):
+    """IR of ``acc = 0; for s in range(lo, hi): acc += term(s)`` for a vector ``acc``; returns ``acc``."""
+    pre = builder.block
+    hdr = builder.append_basic_block(name + ".hdr")
+    body = builder.append_basic_block(name + ".body")
+    done = builder.append_basic_block(name + ".done")
+    builder.branch(hdr)
+    builder.position_at_end(hdr)
+    s = builder.phi(_I64)
+    acc = builder.phi(vtype)
+    s.add_incoming(lo, pre)
+    acc.add_incoming(ir.Constant(vtype, [0.0] * vtype.count), pre)
+    builder.cbranch(builder.icmp_signed("<", s, hi), body, done)
+    builder.position_at_end(body)
+    nxt = builder.fadd(acc, term(s))
+    s.add_incoming(builder.add(s, ir.Constant(_I64, 1)), builder.block)
+    acc.add_incoming(nxt, builder.block)
+    builder.branch(hdr)
+    builder.position_at_end(done)
+    return acc
+
+
 def _broadcast(builder, x):
     v = builder.insert_element(ir.Constant(_V8, ir.Undefined), x, ir.Constant(_I32, 0))
     return _shuffle(builder, v, v, [0] * 8)
@@ -210,38 +232,20 @@ def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign):
         sg = builder.load(builder.bitcast(sa.data, _V8.as_pointer()), align=8)
         one = ir.Constant(_I64, 1)
 
-        def segment(lo, hi, v0, indexed):
-            pre = builder.block
-            hdr = builder.append_basic_block("pull.hdr")
-            body = builder.append_basic_block("pull.body")
-            done = builder.append_basic_block("pull.done")
-            builder.branch(hdr)
-            builder.position_at_end(hdr)
-            s = builder.phi(_I64)
-            acc_ = builder.phi(_V8)
-            s.add_incoming(lo, pre)
-            acc_.add_incoming(v0, pre)
-            builder.cbranch(builder.icmp_signed("<", s, hi), body, done)
-            builder.position_at_end(body)
-            if indexed:
-                q = builder.load(builder.gep(jqa.data, [s]))
-                row = builder.fmul(sg, builder.load(_vptr(builder, ta.data, q), align=8))
-            else:
-                row = builder.load(_vptr(builder, ta.data, s), align=8)
-            nxt = builder.fadd(acc_, row)
-            s.add_incoming(builder.add(s, one), builder.block)
-            acc_.add_incoming(nxt, builder.block)
-            builder.branch(hdr)
-            builder.position_at_end(done)
-            return acc_
+        def second(s):  # pairs with pj == i, through jq, with the signs
+            q = builder.load(builder.gep(jqa.data, [s]))
+            return builder.fmul(sg, builder.load(_vptr(builder, ta.data, q), align=8))
+
+        def first(s):  # pairs with pi == i: contiguous
+            return builder.load(_vptr(builder, ta.data, s), align=8)
 
         with cgutils.for_range(builder, n) as loop:
             i = loop.index
             ip1 = builder.add(i, one)
-            vj = segment(builder.load(builder.gep(jpa.data, [i])), builder.load(builder.gep(jpa.data, [ip1])),
-                         _splat(0.0), True)
-            vi = segment(builder.load(builder.gep(ra.data, [i])), builder.load(builder.gep(ra.data, [ip1])),
-                         _splat(0.0), False)
+            vj = _segment_sum(builder, builder.load(builder.gep(jpa.data, [i])),
+                              builder.load(builder.gep(jpa.data, [ip1])), _V8, second, "pull.j")
+            vi = _segment_sum(builder, builder.load(builder.gep(ra.data, [i])),
+                              builder.load(builder.gep(ra.data, [ip1])), _V8, first, "pull.i")
             builder.store(builder.fadd(vj, vi), _vptr(builder, aa.data, i), align=8)
         return context.get_dummy_value()
 
@@ -281,31 +285,12 @@ def _jacobi_rows4(typingctx, rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb
             d = builder.shuffle_vector(d, d, ir.Constant(ir.VectorType(_I32, 4), [0, 1, 0, 1]))
             return builder.fmul(k, d)
 
-        def segment(lo, hi, indexed):
-            pre = builder.block
-            hdr = builder.append_basic_block("jac.hdr")
-            body = builder.append_basic_block("jac.body")
-            done = builder.append_basic_block("jac.done")
-            builder.branch(hdr)
-            builder.position_at_end(hdr)
-            s = builder.phi(_I64)
-            acc_ = builder.phi(_V4)
-            s.add_incoming(lo, pre)
-            acc_.add_incoming(ir.Constant(_V4, [0.0] * 4), pre)
-            builder.cbranch(builder.icmp_signed("<", s, hi), body, done)
-            builder.position_at_end(body)
-            if indexed:
-                q = builder.load(builder.gep(jqa.data, [s]))
-                p = builder.load(builder.gep(pia.data, [q]))
-            else:
-                q = s
-                p = builder.load(builder.gep(pja.data, [q]))
-            nxt = builder.fadd(acc_, term(q, p))
-            s.add_incoming(builder.add(s, one), builder.block)
-            acc_.add_incoming(nxt, builder.block)
-            builder.branch(hdr)
-            builder.position_at_end(done)
-            return acc_
+        def second(s):  # pairs with pj == i: partner pi[q]
+            q = builder.load(builder.gep(jqa.data, [s]))
+            return term(q, builder.load(builder.gep(pia.data, [q])))
+
+        def first(s):  # pairs with pi == i: partner pj[q]
+            return term(s, builder.load(builder.gep(pja.data, [s])))
 
         def lane(v, k):
             return builder.extract_element(v, ir.Constant(_I32, k))
@@ -316,8 +301,8 @@ def _jacobi_rows4(typingctx, rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb
         with cgutils.for_range(builder, nb) as loop:
             i = loop.index
             i1 = builder.add(i, one)
-            vj = segment(ld(jpa, i), ld(jpa, i1), True)
-            vi = segment(ld(ra, i), ld(ra, i1), False)
+            vj = _segment_sum(builder, ld(jpa, i), ld(jpa, i1), _V4, second, "jac.j")
+            vi = _segment_sum(builder, ld(ra, i), ld(ra, i1), _V4, first, "jac.i")
             v = builder.fadd(vj, vi)
             sx = builder.fadd(lane(v, 0), lane(v, 1))
             sy = builder.fadd(lane(v, 2), lane(v, 3))
