@@ -316,7 +316,8 @@ def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hr, f, 
     ``store`` the pair blocks go to ``kp`` (3, m): kxx, kxy, kyy (zero for
     pairs not in contact), for the Jacobi sweeps of 'trapezoid-jacobi'.  Scalar code
     with one square root and one division per contact (``sinv = 1/S`` is kept
-    per pair): this is the hot loop of the paper's protocols.
+    per pair): the ``kernel='scalar'`` pass, and the one for alpha != 2 and
+    for large systems under ``'auto'``; ``pairpass`` holds the vector pass.
     """
     n = pos.shape[0]
     for i in range(n):
