@@ -584,6 +584,14 @@ def nested_lr_test(loglik_full: float, loglik_nested: float, *, df: int = 1,
 # The Fit object
 # --------------------------------------------------------------------------------------------
 
+#: per model of :data:`MODELS`: its parameter names in call order, log-density, CDF and sampler
+_MODEL_FUNCTIONS = {
+    "power_law": (("alpha",), powerlaw_logpdf, powerlaw_cdf, sample_powerlaw),
+    "truncated_power_law": (("tau", "x_c"), truncated_powerlaw_logpdf, truncated_powerlaw_cdf,
+                            sample_truncated_powerlaw),
+    "exponential": (("lam",), exponential_logpdf, exponential_cdf, sample_exponential),
+}
+
 
 @dataclass(frozen=True)
 class FitResult:
@@ -732,27 +740,18 @@ class Fit:
 
     @staticmethod
     def _logpdf(name: str, t, params: dict, xmin: float) -> np.ndarray:
-        if name == "power_law":
-            return powerlaw_logpdf(t, params["alpha"], xmin)
-        if name == "truncated_power_law":
-            return truncated_powerlaw_logpdf(t, params["tau"], params["x_c"], xmin)
-        return exponential_logpdf(t, params["lam"], xmin)
+        keys, logpdf, _, _ = _MODEL_FUNCTIONS[name]
+        return logpdf(t, *(params[k] for k in keys), xmin)
 
     @staticmethod
     def _cdf(name: str, t, params: dict, xmin: float) -> np.ndarray:
-        if name == "power_law":
-            return powerlaw_cdf(t, params["alpha"], xmin)
-        if name == "truncated_power_law":
-            return truncated_powerlaw_cdf(t, params["tau"], params["x_c"], xmin)
-        return exponential_cdf(t, params["lam"], xmin)
+        keys, _, cdf, _ = _MODEL_FUNCTIONS[name]
+        return cdf(t, *(params[k] for k in keys), xmin)
 
     @staticmethod
     def _sample(name: str, n: int, params: dict, xmin: float, rng) -> np.ndarray:
-        if name == "power_law":
-            return sample_powerlaw(n, params["alpha"], xmin, rng)
-        if name == "truncated_power_law":
-            return sample_truncated_powerlaw(n, params["tau"], params["x_c"], xmin, rng)
-        return sample_exponential(n, params["lam"], xmin, rng)
+        keys, _, _, sample = _MODEL_FUNCTIONS[name]
+        return sample(n, *(params[k] for k in keys), xmin, rng)
 
     # -- public -----------------------------------------------------------------------------
     def fit(self, name: str) -> FitResult:

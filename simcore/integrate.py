@@ -52,8 +52,8 @@ import numpy as np
 from .cells import build_pairs, comoving_u2, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
-from .pairpass import (MAX_RELATIVE_OVERLAP, aligned_rows, block_rows, euler_rows, jacobi_rows, pair_rows, pull_rows,
-                       pull_structure)
+from .pairpass import (MAX_RELATIVE_OVERLAP, aligned_rows, block_rows, euler_rows, jacobi_rows, nonfinite, pair_rows,
+                       pull_rows, pull_structure)
 
 EULER, TRAP_BLOCK, TRAP_FULL, ADAPTIVE, TRAP_JACOBI = 0, 1, 2, 3, 4
 INTEGRATORS = {"euler": EULER, "trapezoid-block": TRAP_BLOCK, "trapezoid": TRAP_FULL, "adaptive": ADAPTIVE,
@@ -442,7 +442,7 @@ def _affine_add(du, pos, nb, h, rate, H, dr):
         d1 = du[i, 1]
         dr[i, 0] = d0
         dr[i, 1] = d1
-        bad += not (abs(d0) < np.inf and abs(d1) < np.inf)
+        bad += nonfinite(d0, d1)
     return bad
 
 

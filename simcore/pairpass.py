@@ -469,6 +469,12 @@ def pull_rows(rowptr, jptr, jq, t, acc):
 
 
 @jit
+def nonfinite(d0, d1):
+    """1 if either component of a displacement is NaN or infinite, else 0 (the steps' blow-up test)."""
+    return 0 if abs(d0) < np.inf and abs(d1) < np.inf else 1
+
+
+@jit
 def euler_rows(acc, pos, nb, h, rate, H, dr):
     """Explicit step from the bubble sums: ``dr = h (F + rate (y - H/2) x_hat)``; returns the non-finite count."""
     bad = 0
@@ -477,7 +483,7 @@ def euler_rows(acc, pos, nb, h, rate, H, dr):
         d1 = h * acc[i, 1]
         dr[i, 0] = d0
         dr[i, 1] = d1
-        bad += not (abs(d0) < np.inf and abs(d1) < np.inf)
+        bad += nonfinite(d0, d1)
     return bad
 
 
@@ -524,7 +530,7 @@ def block_rows(acc, pos, nb, h, rate, H, minv, du, dr, final):
         if final:
             dr[i, 0] = d0
             dr[i, 1] = d1
-            bad += not (abs(d0) < np.inf and abs(d1) < np.inf)
+            bad += nonfinite(d0, d1)
     return bad
 
 
