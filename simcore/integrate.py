@@ -49,11 +49,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cells import build_pairs, comoving_u2, rebuild_due, rebuild_threshold2, wrap
+from .cells import build_pairs, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
-from .pairpass import (MAX_RELATIVE_OVERLAP, aligned_rows, block_rows, euler_rows, jacobi_rows, nonfinite, pair_rows,
-                       pull_rows, pull_structure)
+from .pairpass import (MAX_RELATIVE_OVERLAP, STEP_AFFINE, STEP_BLOCK, STEP_EULER, aligned_rows, block_rows,
+                       jacobi_rows, pair_rows, pull_rows, pull_structure, step_move)
 
 EULER, TRAP_BLOCK, TRAP_FULL, ADAPTIVE, TRAP_JACOBI = 0, 1, 2, 3, 4
 INTEGRATORS = {"euler": EULER, "trapezoid-block": TRAP_BLOCK, "trapezoid": TRAP_FULL, "adaptive": ADAPTIVE,
@@ -434,42 +434,6 @@ def _jacobi_sweep(pi, pj, kp, nb, hh, rate, h, f, cx, cy, bxx, bxy, byy, du, tmp
 
 
 @jit
-def _affine_add(du, pos, nb, h, rate, H, dr):
-    """``dr = du + a`` (the affine displacement over the step); returns the number of non-finite entries."""
-    bad = 0
-    for i in range(nb):
-        d0 = du[i, 0] + h * rate * (pos[i, 1] - 0.5 * H)
-        d1 = du[i, 1]
-        dr[i, 0] = d0
-        dr[i, 1] = d1
-        bad += nonfinite(d0, d1)
-    return bad
-
-
-@jit
-def _move(pos, out, dr, ref, nb, nw, wall_dx, dgamma, H, thr2):
-    """``out = pos`` advanced by the step (bulk by ``dr``, walls rigidly by ``-+wall_dx``); the next rebuild verdict.
-
-    ``out`` may be ``pos``.  The verdict is the rule of :func:`cells.rebuild_due`
-    (the same :func:`cells.comoving_u2`) evaluated on the new positions with
-    the strain since the build ``dgamma`` (``thr2`` from
-    :func:`cells.rebuild_threshold2`): 1 if some bubble moved too far in the
-    co-moving frame, else 0.
-    """
-    n = pos.shape[0]
-    far = 0
-    for i in range(nb):
-        out[i, 0] = pos[i, 0] + dr[i, 0]
-        out[i, 1] = pos[i, 1] + dr[i, 1]
-        far += comoving_u2(out, ref, i, dgamma, H) > thr2
-    for i in range(nb, n):
-        out[i, 0] = pos[i, 0] - wall_dx if i < nb + nw else pos[i, 0] + wall_dx
-        out[i, 1] = pos[i, 1]
-        far += comoving_u2(out, ref, i, dgamma, H) > thr2
-    return 1 if far > 0 or thr2 < 0.0 else 0
-
-
-@jit
 def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, istate,
               grid, rec_step, rec_val, frame_step, frame_time, frames, counts):
     """Advance the system until the step budget, the end time or a full buffer.
@@ -553,6 +517,9 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     cy = np.zeros(nb)
     minv = np.zeros((nb if fast else 0, 4))
     du2 = np.zeros((nf8, 2))
+    # the vector path's second position buffer (swapped with pos at each step; see the end)
+    posb = np.empty((nf8, d))
+    flips = 0
     due = -1  # rebuild verdict for this step: -1 unknown (test it), 0 no, 1 yes
     status = RUNNING
     while True:
@@ -654,22 +621,27 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             break
         # --- one step
         if fast:
-            if integ == EULER:
-                nonfinite = euler_rows(acc, pos, nb, h, rate, H, dr)
-            else:
-                nonfinite = block_rows(acc, pos, nb, h, rate, H, minv, du, dr, sweeps == 0)
+            # displacement, move and rebuild test in one pass (pairpass.step_move) into the other
+            # position buffer, which becomes the current one only if every displacement is finite
+            kind = STEP_EULER if integ == EULER else STEP_BLOCK
+            if sweeps > 0:
+                block_rows(acc, nb, h, rate, minv, du)
                 for sweep in range(sweeps):
                     if sweep % 2 == 0:
                         jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du, du2, nb, h)
                     else:
                         jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du2, du, nb, h)
-                if sweeps > 0:
-                    nonfinite = _affine_add(du2 if sweeps % 2 == 1 else du, pos, nb, h, rate, H, dr)
-            if nonfinite > 0:
+                kind = STEP_AFFINE
+            dgam1 = strain + rate * h - fs[FS_SREF]
+            thr2 = rebuild_threshold2(dgam1, skin, ycut)
+            nfin, far = step_move(kind, acc, du2 if sweeps % 2 == 1 else du, pos, ref, posb, nb, nw, h, rate, H,
+                                  vw_top * h, dgam1, thr2)
+            if nfin > 0:
                 status = BLOWUP
                 break
-            thr2 = rebuild_threshold2(strain + rate * h - fs[FS_SREF], skin, ycut)
-            due = _move(pos, pos, dr, ref, nb, nw, vw_top * h, strain + rate * h - fs[FS_SREF], H, thr2)
+            pos, posb = posb, pos
+            flips += 1
+            due = 1 if far > 0 or thr2 < 0.0 else 0
             fs[FS_T] = t + h
             fs[FS_STRAIN] = strain + rate * h
             istate[IS_STEP] = step + 1
@@ -805,6 +777,8 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         fs[FS_STRAIN] = strain + rate * h
         istate[IS_STEP] = step + 1
         due = -1
+    if flips % 2 == 1:
+        posb[:, :] = pos  # posb is the caller's array again: leave the state there
     counts[0] = m
     counts[1] = nf
     return status, pi, pj

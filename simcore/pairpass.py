@@ -22,11 +22,15 @@ This module splits the pass in two, each in the form the CPU does best:
    first, and adds the two.  No stores but one row per bubble, so none of
    the store-to-load chains of the scatter.
 
-The step then reads the sums: :func:`euler_rows`, :func:`block_rows` (the
-co-moving block trapezoid) and :func:`jacobi_rows` (a block-Jacobi sweep
-towards the full trapezoid system, in vector lanes too, from the pair blocks
-kept in the rows).  At N = 30 the whole block-trapezoid step costs about half
-of the scalar one (docs/performance.md).  The rows are 64 bytes per pair and
+The step then reads the sums in one more vector pass, :func:`step_move`:
+the displacement (explicit Euler, or the co-moving block trapezoid of
+:func:`block_solve`, or a Jacobi iterate plus the affine part), the move into
+a second position buffer and the Verlet rebuild test, eight bubbles per
+vector.  ``trapezoid-jacobi`` first stores the inverse blocks
+(:func:`block_rows`) and runs its sweeps (:func:`jacobi_rows`, a block-Jacobi
+sweep towards the full trapezoid system, in vector lanes too, from the pair
+blocks kept in the rows).  At N = 30 the whole block-trapezoid step costs
+about 0.4 of the scalar one (docs/performance.md).  The rows are 64 bytes per pair and
 per step, three times what the scalar pass moves; past several thousand
 bubbles they no longer fit in L2 and the scalar pass catches up, which is
 why ``IntegratorSettings(kernel='auto')`` switches to it there
@@ -54,6 +58,7 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
+from .cells import comoving_u2
 from .config import jit
 
 #: blow-up bound: an overlap beyond this fraction of R_i + R_j is not a foam any more
@@ -134,6 +139,23 @@ def _broadcast(builder, x):
     return _shuffle(builder, v, v, [0] * 8)
 
 
+def _transpose8(builder, q):
+    """8 x 8 in-register transpose of the vectors ``q[0..7]`` (its own inverse): element k of result m is q[k][m]."""
+    tt = [None] * 8
+    for k in (0, 2, 4, 6):
+        tt[k] = _shuffle(builder, q[k], q[k + 1], [0, 8, 2, 10, 4, 12, 6, 14])
+        tt[k + 1] = _shuffle(builder, q[k], q[k + 1], [1, 9, 3, 11, 5, 13, 7, 15])
+    u = [None] * 8
+    for k in (0, 1, 4, 5):
+        u[k] = _shuffle(builder, tt[k], tt[k + 2], [0, 1, 8, 9, 4, 5, 12, 13])
+        u[k + 2] = _shuffle(builder, tt[k], tt[k + 2], [2, 3, 10, 11, 6, 7, 14, 15])
+    out = [None] * 8
+    for k in range(4):
+        out[k] = _shuffle(builder, u[k], u[k + 4], [0, 1, 2, 3, 8, 9, 10, 11])
+        out[k + 4] = _shuffle(builder, u[k], u[k + 4], [4, 5, 6, 7, 12, 13, 14, 15])
+    return out
+
+
 @intrinsic
 def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes):
     """Vector body of :func:`pair_rows` (every block of 8 pairs)."""
@@ -191,21 +213,10 @@ def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes):
             builder.store(builder.fadd(builder.load(esum), e), esum)
             q = [builder.fmul(g, dx), builder.fmul(g, dy), kxx, kxy, kyy,
                  builder.fmul(kxx, a), builder.fmul(kxy, a), e]
-            # 8 x 8 transpose: quantity-major lanes -> one row per pair
-            tt = [None] * 8
-            for k in (0, 2, 4, 6):
-                tt[k] = _shuffle(builder, q[k], q[k + 1], [0, 8, 2, 10, 4, 12, 6, 14])
-                tt[k + 1] = _shuffle(builder, q[k], q[k + 1], [1, 9, 3, 11, 5, 13, 7, 15])
-            u = [None] * 8
-            for k in (0, 1, 4, 5):
-                u[k] = _shuffle(builder, tt[k], tt[k + 2], [0, 1, 8, 9, 4, 5, 12, 13])
-                u[k + 2] = _shuffle(builder, tt[k], tt[k + 2], [2, 3, 10, 11, 6, 7, 14, 15])
+            # quantity-major lanes -> one row per pair
             row0 = builder.mul(b, ir.Constant(_I64, 8))
-            for k in range(4):
-                lo = _shuffle(builder, u[k], u[k + 4], [0, 1, 2, 3, 8, 9, 10, 11])
-                hi = _shuffle(builder, u[k], u[k + 4], [4, 5, 6, 7, 12, 13, 14, 15])
-                builder.store(lo, _vptr(builder, ta.data, builder.add(row0, ir.Constant(_I64, k))), align=8)
-                builder.store(hi, _vptr(builder, ta.data, builder.add(row0, ir.Constant(_I64, k + 4))), align=8)
+            for k, row in enumerate(_transpose8(builder, q)):
+                builder.store(row, _vptr(builder, ta.data, builder.add(row0, ir.Constant(_I64, k))), align=8)
         tot = ir.Constant(_I64, 0)
         vb = builder.load(bad)
         for k in range(8):
@@ -377,6 +388,181 @@ def jacobi_rows_reference(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h
         out[i, 1] = minv[i, 2] * b0 + minv[i, 3] * b1
 
 
+# --- the step's last pass: displacement from the bubble sums, move, rebuild test (8 bubbles per vector)
+
+#: displacement kinds of :func:`_move8`
+STEP_EULER, STEP_BLOCK, STEP_AFFINE = 0, 1, 2
+
+
+def _deinterleave(builder, ptr2, b):
+    """x and y of bubbles ``8b..8b+7`` of a C-contiguous (n, 2) float64 array."""
+    p0 = builder.load(_vptr(builder, ptr2, builder.mul(b, ir.Constant(_I64, 2))), align=8)
+    p1 = builder.load(_vptr(builder, ptr2, builder.add(builder.mul(b, ir.Constant(_I64, 2)), ir.Constant(_I64, 1))),
+                      align=8)
+    return (_shuffle(builder, p0, p1, [0, 2, 4, 6, 8, 10, 12, 14]),
+            _shuffle(builder, p0, p1, [1, 3, 5, 7, 9, 11, 13, 15]))
+
+
+def _move8_codegen(kind):
+    """Codegen of :func:`_move8` for one displacement kind (a Python-level constant)."""
+
+    def codegen(context, builder, sig, args):
+        aa, da, pa, ra, oa, ca = [context.make_array(ty)(context, builder, v) for ty, v in zip(sig.args[:6], args[:6])]
+        nblk = args[6]
+        h, rate, halfH, dgamma, thr2 = [_broadcast(builder, x) for x in args[7:12]]
+        hh = builder.fmul(_splat(0.5), h)
+        mhh = builder.fmul(_splat(-1.0), hh)
+        hr = builder.fmul(h, rate)
+        one = _splat(1.0)
+        vi64 = ir.VectorType(_I64, 8)
+        fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_V8, [_V8]), "llvm.fabs.v8f64")
+        inf = _splat(float("inf"))
+        bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
+        far = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
+        with cgutils.for_range(builder, nblk) as loop:
+            b = loop.index
+            x, y = _deinterleave(builder, pa.data, b)
+            if kind == STEP_AFFINE:
+                u0, u1 = _deinterleave(builder, da.data, b)
+                d0 = builder.fadd(u0, builder.fmul(hr, builder.fsub(y, halfH)))
+                d1 = u1
+            else:
+                row0 = builder.mul(b, ir.Constant(_I64, 8))
+                c = _transpose8(builder, [builder.load(_vptr(builder, aa.data, builder.add(row0, ir.Constant(_I64, k))),
+                                                       align=8) for k in range(8)])
+                if kind == STEP_EULER:
+                    d0 = builder.fmul(h, builder.fadd(c[ROW_FX], builder.fmul(rate, builder.fsub(y, halfH))))
+                    d1 = builder.fmul(h, c[ROW_FY])
+                else:  # the block solve of block_bubble, lane by lane
+                    bxy = c[ROW_BXY]
+                    m00 = builder.fsub(one, builder.fmul(hh, c[ROW_BXX]))
+                    m01 = builder.fmul(mhh, builder.fadd(bxy, rate))
+                    m10 = builder.fmul(mhh, bxy)
+                    m11 = builder.fsub(one, builder.fmul(hh, c[ROW_BYY]))
+                    idet = builder.fdiv(one, builder.fsub(builder.fmul(m00, m11), builder.fmul(m01, m10)))
+                    a00 = builder.fmul(m11, idet)
+                    a01 = builder.fmul(builder.fmul(_splat(-1.0), m01), idet)
+                    a10 = builder.fmul(builder.fmul(_splat(-1.0), m10), idet)
+                    a11 = builder.fmul(m00, idet)
+                    b0 = builder.fadd(builder.fmul(h, c[ROW_FX]), builder.fmul(hh, c[ROW_CX]))
+                    b1 = builder.fadd(builder.fmul(h, c[ROW_FY]), builder.fmul(hh, c[ROW_CY]))
+                    u0 = builder.fadd(builder.fmul(a00, b0), builder.fmul(a01, b1))
+                    u1 = builder.fadd(builder.fmul(a10, b0), builder.fmul(a11, b1))
+                    d0 = builder.fadd(u0, builder.fmul(hr, builder.fsub(y, halfH)))
+                    d1 = u1
+            fin = builder.and_(builder.fcmp_ordered("<", builder.call(fabs, [d0]), inf),
+                               builder.fcmp_ordered("<", builder.call(fabs, [d1]), inf))
+            builder.store(builder.add(builder.load(bad), builder.zext(builder.not_(fin), vi64)), bad)
+            x1 = builder.fadd(x, d0)
+            y1 = builder.fadd(y, d1)
+            o2 = builder.mul(b, ir.Constant(_I64, 2))
+            builder.store(_shuffle(builder, x1, y1, [0, 8, 1, 9, 2, 10, 3, 11]), _vptr(builder, oa.data, o2), align=8)
+            builder.store(_shuffle(builder, x1, y1, [4, 12, 5, 13, 6, 14, 7, 15]),
+                          _vptr(builder, oa.data, builder.add(o2, ir.Constant(_I64, 1))), align=8)
+            # cells.comoving_u2 of the new position
+            rx, ry = _deinterleave(builder, ra.data, b)
+            w0 = builder.fsub(builder.fsub(x1, rx), builder.fmul(dgamma, builder.fsub(ry, halfH)))
+            w1 = builder.fsub(y1, ry)
+            u2 = builder.fadd(builder.fmul(w0, w0), builder.fmul(w1, w1))
+            builder.store(builder.add(builder.load(far), builder.zext(builder.fcmp_ordered(">", u2, thr2), vi64)), far)
+        for slot, acc in ((0, bad), (1, far)):
+            v = builder.load(acc)
+            tot = ir.Constant(_I64, 0)
+            for k in range(8):
+                tot = builder.add(tot, builder.extract_element(v, ir.Constant(_I32, k)))
+            builder.store(tot, builder.gep(ca.data, [ir.Constant(_I64, slot)]))
+        return context.get_dummy_value()
+
+    return codegen
+
+
+def _move8_intrinsic(kind):
+    def typer(typingctx, acc, du, pos, ref, out, counts, nblk, h, rate, halfH, dgamma, thr2):
+        for a, name in ((acc, "acc"), (du, "du"), (pos, "pos"), (ref, "ref"), (out, "out")):
+            _require(a, 2, types.float64, name)
+        _require(counts, 1, types.int64, "counts")
+        return types.void(acc, du, pos, ref, out, counts, nblk, h, rate, halfH, dgamma, thr2), _move8_codegen(kind)
+
+    typer.__name__ = f"_move8_{kind}"
+    return intrinsic(typer)
+
+
+_move8_euler = _move8_intrinsic(STEP_EULER)
+_move8_block = _move8_intrinsic(STEP_BLOCK)
+_move8_affine = _move8_intrinsic(STEP_AFFINE)
+
+
+@jit
+def step_move(kind, acc, du, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma, thr2):
+    """Displacement, move and rebuild test of a 2-D mean-field step, one pass, eight bubbles per vector.
+
+    ``kind`` picks the displacement of bulk bubble ``i`` from the bubble sums:
+    ``STEP_EULER`` the explicit ``h (F_i + rate (y_i - H/2) x_hat)``, ``STEP_BLOCK`` the block trapezoid of
+    :func:`block_solve` (storing nothing), ``STEP_AFFINE``
+    ``du_i`` (a Jacobi iterate) plus the affine displacement.  ``out`` receives
+    the new positions (walls moved rigidly by ``-+wall_dx``, as
+    ``integrate._move``); ``pos`` is left as it is, so a step that blew up can
+    be reported from the state before it.  Returns ``(bad, far)``: the number of
+    non-finite displacements, and the number of bubbles whose
+    :func:`cells.comoving_u2` exceeds ``thr2``.  Every lane does the scalar
+    twin's operations in its order (:func:`step_move_reference`), and the
+    bubbles past the last full group of eight are done by that twin's code.
+    """
+    n = pos.shape[0]
+    if pos.shape[1] != 2 or out.shape[0] != n or out.shape[1] != 2 or ref.shape[0] != n or ref.shape[1] != 2 \
+            or (kind != STEP_AFFINE and (acc.shape[0] < nb or acc.shape[1] != 8)) \
+            or (kind == STEP_AFFINE and (du.shape[0] < nb or du.shape[1] != 2)):
+        raise ValueError("step_move: (n, 2) pos, ref and out; (n, 8) sums or (n, 2) iterates")
+    counts = np.zeros(2, np.int64)
+    nblk = nb // 8
+    halfH = 0.5 * H
+    if kind == STEP_EULER:
+        _move8_euler(acc, du, pos, ref, out, counts, nblk, np.float64(h), np.float64(rate), halfH, np.float64(dgamma),
+                     np.float64(thr2))
+    elif kind == STEP_BLOCK:
+        _move8_block(acc, du, pos, ref, out, counts, nblk, np.float64(h), np.float64(rate), halfH, np.float64(dgamma),
+                     np.float64(thr2))
+    else:
+        _move8_affine(acc, du, pos, ref, out, counts, nblk, np.float64(h), np.float64(rate), halfH, np.float64(dgamma),
+                      np.float64(thr2))
+    bad, far = _step_move_scalar(kind, acc, du, pos, ref, out, 8 * nblk, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
+    return counts[0] + bad, counts[1] + far
+
+
+@jit
+def _step_move_scalar(kind, acc, du, pos, ref, out, lo, nb, nw, h, rate, H, wall_dx, dgamma, thr2):
+    """Bulk bubbles ``lo..nb-1`` and then the walls, in scalar: the body of :func:`step_move_reference`."""
+    hh = 0.5 * h
+    hr = h * rate
+    bad = 0
+    far = 0
+    for i in range(lo, nb):
+        if kind == STEP_EULER:
+            d0 = h * (acc[i, 0] + rate * (pos[i, 1] - 0.5 * H))
+            d1 = h * acc[i, 1]
+        elif kind == STEP_BLOCK:
+            _, _, _, _, u0, d1 = block_solve(acc, i, h, hh, rate)
+            d0 = u0 + hr * (pos[i, 1] - 0.5 * H)
+        else:
+            d0 = du[i, 0] + hr * (pos[i, 1] - 0.5 * H)
+            d1 = du[i, 1]
+        bad += nonfinite(d0, d1)
+        out[i, 0] = pos[i, 0] + d0
+        out[i, 1] = pos[i, 1] + d1
+        far += comoving_u2(out, ref, i, dgamma, H) > thr2
+    for i in range(nb, pos.shape[0]):
+        out[i, 0] = pos[i, 0] - wall_dx if i < nb + nw else pos[i, 0] + wall_dx
+        out[i, 1] = pos[i, 1]
+        far += comoving_u2(out, ref, i, dgamma, H) > thr2
+    return bad, far
+
+
+@jit
+def step_move_reference(kind, acc, du, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma, thr2):
+    """Scalar twin of :func:`step_move` (the tests' bitwise reference)."""
+    return _step_move_scalar(kind, acc, du, pos, ref, out, 0, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
+
+
 @jit
 def aligned_rows(rows):
     """A zeroed (rows, 8) float64 array whose rows start on 64-byte boundaries."""
@@ -475,21 +661,12 @@ def nonfinite(d0, d1):
 
 
 @jit
-def euler_rows(acc, pos, nb, h, rate, H, dr):
-    """Explicit step from the bubble sums: ``dr = h (F + rate (y - H/2) x_hat)``; returns the non-finite count."""
-    bad = 0
-    for i in range(nb):
-        d0 = h * (acc[i, 0] + rate * (pos[i, 1] - 0.5 * H))
-        d1 = h * acc[i, 1]
-        dr[i, 0] = d0
-        dr[i, 1] = d1
-        bad += nonfinite(d0, d1)
-    return bad
+def block_solve(acc, i, h, hh, rate):
+    """The block trapezoid of bubble ``i``: ``(I - h/2 D_i)^-1`` (row-major) and ``du_i``, from its sums.
 
-
-@jit
-def block_bubble(acc, pos, i, h, hh, hr, rate, H, minv, du):
-    """One bubble of :func:`block_rows`: stores ``minv[i]``, ``du[i]`` and returns ``dr_i = du_i + a_i``."""
+    ``(I - h/2 D_i) du_i = h F_i + h/2 c_i`` with ``D_i`` the diagonal block
+    plus ``d v_x / d y = rate``; returns ``a00, a01, a10, a11, du0, du1``.
+    """
     bxy = acc[i, 3]
     m00 = 1.0 - hh * acc[i, 2]
     m01 = -hh * (bxy + rate)  # D_i holds d v_x / d y = rate too
@@ -500,38 +677,27 @@ def block_bubble(acc, pos, i, h, hh, hr, rate, H, minv, du):
     a01 = -m01 * idet
     a10 = -m10 * idet
     a11 = m00 * idet
-    minv[i, 0] = a00
-    minv[i, 1] = a01
-    minv[i, 2] = a10
-    minv[i, 3] = a11
     b0 = h * acc[i, 0] + hh * acc[i, 5]
     b1 = h * acc[i, 1] + hh * acc[i, 6]
-    u0 = a00 * b0 + a01 * b1
-    u1 = a10 * b0 + a11 * b1
-    du[i, 0] = u0
-    du[i, 1] = u1
-    return u0 + hr * (pos[i, 1] - 0.5 * H), u1
+    return a00, a01, a10, a11, a00 * b0 + a01 * b1, a10 * b0 + a11 * b1
 
 
 @jit
-def block_rows(acc, pos, nb, h, rate, H, minv, du, dr, final):
-    """Co-moving block trapezoid from the bubble sums: ``(I - h/2 D_i) du_i = h F_i + h/2 c_i``.
+def block_rows(acc, nb, h, rate, minv, du):
+    """Block trapezoid of every bulk bubble (:func:`block_solve`): inverse blocks to ``minv`` (row-major), ``du``.
 
-    ``D_i`` is the diagonal block plus ``d v_x / d y = rate``; the inverse
-    blocks go to ``minv`` (row-major) for the Jacobi sweeps; with ``final``
-    also ``dr = du + a`` (``a = h rate (y - H/2) x_hat``), returning the number
-    of non-finite displacements.
+    The start of the Jacobi sweeps of ``trapezoid-jacobi``; without sweeps the
+    step does the same solve inside :func:`step_move` and stores nothing.
     """
     hh = 0.5 * h
-    hr = h * rate
-    bad = 0
     for i in range(nb):
-        d0, d1 = block_bubble(acc, pos, i, h, hh, hr, rate, H, minv, du)
-        if final:
-            dr[i, 0] = d0
-            dr[i, 1] = d1
-            bad += nonfinite(d0, d1)
-    return bad
+        a00, a01, a10, a11, u0, u1 = block_solve(acc, i, h, hh, rate)
+        minv[i, 0] = a00
+        minv[i, 1] = a01
+        minv[i, 2] = a10
+        minv[i, 3] = a11
+        du[i, 0] = u0
+        du[i, 1] = u1
 
 
 @jit

@@ -345,9 +345,7 @@ def test_jacobi_with_zero_du_is_the_block_solution(n_side, phi, w, seed):
     v = split_pass(pos, s.radius, pi, pj, s.L, rate * h)
     minv = np.zeros((nb, 4))
     du = np.zeros((n, 2))
-    dr = np.full((n, 2), np.nan)
-    assert pp.block_rows(v["acc"], pos, nb, h, rate, H, minv, du, dr, False) == 0
-    assert np.isnan(dr).all()  # final=False leaves dr alone
+    pp.block_rows(v["acc"], nb, h, rate, minv, du)
     for fn in (pp.jacobi_rows, pp.jacobi_rows_reference):
         out = np.full((n, 2), np.nan)
         fn(v["rowptr"], v["jptr"], v["jq"], pi, pj, v["t"], v["acc"], minv, np.zeros((n, 2)), out, nb, h)
@@ -360,14 +358,13 @@ def test_jacobi_with_zero_du_is_the_block_solution(n_side, phi, w, seed):
 def test_block_rows_solves_the_block_system(n_side, phi, w, seed):
     s = equilibrated_system(n_side, phi, w, seed, noise=0.05) if seed == 0 else random_system(n_side, phi, w, seed)[0]
     pos = s.pos
-    nb, n = s.n_bulk, pos.shape[0]
+    nb, nw, n = s.n_bulk, s.n_wall, pos.shape[0]
     h, rate, H = 0.1, 0.03, s.H
     pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
     acc = split_pass(pos, s.radius, pi, pj, s.L, rate * h)["acc"]
     minv = np.zeros((nb, 4))
     du = np.zeros((n, 2))
-    dr = np.full((n, 2), 7.0)
-    assert pp.block_rows(acc, pos, nb, h, rate, H, minv, du, dr, True) == 0
+    pp.block_rows(acc, nb, h, rate, minv, du)
     D = np.empty((nb, 2, 2))
     D[:, 0, 0], D[:, 0, 1], D[:, 1, 0], D[:, 1, 1] = acc[:nb, 2], acc[:nb, 3] + rate, acc[:nb, 3], acc[:nb, 4]
     M = np.eye(2) - 0.5 * h * D
@@ -377,27 +374,85 @@ def test_block_rows_solves_the_block_system(n_side, phi, w, seed):
     assert np.all(np.abs(res) <= 4e-16 * scale + 1e-300)
     np.testing.assert_allclose(minv.reshape(nb, 2, 2) @ M, np.broadcast_to(np.eye(2), (nb, 2, 2)), atol=1e-14)
     assert np.all(du[nb:] == 0.0)
-    np.testing.assert_array_equal(dr[:nb, 0], du[:nb, 0] + h * rate * (pos[:nb, 1] - 0.5 * H))
-    np.testing.assert_array_equal(dr[:nb, 1], du[:nb, 1])
-    assert np.all(dr[nb:] == 7.0)
-    # a non-finite row is reported
+    # the step's own solve (step_move, nothing stored) moves each bulk bubble by du + a, the walls rigidly
+    wall_dx = 0.5 * rate * H * h
+    out = np.full((n, 2), np.nan)
+    dun = np.full((n, 2), np.nan)  # not read by the block kind
+    assert pp.step_move(pp.STEP_BLOCK, acc, dun, pos, pos, out, nb, nw, h, rate, H, wall_dx, 0.0, 1e300) == (0, 0)
+    want = pos.copy()
+    want[:nb, 0] += du[:nb, 0] + h * rate * (pos[:nb, 1] - 0.5 * H)
+    want[:nb, 1] += du[:nb, 1]
+    want[nb:nb + nw, 0] -= wall_dx
+    want[nb + nw:, 0] += wall_dx
+    assert_bitwise(out, want, "block step")
+    # a non-finite row is reported (two in vector lanes, one in the scalar remainder or last lane)
     acc[3, 0] = np.inf
     acc[5, 1] = np.nan
-    assert pp.block_rows(acc, pos, nb, h, rate, H, minv, du, dr, True) == 2
+    acc[nb - 1, 4] = np.nan
+    assert pp.step_move(pp.STEP_BLOCK, acc, dun, pos, pos, out, nb, nw, h, rate, H, wall_dx, 0.0, 1e300)[0] == 3
 
 
-def test_euler_rows():
+def test_step_move_euler():
     s, pos = random_system(8, 1.0, 0.75, 4, unwrap=False)
-    nb, n, h, rate = s.n_bulk, pos.shape[0], 0.07, 0.02
+    nb, nw, n, h, rate = s.n_bulk, s.n_wall, pos.shape[0], 0.07, 0.02
     pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
     acc = split_pass(pos, s.radius, pi, pj, s.L, rate * h)["acc"]
-    dr = np.full((n, 2), 7.0)
-    assert pp.euler_rows(acc, pos, nb, h, rate, s.H, dr) == 0
-    np.testing.assert_array_equal(dr[:nb, 0], h * (acc[:nb, 0] + rate * (pos[:nb, 1] - 0.5 * s.H)))
-    np.testing.assert_array_equal(dr[:nb, 1], h * acc[:nb, 1])
-    assert np.all(dr[nb:] == 7.0)
+    out = np.full((n, 2), 7.0)
+    du = np.zeros((0, 2))
+    assert pp.step_move(pp.STEP_EULER, acc, du, pos, pos, out, nb, nw, h, rate, s.H, 0.0, 0.0, 1e300) == (0, 0)
+    assert_bitwise(out[:nb, 0], pos[:nb, 0] + h * (acc[:nb, 0] + rate * (pos[:nb, 1] - 0.5 * s.H)), "x")
+    assert_bitwise(out[:nb, 1], pos[:nb, 1] + h * acc[:nb, 1], "y")
+    assert_bitwise(out[nb:], pos[nb:], "walls (wall_dx = 0)")
     acc[2, 1] = -np.inf
-    assert pp.euler_rows(acc, pos, nb, h, rate, s.H, dr) == 1
+    assert pp.step_move(pp.STEP_EULER, acc, du, pos, pos, out, nb, nw, h, rate, s.H, 0.0, 0.0, 1e300)[0] == 1
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(n=st.integers(1, 70), nb_frac=st.floats(0.0, 1.0), kind=st.sampled_from([0, 1, 2]),
+       seed=st.integers(0, 10_000), thr2=st.sampled_from([-1.0, 0.0, 1e-3, 0.05]),
+       dgamma=st.sampled_from([0.0, 1e-3, -0.02]), poison=st.booleans())
+def test_step_move_vector_lanes_equal_scalar_twin(n, nb_frac, kind, seed, thr2, dgamma, poison):
+    """Bit for bit, for any number of bulk bubbles (full groups of 8 and a remainder) and walls."""
+    rng = np.random.default_rng(seed)
+    nb = int(round(nb_frac * n))
+    nw = (n - nb) // 2
+    pos = rng.uniform(-5, 40, (n, 2))
+    ref = pos + rng.normal(0, 0.05, (n, 2))
+    acc = pp.aligned_rows(n)
+    acc[:] = rng.normal(0, 1, (n, 8))
+    acc[:, 2:5] *= 3.0  # blocks large enough that some I - h/2 D are far from I
+    du = rng.normal(0, 1e-2, (n, 2))
+    if poison and nb:
+        k = rng.integers(0, nb, 3)
+        acc[k[0], rng.integers(0, 8)] = np.nan
+        acc[k[1], 1] = np.inf
+        du[k[2], 0] = np.nan
+    h, rate, H, wall_dx = 0.1, 3e-3, 37.0, 1e-4
+    p0 = pos.copy()
+    a = np.full((n, 2), 7.0)
+    b = np.full((n, 2), 7.0)
+    ca = pp.step_move(kind, acc, du, pos, ref, a, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
+    cb = pp.step_move_reference(kind, acc, du, pos, ref, b, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
+    assert ca == cb
+    assert_bitwise(a, b, f"kind {kind}, nb {nb}")
+    assert_bitwise(pos, p0, "pos untouched")
+    if not poison:
+        assert ca[0] == 0
+    u = b - ref
+    u[:, 0] -= dgamma * (ref[:, 1] - 0.5 * H)
+    assert ca[1] == int(np.sum(np.sum(u * u, axis=1) > thr2))
+
+
+def test_step_move_rejects_bad_shapes():
+    z2 = np.zeros((4, 2))
+    with pytest.raises(ValueError):
+        pp.step_move(pp.STEP_BLOCK, np.zeros((4, 7)), z2, z2, z2, z2.copy(), 4, 0, 0.1, 0.0, 1.0, 0.0, 0.0, 1.0)
+    with pytest.raises(ValueError):
+        pp.step_move(pp.STEP_AFFINE, pp.aligned_rows(4), np.zeros((2, 2)), z2, z2, z2.copy(), 4, 0, 0.1, 0.0, 1.0,
+                     0.0, 0.0, 1.0)
+    with pytest.raises(ValueError):
+        pp.step_move(pp.STEP_EULER, pp.aligned_rows(4), z2, z2, z2, np.zeros((3, 2)), 4, 0, 0.1, 0.0, 1.0, 0.0,
+                     0.0, 1.0)
 
 
 def test_jacobi_sweeps_converge_to_the_full_trapezoid_system():
@@ -409,7 +464,7 @@ def test_jacobi_sweeps_converge_to_the_full_trapezoid_system():
     acc = v["acc"]
     minv = np.zeros((nb, 4))
     du = np.zeros((n, 2))
-    pp.block_rows(acc, pos, nb, h, rate, s.H, minv, du, np.zeros((n, 2)), False)
+    pp.block_rows(acc, nb, h, rate, minv, du)
     # one sweep equals the scalar sweep of the fused path (different summation order)
     du_old = du[:nb].copy()
     f = acc[:, :2].copy()
@@ -476,8 +531,6 @@ def test_run_chunk_step_is_the_composition_of_the_pairpass_kernels(integrator, s
     a stale numba cache: run_chunk's cached machine code has the pairpass kernels compiled in, and numba does
     not invalidate it when only pairpass.py changes.
     """
-    from simcore.integrate import _affine_add
-
     s = equilibrated_system(10, 1.0, 0.75, 3, noise=0.05)  # forces O(1e-2): a wrong dr shows in pos + dr
     h, rate = 0.1, 3e-3
     r = Runner(s, IntegratorSettings(integrator=integrator, dt=h, sweeps=sweeps), rate=rate, stride=1)
@@ -487,21 +540,22 @@ def test_run_chunk_step_is_the_composition_of_the_pairpass_kernels(integrator, s
     nb, nw, n, H = s.n_bulk, s.n_wall, pos.shape[0], s.H
     v = split_pass(pos, s.radius, pi, pj, s.L, rate * h)
     assert_bitwise(out["energy"][0], v["e"], "energy of step 0")
-    dr = np.zeros((n, 2))
-    if integrator == "euler":
-        assert pp.euler_rows(v["acc"], pos, nb, h, rate, H, dr) == 0
-    else:
-        js = sweeps if integrator == "trapezoid-jacobi" else 0
-        minv, du, du2 = np.zeros((nb, 4)), np.zeros((n, 2)), np.zeros((n, 2))
-        pp.block_rows(v["acc"], pos, nb, h, rate, H, minv, du, dr, js == 0)
+    kind, du = pp.STEP_EULER, np.zeros((n, 2))
+    js = sweeps if integrator == "trapezoid-jacobi" else 0
+    if integrator != "euler":
+        kind = pp.STEP_BLOCK
+    if js:
+        minv, du2 = np.zeros((nb, 4)), np.zeros((n, 2))
+        pp.block_rows(v["acc"], nb, h, rate, minv, du)
         for k in range(js):
             a, b = (du, du2) if k % 2 == 0 else (du2, du)
             pp.jacobi_rows(v["rowptr"], v["jptr"], v["jq"], pi, pj, v["t"], v["acc"], minv, a, b, nb, h)
-        if js:
-            _affine_add(du2 if js % 2 else du, pos, nb, h, rate, H, dr)
-    want = pos.copy()
-    want[:nb] += dr[:nb]
+        kind, du = pp.STEP_AFFINE, (du2 if js % 2 else du)
+    want = np.full_like(pos, np.nan)
     wall_dx = 0.5 * rate * H * h
-    want[nb:nb + nw, 0] -= wall_dx
-    want[nb + nw:, 0] += wall_dx
+    assert pp.step_move_reference(kind, v["acc"], du, pos, pos, want, nb, nw, h, rate, H, wall_dx, 0.0, 1e300)[0] == 0
     assert_bitwise(r.pos, want, "positions after one step")
+    # and the same step by hand: bulk by its displacement, walls rigidly
+    assert np.all(want[nb:nb + nw, 0] == pos[nb:nb + nw, 0] - wall_dx)
+    assert np.all(want[nb + nw:, 0] == pos[nb + nw:, 0] + wall_dx)
+    assert np.max(np.abs(want[:nb] - pos[:nb])) > 1e-5

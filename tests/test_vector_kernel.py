@@ -53,3 +53,27 @@ def test_vector_kernel_same_seed_same_bits(foam):
 def test_kernel_setting_is_validated():
     with pytest.raises(ValueError, match="kernel"):
         IntegratorSettings(kernel="simd")
+
+
+@pytest.mark.parametrize("integrator", ["euler", "trapezoid-block", "trapezoid-jacobi"])
+def test_blowup_leaves_the_state_of_the_failing_step(foam, integrator):
+    """The vector step writes into a second position buffer and swaps the two; every exit hands the current
+    one back.  After a blow-up at step k the Runner holds state k whatever the chunking (one chunk of k steps,
+    or k - 1 and then 1: the buffers' parities differ), and state k is not state k - 1."""
+    from simcore.integrate import BlowUpError
+
+    settings = IntegratorSettings(integrator=integrator, dt=4.0, kernel="vector")
+    r = Runner(foam, settings, rate=1e-2, stride=1)
+    with pytest.raises(BlowUpError) as info:
+        r.advance(steps=500)
+    k = info.value.step
+    assert k > 1 and r.step == k
+    np.testing.assert_array_equal(info.value.partial["step"], np.arange(k))  # nothing recorded is lost
+    b = Runner(foam, settings, rate=1e-2, stride=1)
+    b.advance(steps=k - 1)
+    before = b.pos.copy()
+    with pytest.raises(BlowUpError) as again:
+        b.advance(steps=10)
+    assert again.value.step == k
+    np.testing.assert_array_equal(r.pos, b.pos)
+    assert np.isfinite(r.pos).all() and not np.array_equal(r.pos, before)
