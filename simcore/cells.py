@@ -22,8 +22,12 @@ every rebuild and move less than ``skin / 2`` between rebuilds.
 from __future__ import annotations
 
 import numpy as np
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 from .config import jit
+from .lanes import I32, I64, V8, VB, VI64, broadcast, require, splat
 
 
 @jit
@@ -53,7 +57,7 @@ def _axis_offsets(nc, periodic, out):
 
 
 @jit
-def build_pairs(pos, radius, L, skin, exclude_group):
+def build_pairs(pos, radius, L, skin, exclude_group, lanes=True):
     """Verlet list of all pairs within ``R_i + R_j + skin``.
 
     Parameters
@@ -69,6 +73,11 @@ def build_pairs(pos, radius, L, skin, exclude_group):
         (constant energy) and wall-wall contacts across the gap (rigid walls
         interact only through the bulk; such contacts occur only for n = 3 at
         overlaps beyond the blow-up bound); zeros keep every pair.
+
+    lanes : bool
+        2-D only: test the candidates eight at a time in vector lanes
+        (:func:`_run8`) or one by one (:func:`_run`, its scalar twin); the list
+        is the same, in the same order.
 
     Returns
     -------
@@ -92,7 +101,7 @@ def build_pairs(pos, radius, L, skin, exclude_group):
     w2 = L / nc2
     ncell = nc0 * nc1 * nc2
     if d == 2:
-        return _build_pairs_2d(pos, radius, L, skin, exclude_group, nc0, nc1, w0, w1, ymin)
+        return _build_pairs_2d(pos, radius, L, skin, exclude_group, nc0, nc1, w0, w1, ymin, lanes)
     head = -np.ones(ncell, np.int64)
     nxt = -np.ones(n, np.int64)
     c0 = np.empty(n, np.int64)
@@ -127,7 +136,7 @@ def build_pairs(pos, radius, L, skin, exclude_group):
 
 
 @jit
-def _build_pairs_2d(pos, radius, L, skin, exclude_group, nc0, nc1, w0, w1, ymin):
+def _build_pairs_2d(pos, radius, L, skin, exclude_group, nc0, nc1, w0, w1, ymin, lanes):
     """:func:`build_pairs` in 2-D: cells as contiguous runs, rows of cells as ranges, a branch-free test.
 
     Cells are numbered x fastest and filled by a counting sort, so the three
@@ -172,8 +181,9 @@ def _build_pairs_2d(pos, radius, L, skin, exclude_group, nc0, nc1, w0, w1, ymin)
     while True:
         pi = np.empty(cap, np.int64)
         pj = np.empty(cap, np.int64)
+        # every run writes up to 8 entries past its last accepted pair
         m = _sweep_2d(pos, radius, L, skin, exclude_group, cell, start, member, sx, sy, sr, sg, nc0, nc1,
-                      9 * cmax, pi, pj)
+                      9 * cmax + 8, pi, pj, lanes)
         if m >= 0:
             return pi[:m].copy(), pj[:m].copy()
         cap *= 2
@@ -195,13 +205,88 @@ def _run(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
     return m
 
 
+@intrinsic
+def _candidates8(typingctx, i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
+    """Vector body of :func:`_run8`: eight candidates per vector, accepted ones compress-stored in order."""
+    for a, name in ((member, "member"), (sg, "sg"), (pi, "pi"), (pj, "pj")):
+        require(a, 1, types.int64, name)
+    for a, name in ((sx, "sx"), (sy, "sy"), (sr, "sr")):
+        require(a, 1, types.float64, name)
+    sig = types.int64(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m)
+
+    def codegen(context, builder, sig, args):
+        i, xi, yi, ri, gi, lo, hi = args[:7]
+        ma, xa, ya, ra, ga = [context.make_array(t)(context, builder, v) for t, v in zip(sig.args[7:12], args[7:12])]
+        pia, pja = [context.make_array(t)(context, builder, v) for t, v in zip(sig.args[14:16], args[14:16])]
+        mod = builder.module
+        load_d = cgutils.get_or_insert_function(mod, ir.FunctionType(V8, [V8.as_pointer(), I32, VB, V8]),
+                                                "llvm.masked.load.v8f64.p0")
+        load_i = cgutils.get_or_insert_function(mod, ir.FunctionType(VI64, [VI64.as_pointer(), I32, VB, VI64]),
+                                                "llvm.masked.load.v8i64.p0")
+        compress = cgutils.get_or_insert_function(mod, ir.FunctionType(ir.VoidType(), [VI64, I64.as_pointer(), VB]),
+                                                  "llvm.masked.compressstore.v8i64")
+        floor = cgutils.get_or_insert_function(mod, ir.FunctionType(V8, [V8]), "llvm.floor.v8f64")
+        ctpop = cgutils.get_or_insert_function(mod, ir.FunctionType(ir.IntType(8), [ir.IntType(8)]), "llvm.ctpop.i8")
+        vxi, vyi, vri, vL, vinvL = [broadcast(builder, x) for x in (xi, yi, ri, args[12], args[13])]
+
+        def splat_i(x):
+            v = builder.insert_element(ir.Constant(VI64, ir.Undefined), x, ir.Constant(I32, 0))
+            return builder.shuffle_vector(v, v, ir.Constant(ir.VectorType(I32, 8), [0] * 8))
+
+        vi, vgi = splat_i(i), splat_i(gi)
+        lane = ir.Constant(VI64, list(range(8)))
+        mptr = cgutils.alloca_once_value(builder, args[16])
+        nit = builder.sdiv(builder.add(builder.sub(hi, lo), ir.Constant(I64, 7)), ir.Constant(I64, 8))
+        with cgutils.for_range(builder, nit) as loop:
+            k = builder.add(lo, builder.mul(loop.index, ir.Constant(I64, 8)))
+            live = builder.icmp_signed("<", lane, splat_i(builder.sub(hi, k)))  # the run's last vector is partial
+
+            def ld(arr, fn, ty):
+                p = builder.bitcast(builder.gep(arr.data, [k]), ty.as_pointer())
+                return builder.call(fn, [p, ir.Constant(I32, 8), live, ir.Constant(ty, None)])
+
+            j = ld(ma, load_i, VI64)
+            # the operations of _run, lane by lane
+            u = builder.fsub(vxi, ld(xa, load_d, V8))
+            u = builder.fsub(u, builder.fmul(vL, builder.call(floor, [builder.fadd(builder.fmul(u, vinvL), splat(0.5))])))
+            v = builder.fsub(vyi, ld(ya, load_d, V8))
+            cut = builder.fadd(vri, ld(ra, load_d, V8))
+            near = builder.fcmp_ordered("<", builder.fadd(builder.fmul(u, u), builder.fmul(v, v)), builder.fmul(cut, cut))
+            free = builder.icmp_signed("==", builder.and_(vgi, ld(ga, load_i, VI64)), ir.Constant(VI64, [0] * 8))
+            ok = builder.and_(builder.and_(builder.and_(builder.icmp_signed(">", j, vi), free), near), live)
+            mm = builder.load(mptr)
+            builder.store(vi, builder.bitcast(builder.gep(pia.data, [mm]), VI64.as_pointer()), align=8)
+            builder.call(compress, [j, builder.gep(pja.data, [mm]), ok])
+            cnt = builder.zext(builder.call(ctpop, [builder.bitcast(ok, ir.IntType(8))]), I64)
+            builder.store(builder.add(mm, cnt), mptr)
+        return builder.load(mptr)
+
+    return sig, codegen
+
+
 @jit
-def _sweep_2d(pos, radius, L, skin, exclude_group, cell, start, member, sx, sy, sr, sg, nc0, nc1, most, pi, pj):
+def _run8(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
+    """:func:`_run` in vector lanes; writes up to 8 entries past the returned count (the buffers must hold them)."""
+    return _candidates8(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m)
+
+
+@jit
+def _runs(lanes, i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
+    """:func:`_run8` or :func:`_run`."""
+    if lanes:
+        return _run8(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m)
+    return _run(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m)
+
+
+@jit
+def _sweep_2d(pos, radius, L, skin, exclude_group, cell, start, member, sx, sy, sr, sg, nc0, nc1, most, pi, pj,
+              lanes):
     """The pair sweep of :func:`_build_pairs_2d`; -1 if the buffers are too small.
 
-    ``most`` bounds the candidates of one bubble (9 cells of the fullest
-    size): the buffers must hold that many past the last accepted pair,
-    since every candidate is written before its test decides.
+    ``most`` bounds what one bubble may write past its last accepted pair
+    (9 cells of the fullest size, plus 8 for the vector runs): every
+    candidate is written before its test decides.  ``lanes`` picks
+    :func:`_run8` or :func:`_run` (same pairs, same order).
     """
     n = pos.shape[0]
     cap = pi.size
@@ -221,19 +306,18 @@ def _sweep_2d(pos, radius, L, skin, exclude_group, cell, start, member, sx, sy, 
             if cy < 0 or cy >= nc1:
                 continue
             row = cy * nc0
+            # the row's neighbour cells as one run of memory, or two across the periodic seam
             if nc0 <= 3:  # every cell of the row is a neighbour (each once)
-                m = _run(i, xi, yi, ri, gi, start[row], start[row + nc0], member, sx, sy, sr, sg, L, invL, pi, pj, m)
+                lo1, hi1, lo2, hi2 = start[row], start[row + nc0], 0, 0
             elif ci0 == 0:
-                m = _run(i, xi, yi, ri, gi, start[row], start[row + 2], member, sx, sy, sr, sg, L, invL, pi, pj, m)
-                m = _run(i, xi, yi, ri, gi, start[row + nc0 - 1], start[row + nc0], member, sx, sy, sr, sg, L, invL,
-                         pi, pj, m)
+                lo1, hi1, lo2, hi2 = start[row], start[row + 2], start[row + nc0 - 1], start[row + nc0]
             elif ci0 == nc0 - 1:
-                m = _run(i, xi, yi, ri, gi, start[row], start[row + 1], member, sx, sy, sr, sg, L, invL, pi, pj, m)
-                m = _run(i, xi, yi, ri, gi, start[row + nc0 - 2], start[row + nc0], member, sx, sy, sr, sg, L, invL,
-                         pi, pj, m)
+                lo1, hi1, lo2, hi2 = start[row], start[row + 1], start[row + nc0 - 2], start[row + nc0]
             else:
-                m = _run(i, xi, yi, ri, gi, start[row + ci0 - 1], start[row + ci0 + 2], member, sx, sy, sr, sg, L,
-                         invL, pi, pj, m)
+                lo1, hi1, lo2, hi2 = start[row + ci0 - 1], start[row + ci0 + 2], 0, 0
+            m = _runs(lanes, i, xi, yi, ri, gi, lo1, hi1, member, sx, sy, sr, sg, L, invL, pi, pj, m)
+            if hi2 > lo2:
+                m = _runs(lanes, i, xi, yi, ri, gi, lo2, hi2, member, sx, sy, sr, sg, L, invL, pi, pj, m)
     return m
 
 

@@ -60,6 +60,8 @@ from numba.extending import intrinsic
 
 from .cells import comoving_u2
 from .config import jit
+from .lanes import (D, I32, I64, V2, V4, V8, broadcast, deinterleave, gather, require, segment_sum, shuffle,
+                    shuffle4, splat, transpose8, vptr)
 
 #: blow-up bound: an overlap beyond this fraction of R_i + R_j is not a foam any more
 MAX_RELATIVE_OVERLAP = 0.5
@@ -71,156 +73,71 @@ ROW_FX, ROW_FY, ROW_BXX, ROW_BXY, ROW_BYY, ROW_CX, ROW_CY, ROW_E = range(8)
 #: sign with which a pair's row enters the sum of its second partner
 PULL_SIGN = np.array([-1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 0.0])
 
-_D = ir.DoubleType()
-_V8 = ir.VectorType(_D, 8)
-_I64 = ir.IntType(64)
-_I32 = ir.IntType(32)
-
-
-def _require(ty, ndim, dtype, name):
-    """Typing-time check for the intrinsics: they read raw memory, so only C-contiguous arrays of the exact dtype."""
-    from numba.core.errors import TypingError
-
-    if not (isinstance(ty, types.Array) and ty.ndim == ndim and ty.dtype == dtype and ty.layout == "C"):
-        raise TypingError(f"pairpass: {name} must be a C-contiguous {ndim}-d {dtype} array, got {ty}")
-
-
-def _vptr(builder, base, index):
-    """Pointer to the 8 doubles starting at element ``8 * index`` of ``base``."""
-    return builder.bitcast(builder.gep(base, [builder.mul(index, ir.Constant(_I64, 8))]), _V8.as_pointer())
-
-
-def _splat(value):
-    return ir.Constant(_V8, [value] * 8)
-
-
-def _shuffle(builder, a, b, mask):
-    return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(_I32, 8), mask))
-
-
-def _gather(builder, base_int, index, offset):
-    """``<8 x double>`` loaded from ``base + 16 index + offset`` (rows of a (n, 2) float64 array)."""
-    vi64 = ir.VectorType(_I64, 8)
-    b = builder.insert_element(ir.Constant(vi64, ir.Undefined), base_int, ir.Constant(_I32, 0))
-    b = _shuffle(builder, b, b, [0] * 8)
-    addr = builder.add(builder.add(b, builder.mul(index, ir.Constant(vi64, [16] * 8))), ir.Constant(vi64, [offset] * 8))
-    ptrs = builder.inttoptr(addr, ir.VectorType(ir.PointerType(), 8))
-    fn = cgutils.get_or_insert_function(
-        builder.module, ir.FunctionType(_V8, [ptrs.type, _I32, ir.VectorType(ir.IntType(1), 8), _V8]),
-        "llvm.masked.gather.v8f64.v8p0")
-    return builder.call(fn, [ptrs, ir.Constant(_I32, 8), ir.Constant(ir.VectorType(ir.IntType(1), 8), [1] * 8),
-                             ir.Constant(_V8, ir.Undefined)])
-
-
-def _segment_sum(builder, lo, hi, vtype, term, name):
-    """IR of ``acc = 0; for s in range(lo, hi): acc += term(s)`` for a vector ``acc``; returns ``acc``."""
-    pre = builder.block
-    hdr = builder.append_basic_block(name + ".hdr")
-    body = builder.append_basic_block(name + ".body")
-    done = builder.append_basic_block(name + ".done")
-    builder.branch(hdr)
-    builder.position_at_end(hdr)
-    s = builder.phi(_I64)
-    acc = builder.phi(vtype)
-    s.add_incoming(lo, pre)
-    acc.add_incoming(ir.Constant(vtype, [0.0] * vtype.count), pre)
-    builder.cbranch(builder.icmp_signed("<", s, hi), body, done)
-    builder.position_at_end(body)
-    nxt = builder.fadd(acc, term(s))
-    s.add_incoming(builder.add(s, ir.Constant(_I64, 1)), builder.block)
-    acc.add_incoming(nxt, builder.block)
-    builder.branch(hdr)
-    builder.position_at_end(done)
-    return acc
-
-
-def _broadcast(builder, x):
-    v = builder.insert_element(ir.Constant(_V8, ir.Undefined), x, ir.Constant(_I32, 0))
-    return _shuffle(builder, v, v, [0] * 8)
-
-
-def _transpose8(builder, q):
-    """8 x 8 in-register transpose of the vectors ``q[0..7]`` (its own inverse): element k of result m is q[k][m]."""
-    tt = [None] * 8
-    for k in (0, 2, 4, 6):
-        tt[k] = _shuffle(builder, q[k], q[k + 1], [0, 8, 2, 10, 4, 12, 6, 14])
-        tt[k + 1] = _shuffle(builder, q[k], q[k + 1], [1, 9, 3, 11, 5, 13, 7, 15])
-    u = [None] * 8
-    for k in (0, 1, 4, 5):
-        u[k] = _shuffle(builder, tt[k], tt[k + 2], [0, 1, 8, 9, 4, 5, 12, 13])
-        u[k + 2] = _shuffle(builder, tt[k], tt[k + 2], [2, 3, 10, 11, 6, 7, 14, 15])
-    out = [None] * 8
-    for k in range(4):
-        out[k] = _shuffle(builder, u[k], u[k + 4], [0, 1, 2, 3, 8, 9, 10, 11])
-        out[k + 4] = _shuffle(builder, u[k], u[k + 4], [4, 5, 6, 7, 12, 13, 14, 15])
-    return out
-
-
 @intrinsic
 def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes):
     """Vector body of :func:`pair_rows` (every block of 8 pairs)."""
-    _require(pos, 2, types.float64, "pos")
-    _require(pi, 1, types.int64, "pi8")
-    _require(pj, 1, types.int64, "pj8")
+    require(pos, 2, types.float64, "pos")
+    require(pi, 1, types.int64, "pi8")
+    require(pj, 1, types.int64, "pj8")
     for a, name in ((S, "S"), (iS, "iS"), (lanes, "lanes")):
-        _require(a, 1, types.float64, name)
-    _require(t, 2, types.float64, "t")
+        require(a, 1, types.float64, name)
+    require(t, 2, types.float64, "t")
     sig = types.int64(pos, pi, pj, S, iS, L, hr, t, lanes)
 
     def codegen(context, builder, sig, args):
         arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
                 for ty, v in zip(sig.args, args)]
         posa, pia, pja, sa, isa, _, _, ta, ea = arrs
-        nblk = builder.udiv(builder.extract_value(sa.shape, 0), ir.Constant(_I64, 8))
-        vL = _broadcast(builder, args[5])
-        vhalf = builder.fmul(_splat(0.5), vL)
-        vmhalf = builder.fsub(_splat(0.0), vhalf)
-        vhr = _broadcast(builder, args[6])
-        base = builder.ptrtoint(posa.data, _I64)
-        sqrt = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_V8, [_V8]), "llvm.sqrt.v8f64")
-        vi64 = ir.VectorType(_I64, 8)
+        nblk = builder.udiv(builder.extract_value(sa.shape, 0), ir.Constant(I64, 8))
+        vL = broadcast(builder, args[5])
+        vhalf = builder.fmul(splat(0.5), vL)
+        vmhalf = builder.fsub(splat(0.0), vhalf)
+        vhr = broadcast(builder, args[6])
+        base = builder.ptrtoint(posa.data, I64)
+        sqrt = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8]), "llvm.sqrt.v8f64")
+        vi64 = ir.VectorType(I64, 8)
         bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
-        lanes_ptr = builder.bitcast(ea.data, _V8.as_pointer())
+        lanes_ptr = builder.bitcast(ea.data, V8.as_pointer())
         esum = cgutils.alloca_once_value(builder, builder.load(lanes_ptr, align=8))
         with cgutils.for_range(builder, nblk) as loop:
             b = loop.index
-            vi = builder.load(builder.bitcast(builder.gep(pia.data, [builder.mul(b, ir.Constant(_I64, 8))]),
+            vi = builder.load(builder.bitcast(builder.gep(pia.data, [builder.mul(b, ir.Constant(I64, 8))]),
                                               vi64.as_pointer()), align=8)
-            vj = builder.load(builder.bitcast(builder.gep(pja.data, [builder.mul(b, ir.Constant(_I64, 8))]),
+            vj = builder.load(builder.bitcast(builder.gep(pja.data, [builder.mul(b, ir.Constant(I64, 8))]),
                                               vi64.as_pointer()), align=8)
-            dx = builder.fsub(_gather(builder, base, vi, 0), _gather(builder, base, vj, 0))
-            dy = builder.fsub(_gather(builder, base, vi, 8), _gather(builder, base, vj, 8))
+            dx = builder.fsub(gather(builder, base, vi, 0), gather(builder, base, vj, 0))
+            dy = builder.fsub(gather(builder, base, vi, 8), gather(builder, base, vj, 8))
             # minimum image along x, as cells.min_image
             dx = builder.select(builder.fcmp_ordered(">", dx, vhalf), builder.fsub(dx, vL),
                                 builder.select(builder.fcmp_ordered("<", dx, vmhalf), builder.fadd(dx, vL), dx))
-            s = builder.load(_vptr(builder, sa.data, b), align=8)
-            invs = builder.load(_vptr(builder, isa.data, b), align=8)
+            s = builder.load(vptr(builder, sa.data, b), align=8)
+            invs = builder.load(vptr(builder, isa.data, b), align=8)
             r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
             # "not r2 >= S^2": a NaN separation counts as a contact, so NaN reaches the energy
             on = builder.fcmp_unordered("<", r2, builder.fmul(s, s))
-            deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(_splat(DEEP), s), s))
+            deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(splat(DEEP), s), s))
             builder.store(builder.add(builder.load(bad), builder.zext(deep, vi64)), bad)
-            r2s = builder.select(on, r2, _splat(1.0))
-            ir_ = builder.fdiv(_splat(1.0), builder.call(sqrt, [r2s]))
-            g = builder.select(on, builder.fsub(ir_, invs), _splat(0.0))
-            c = builder.select(on, builder.fmul(builder.fmul(ir_, ir_), ir_), _splat(0.0))
+            r2s = builder.select(on, r2, splat(1.0))
+            ir_ = builder.fdiv(splat(1.0), builder.call(sqrt, [r2s]))
+            g = builder.select(on, builder.fsub(ir_, invs), splat(0.0))
+            c = builder.select(on, builder.fmul(builder.fmul(ir_, ir_), ir_), splat(0.0))
             xi = builder.fsub(s, builder.fmul(r2s, ir_))
             kxx = builder.fsub(g, builder.fmul(builder.fmul(c, dx), dx))
-            kxy = builder.fmul(builder.fmul(builder.fsub(_splat(0.0), c), dx), dy)
+            kxy = builder.fmul(builder.fmul(builder.fsub(splat(0.0), c), dx), dy)
             kyy = builder.fsub(g, builder.fmul(builder.fmul(c, dy), dy))
             a = builder.fmul(vhr, dy)
-            e = builder.select(on, builder.fmul(builder.fmul(_splat(0.5), xi), builder.fmul(xi, invs)), _splat(0.0))
+            e = builder.select(on, builder.fmul(builder.fmul(splat(0.5), xi), builder.fmul(xi, invs)), splat(0.0))
             builder.store(builder.fadd(builder.load(esum), e), esum)
             q = [builder.fmul(g, dx), builder.fmul(g, dy), kxx, kxy, kyy,
                  builder.fmul(kxx, a), builder.fmul(kxy, a), e]
             # quantity-major lanes -> one row per pair
-            row0 = builder.mul(b, ir.Constant(_I64, 8))
-            for k, row in enumerate(_transpose8(builder, q)):
-                builder.store(row, _vptr(builder, ta.data, builder.add(row0, ir.Constant(_I64, k))), align=8)
-        tot = ir.Constant(_I64, 0)
+            row0 = builder.mul(b, ir.Constant(I64, 8))
+            for k, row in enumerate(transpose8(builder, q)):
+                builder.store(row, vptr(builder, ta.data, builder.add(row0, ir.Constant(I64, k))), align=8)
+        tot = ir.Constant(I64, 0)
         vb = builder.load(bad)
         for k in range(8):
-            tot = builder.add(tot, builder.extract_element(vb, ir.Constant(_I32, k)))
+            tot = builder.add(tot, builder.extract_element(vb, ir.Constant(I32, k)))
         builder.store(builder.load(esum), lanes_ptr, align=8)
         return tot
 
@@ -231,69 +148,65 @@ def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes):
 def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign):
     """Vector body of :func:`pull_rows`."""
     for a, name in ((rowptr, "rowptr"), (jptr, "jptr"), (jq, "jq")):
-        _require(a, 1, types.int64, name)
-    _require(t, 2, types.float64, "t")
-    _require(acc, 2, types.float64, "acc")
-    _require(sign, 1, types.float64, "sign")
+        require(a, 1, types.int64, name)
+    require(t, 2, types.float64, "t")
+    require(acc, 2, types.float64, "acc")
+    require(sign, 1, types.float64, "sign")
     sig = types.void(rowptr, jptr, jq, t, acc, sign)
 
     def codegen(context, builder, sig, args):
         ra, jpa, jqa, ta, aa, sa = [context.make_array(ty)(context, builder, v) for ty, v in zip(sig.args, args)]
-        n = builder.sub(builder.extract_value(ra.shape, 0), ir.Constant(_I64, 1))
-        sg = builder.load(builder.bitcast(sa.data, _V8.as_pointer()), align=8)
-        one = ir.Constant(_I64, 1)
+        n = builder.sub(builder.extract_value(ra.shape, 0), ir.Constant(I64, 1))
+        sg = builder.load(builder.bitcast(sa.data, V8.as_pointer()), align=8)
+        one = ir.Constant(I64, 1)
 
         def second(s):  # pairs with pj == i, through jq, with the signs
             q = builder.load(builder.gep(jqa.data, [s]))
-            return builder.fmul(sg, builder.load(_vptr(builder, ta.data, q), align=8))
+            return builder.fmul(sg, builder.load(vptr(builder, ta.data, q), align=8))
 
         def first(s):  # pairs with pi == i: contiguous
-            return builder.load(_vptr(builder, ta.data, s), align=8)
+            return builder.load(vptr(builder, ta.data, s), align=8)
 
         with cgutils.for_range(builder, n) as loop:
             i = loop.index
             ip1 = builder.add(i, one)
-            vj = _segment_sum(builder, builder.load(builder.gep(jpa.data, [i])),
-                              builder.load(builder.gep(jpa.data, [ip1])), _V8, second, "pull.j")
-            vi = _segment_sum(builder, builder.load(builder.gep(ra.data, [i])),
-                              builder.load(builder.gep(ra.data, [ip1])), _V8, first, "pull.i")
-            builder.store(builder.fadd(vj, vi), _vptr(builder, aa.data, i), align=8)
+            vj = segment_sum(builder, builder.load(builder.gep(jpa.data, [i])),
+                              builder.load(builder.gep(jpa.data, [ip1])), V8, second, "pull.j")
+            vi = segment_sum(builder, builder.load(builder.gep(ra.data, [i])),
+                              builder.load(builder.gep(ra.data, [ip1])), V8, first, "pull.i")
+            builder.store(builder.fadd(vj, vi), vptr(builder, aa.data, i), align=8)
         return context.get_dummy_value()
 
     return sig, codegen
-
-
-_V4 = ir.VectorType(_D, 4)
-_V2 = ir.VectorType(_D, 2)
 
 
 @intrinsic
 def _jacobi_rows4(typingctx, rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h):
     """Vector body of :func:`jacobi_rows`."""
     for a, name in ((rowptr, "rowptr"), (jptr, "jptr"), (jq, "jq"), (pi, "pi"), (pj, "pj")):
-        _require(a, 1, types.int64, name)
+        require(a, 1, types.int64, name)
     for a, name in ((t, "t"), (acc, "acc"), (minv, "minv"), (du, "du"), (out, "out")):
-        _require(a, 2, types.float64, name)
+        require(a, 2, types.float64, name)
     sig = types.void(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h)
 
     def codegen(context, builder, sig, args):
         ra, jpa, jqa, pia, pja, ta, aa, ma, da, oa = [
             context.make_array(ty)(context, builder, v) for ty, v in zip(sig.args[:10], args[:10])]
         nb, h = args[10], args[11]
-        one = ir.Constant(_I64, 1)
-        hh = builder.fmul(ir.Constant(_D, 0.5), h)
+        one = ir.Constant(I64, 1)
+        hh = builder.fmul(ir.Constant(D, 0.5), h)
 
         def v4(ptr):
-            return builder.bitcast(ptr, _V4.as_pointer())
+            return builder.bitcast(ptr, V4.as_pointer())
 
         def term(q, p):
             # [kxx, kxy, kyy, cx] -> [kxx, kxy, kxy, kyy];  du_p -> [d0, d1, d0, d1]
-            k = builder.load(v4(builder.gep(ta.data, [builder.add(builder.mul(q, ir.Constant(_I64, 8)),
-                                                                  ir.Constant(_I64, 2))])), align=8)
-            k = _shuffle4(builder, k, k, [0, 1, 1, 2])
-            d = builder.load(builder.bitcast(builder.gep(da.data, [builder.mul(p, ir.Constant(_I64, 2))]),
-                                             _V2.as_pointer()), align=8)
-            d = builder.shuffle_vector(d, d, ir.Constant(ir.VectorType(_I32, 4), [0, 1, 0, 1]))
+            k = builder.load(v4(builder.gep(ta.data, [builder.add(builder.mul(q, ir.Constant(I64, 8)),
+                                                                  ir.Constant(I64, 2))])), align=8)
+            k = shuffle4(builder, k, k, [0, 1, 1, 2])
+            d = builder.load(builder.bitcast(builder.gep(da.data, [builder.mul(p, ir.Constant(I64, 2))]),
+                                             V2.as_pointer()), align=8)
+            d = builder.shuffle_vector(d, d, ir.Constant(ir.VectorType(I32, 4), [0, 1, 0, 1]))
             return builder.fmul(k, d)
 
         def second(s):  # pairs with pj == i: partner pi[q]
@@ -304,7 +217,7 @@ def _jacobi_rows4(typingctx, rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb
             return term(s, builder.load(builder.gep(pja.data, [s])))
 
         def lane(v, k):
-            return builder.extract_element(v, ir.Constant(_I32, k))
+            return builder.extract_element(v, ir.Constant(I32, k))
 
         def ld(arr, idx):
             return builder.load(builder.gep(arr.data, [idx]))
@@ -312,31 +225,27 @@ def _jacobi_rows4(typingctx, rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb
         with cgutils.for_range(builder, nb) as loop:
             i = loop.index
             i1 = builder.add(i, one)
-            vj = _segment_sum(builder, ld(jpa, i), ld(jpa, i1), _V4, second, "jac.j")
-            vi = _segment_sum(builder, ld(ra, i), ld(ra, i1), _V4, first, "jac.i")
+            vj = segment_sum(builder, ld(jpa, i), ld(jpa, i1), V4, second, "jac.j")
+            vi = segment_sum(builder, ld(ra, i), ld(ra, i1), V4, first, "jac.i")
             v = builder.fadd(vj, vi)
             sx = builder.fadd(lane(v, 0), lane(v, 1))
             sy = builder.fadd(lane(v, 2), lane(v, 3))
-            row = builder.mul(i, ir.Constant(_I64, 8))
+            row = builder.mul(i, ir.Constant(I64, 8))
             b0 = builder.fsub(builder.fadd(builder.fmul(h, ld(aa, row)),
-                                           builder.fmul(hh, ld(aa, builder.add(row, ir.Constant(_I64, ROW_CX))))),
+                                           builder.fmul(hh, ld(aa, builder.add(row, ir.Constant(I64, ROW_CX))))),
                               builder.fmul(hh, sx))
             b1 = builder.fsub(builder.fadd(builder.fmul(h, ld(aa, builder.add(row, one))),
-                                           builder.fmul(hh, ld(aa, builder.add(row, ir.Constant(_I64, ROW_CY))))),
+                                           builder.fmul(hh, ld(aa, builder.add(row, ir.Constant(I64, ROW_CY))))),
                               builder.fmul(hh, sy))
-            m4 = builder.mul(i, ir.Constant(_I64, 4))
-            mv = [ld(ma, builder.add(m4, ir.Constant(_I64, k))) for k in range(4)]
-            o2 = builder.mul(i, ir.Constant(_I64, 2))
+            m4 = builder.mul(i, ir.Constant(I64, 4))
+            mv = [ld(ma, builder.add(m4, ir.Constant(I64, k))) for k in range(4)]
+            o2 = builder.mul(i, ir.Constant(I64, 2))
             builder.store(builder.fadd(builder.fmul(mv[0], b0), builder.fmul(mv[1], b1)), builder.gep(oa.data, [o2]))
             builder.store(builder.fadd(builder.fmul(mv[2], b0), builder.fmul(mv[3], b1)),
                           builder.gep(oa.data, [builder.add(o2, one)]))
         return context.get_dummy_value()
 
     return sig, codegen
-
-
-def _shuffle4(builder, a, b, mask):
-    return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(_I32, 4), mask))
 
 
 @jit
@@ -394,41 +303,32 @@ def jacobi_rows_reference(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h
 STEP_EULER, STEP_BLOCK, STEP_AFFINE = 0, 1, 2
 
 
-def _deinterleave(builder, ptr2, b):
-    """x and y of bubbles ``8b..8b+7`` of a C-contiguous (n, 2) float64 array."""
-    p0 = builder.load(_vptr(builder, ptr2, builder.mul(b, ir.Constant(_I64, 2))), align=8)
-    p1 = builder.load(_vptr(builder, ptr2, builder.add(builder.mul(b, ir.Constant(_I64, 2)), ir.Constant(_I64, 1))),
-                      align=8)
-    return (_shuffle(builder, p0, p1, [0, 2, 4, 6, 8, 10, 12, 14]),
-            _shuffle(builder, p0, p1, [1, 3, 5, 7, 9, 11, 13, 15]))
-
-
 def _move8_codegen(kind):
     """Codegen of :func:`_move8` for one displacement kind (a Python-level constant)."""
 
     def codegen(context, builder, sig, args):
         aa, da, pa, ra, oa, ca = [context.make_array(ty)(context, builder, v) for ty, v in zip(sig.args[:6], args[:6])]
         nblk = args[6]
-        h, rate, halfH, dgamma, thr2 = [_broadcast(builder, x) for x in args[7:12]]
-        hh = builder.fmul(_splat(0.5), h)
-        mhh = builder.fmul(_splat(-1.0), hh)
+        h, rate, halfH, dgamma, thr2 = [broadcast(builder, x) for x in args[7:12]]
+        hh = builder.fmul(splat(0.5), h)
+        mhh = builder.fmul(splat(-1.0), hh)
         hr = builder.fmul(h, rate)
-        one = _splat(1.0)
-        vi64 = ir.VectorType(_I64, 8)
-        fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_V8, [_V8]), "llvm.fabs.v8f64")
-        inf = _splat(float("inf"))
+        one = splat(1.0)
+        vi64 = ir.VectorType(I64, 8)
+        fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8]), "llvm.fabs.v8f64")
+        inf = splat(float("inf"))
         bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
         far = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
         with cgutils.for_range(builder, nblk) as loop:
             b = loop.index
-            x, y = _deinterleave(builder, pa.data, b)
+            x, y = deinterleave(builder, pa.data, b)
             if kind == STEP_AFFINE:
-                u0, u1 = _deinterleave(builder, da.data, b)
+                u0, u1 = deinterleave(builder, da.data, b)
                 d0 = builder.fadd(u0, builder.fmul(hr, builder.fsub(y, halfH)))
                 d1 = u1
             else:
-                row0 = builder.mul(b, ir.Constant(_I64, 8))
-                c = _transpose8(builder, [builder.load(_vptr(builder, aa.data, builder.add(row0, ir.Constant(_I64, k))),
+                row0 = builder.mul(b, ir.Constant(I64, 8))
+                c = transpose8(builder, [builder.load(vptr(builder, aa.data, builder.add(row0, ir.Constant(I64, k))),
                                                        align=8) for k in range(8)])
                 if kind == STEP_EULER:
                     d0 = builder.fmul(h, builder.fadd(c[ROW_FX], builder.fmul(rate, builder.fsub(y, halfH))))
@@ -441,8 +341,8 @@ def _move8_codegen(kind):
                     m11 = builder.fsub(one, builder.fmul(hh, c[ROW_BYY]))
                     idet = builder.fdiv(one, builder.fsub(builder.fmul(m00, m11), builder.fmul(m01, m10)))
                     a00 = builder.fmul(m11, idet)
-                    a01 = builder.fmul(builder.fmul(_splat(-1.0), m01), idet)
-                    a10 = builder.fmul(builder.fmul(_splat(-1.0), m10), idet)
+                    a01 = builder.fmul(builder.fmul(splat(-1.0), m01), idet)
+                    a10 = builder.fmul(builder.fmul(splat(-1.0), m10), idet)
                     a11 = builder.fmul(m00, idet)
                     b0 = builder.fadd(builder.fmul(h, c[ROW_FX]), builder.fmul(hh, c[ROW_CX]))
                     b1 = builder.fadd(builder.fmul(h, c[ROW_FY]), builder.fmul(hh, c[ROW_CY]))
@@ -455,22 +355,22 @@ def _move8_codegen(kind):
             builder.store(builder.add(builder.load(bad), builder.zext(builder.not_(fin), vi64)), bad)
             x1 = builder.fadd(x, d0)
             y1 = builder.fadd(y, d1)
-            o2 = builder.mul(b, ir.Constant(_I64, 2))
-            builder.store(_shuffle(builder, x1, y1, [0, 8, 1, 9, 2, 10, 3, 11]), _vptr(builder, oa.data, o2), align=8)
-            builder.store(_shuffle(builder, x1, y1, [4, 12, 5, 13, 6, 14, 7, 15]),
-                          _vptr(builder, oa.data, builder.add(o2, ir.Constant(_I64, 1))), align=8)
+            o2 = builder.mul(b, ir.Constant(I64, 2))
+            builder.store(shuffle(builder, x1, y1, [0, 8, 1, 9, 2, 10, 3, 11]), vptr(builder, oa.data, o2), align=8)
+            builder.store(shuffle(builder, x1, y1, [4, 12, 5, 13, 6, 14, 7, 15]),
+                          vptr(builder, oa.data, builder.add(o2, ir.Constant(I64, 1))), align=8)
             # cells.comoving_u2 of the new position
-            rx, ry = _deinterleave(builder, ra.data, b)
+            rx, ry = deinterleave(builder, ra.data, b)
             w0 = builder.fsub(builder.fsub(x1, rx), builder.fmul(dgamma, builder.fsub(ry, halfH)))
             w1 = builder.fsub(y1, ry)
             u2 = builder.fadd(builder.fmul(w0, w0), builder.fmul(w1, w1))
             builder.store(builder.add(builder.load(far), builder.zext(builder.fcmp_ordered(">", u2, thr2), vi64)), far)
         for slot, acc in ((0, bad), (1, far)):
             v = builder.load(acc)
-            tot = ir.Constant(_I64, 0)
+            tot = ir.Constant(I64, 0)
             for k in range(8):
-                tot = builder.add(tot, builder.extract_element(v, ir.Constant(_I32, k)))
-            builder.store(tot, builder.gep(ca.data, [ir.Constant(_I64, slot)]))
+                tot = builder.add(tot, builder.extract_element(v, ir.Constant(I32, k)))
+            builder.store(tot, builder.gep(ca.data, [ir.Constant(I64, slot)]))
         return context.get_dummy_value()
 
     return codegen
@@ -479,8 +379,8 @@ def _move8_codegen(kind):
 def _move8_intrinsic(kind):
     def typer(typingctx, acc, du, pos, ref, out, counts, nblk, h, rate, halfH, dgamma, thr2):
         for a, name in ((acc, "acc"), (du, "du"), (pos, "pos"), (ref, "ref"), (out, "out")):
-            _require(a, 2, types.float64, name)
-        _require(counts, 1, types.int64, "counts")
+            require(a, 2, types.float64, name)
+        require(counts, 1, types.int64, "counts")
         return types.void(acc, du, pos, ref, out, counts, nblk, h, rate, halfH, dgamma, thr2), _move8_codegen(kind)
 
     typer.__name__ = f"_move8_{kind}"

@@ -1,6 +1,7 @@
 """Kernels against the O(N^2) NumPy oracle, finite differences and each other."""
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from simcore.cells import build_pairs, contact_pairs, NeighbourList
 from simcore.forces import energy, forces, forces_and_stiffness, jacobian_sparse, wall_stress, diagonal_blocks
@@ -47,6 +48,26 @@ def test_verlet_list_holds_every_pair_within_cutoff(dim, n, seed):
     S = rad[:, None] + rad[None, :] + skin
     i, j = np.nonzero(np.triu(r < S, k=1))
     assert got == set(zip(i.tolist(), j.tolist()))
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(n=st.integers(2, 400), dens=st.floats(0.3, 1.2), seed=st.integers(0, 10_000), skin=st.sampled_from([0.0, 0.3, 1.0]),
+       walls=st.booleans())
+def test_vector_candidate_runs_equal_scalar_runs(n, dens, seed, skin, walls):
+    """2-D build: candidates tested 8 per vector (compress-store) give the scalar sweep's list in its order, for
+    boxes from one cell to many (seam runs, runs shorter than a vector), with and without excluded groups."""
+    L = H = (n * np.pi / dens) ** 0.5
+    pos, rad = random_packing(n, 2, L, H, seed=seed)
+    pos[:, 0] %= L
+    group = np.zeros(n, np.int8)
+    if walls:
+        group[np.random.default_rng(seed).random(n) < 0.3] = 1
+    a = build_pairs(pos, rad, L, skin, group, True)
+    b = build_pairs(pos, rad, L, skin, group, False)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    if n > 50:
+        assert a[0].size > 0
 
 
 def test_polydisperse_extremes_and_tiny_box():
