@@ -481,17 +481,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     F = frame_step.size
     m = counts[0]
     nf = counts[1]
-    f = np.zeros((n, d))
-    kb = np.zeros((pi.size, d, d))
-    contact = np.zeros(pi.size, np.bool_)
-    rhs = np.zeros((n, d))
-    dr = np.zeros((n, d))
-    Mi = np.zeros((d, d))
-    bi = np.zeros(d)
-    xs = np.zeros(d)
-    blocks = np.zeros((nb, d, d))
     vw_top = 0.5 * rate * H
-    sinv = inverse_contact_distance(radius, pi, pj)
     rmax = 0.0
     for i in range(n):
         rmax = max(rmax, radius[i])
@@ -502,6 +492,20 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     fused = d == 2 and closure == MEAN_FIELD and (integ == EULER or integ == TRAP_BLOCK)
     # the harmonic 2-D mean-field pass in vector lanes (pairpass.py); other alpha keep the scalar pass
     fast = fused and alpha == 2.0 and ip[IP_KERNEL] == 0
+    # the scalar paths' work arrays, empty on the vector path (a chunk allocates only what its path uses)
+    ns = 0 if fast else n
+    mp = 0 if fast else pi.size
+    nbs = 0 if fast else nb
+    f = np.zeros((ns, d))
+    kb = np.zeros((mp, d, d))
+    contact = np.zeros(mp, np.bool_)
+    rhs = np.zeros((ns, d))
+    dr = np.zeros((ns, d))
+    Mi = np.zeros((d, d))
+    bi = np.zeros(d)
+    xs = np.zeros(d)
+    blocks = np.zeros((nbs, d, d))
+    sinv = inverse_contact_distance(radius, pi[:mp], pj[:mp])
     # the vector pass's tables (pairpass.pull_structure); empty ones when the scalar pass runs
     nf8 = n if fast else 0
     S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi[:pi.size if fast else 0], pj[:pj.size if fast else 0],
@@ -510,11 +514,11 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     eout = np.zeros(1)
     kp = np.zeros((3, 0 if fast else pi.size))
     du = np.zeros((n, 2))  # rows for the walls stay zero (jacobi_rows reads them)
-    bxx = np.zeros(nb)
-    bxy = np.zeros(nb)
-    byy = np.zeros(nb)
-    cx = np.zeros(nb)
-    cy = np.zeros(nb)
+    bxx = np.zeros(nbs)
+    bxy = np.zeros(nbs)
+    byy = np.zeros(nbs)
+    cx = np.zeros(nbs)
+    cy = np.zeros(nbs)
     minv = np.zeros((nb if fast else 0, 4))
     du2 = np.zeros((nf8, 2))
     # the vector path's second position buffer (swapped with pos at each step; see the end)
