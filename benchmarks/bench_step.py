@@ -3,7 +3,9 @@
 For N = 12, 30, 100, 300 (2-D, w = 0.75, phi = 1.0 and 0.85) each integrator
 advances an equilibrated system at a shear rate of 1e-3 (so the Verlet list is
 rebuilt now and then) for a fixed number of steps; the wall time of that call
-is divided by steps x bubbles.  'euler', 'trapezoid-block' and
+is divided by steps x bubbles (at least 300 steps for the three fast
+integrators, so that the set-up of an ``advance`` call, reported in its own
+column, is a few per cent at most).  'euler', 'trapezoid-block' and
 'trapezoid-jacobi' run with both force kernels (``IntegratorSettings.kernel``:
 the vector pass of simcore/pairpass.py and the scalar pass), alternating run
 by run so that the ratio is measured side by side ('auto', the default, picks
@@ -83,16 +85,26 @@ def equilibrated(n, phi):
 
 
 def bench(n, phi, integrator, steps, repeats=5, rate=1e-3):
-    """{kernel: (ns per bubble-step, same without rebuilds, rebuilds, us per rebuild)}; kernels alternate."""
+    """{kernel: (ns per bubble-step, same without rebuilds, rebuilds, us per rebuild, ms per call)}; kernels alternate.
+
+    "ms per call" is what one ``advance`` call costs beyond its steps (the
+    chunk's set-up: tables of the vector pass, work arrays): the median time
+    of a one-step call minus one step at the measured rate.  The step counts
+    are chosen so that it is a few per cent of a timed call at most.
+    """
     s = equilibrated(n, phi)
     kernels = ("vector", "scalar") if integrator in TWO_KERNELS else ("auto",)
     runs = {k: [] for k in kernels}
+    single = {k: [] for k in kernels}
     rebuilds = {k: [] for k in kernels}
     for _ in range(repeats):
         for kern in kernels:
             settings = IntegratorSettings(integrator=integrator, dt=0.1, tol=1e-6, kernel=kern)
             r = Runner(s, settings, rate=rate, stride=1000)
             r.advance(steps=1)
+            t0 = time.perf_counter()
+            r.advance(steps=1)
+            single[kern].append(time.perf_counter() - t0)
             b0 = r.rebuilds
             t0 = time.perf_counter()
             r.advance(steps=steps)
@@ -110,7 +122,8 @@ def bench(n, phi, integrator, steps, repeats=5, rate=1e-3):
         reb = statistics.median(rebuilds[kern])
         per = med / steps / nbub * 1e9
         per_no = (med - reb * statistics.median(tb)) / steps / nbub * 1e9
-        out[kern] = (per, per_no, reb, statistics.median(tb) * 1e6)
+        call = (statistics.median(single[kern]) - med / steps) * 1e3
+        out[kern] = (per, per_no, reb, statistics.median(tb) * 1e6, call)
     return out
 
 
@@ -129,24 +142,24 @@ def main(argv=None):
           f"{warm:.1f} s from the cache")
     rows = []
     print(f"{'N':>4} {'phi':>5} {'integrator':>16} {'kernel':>7} {'ns/bubble-step':>15} {'no rebuild':>11} "
-          f"{'rebuilds':>9} {'us/rebuild':>10}")
+          f"{'rebuilds':>9} {'us/rebuild':>10} {'ms/call':>8} {'steps':>6}")
     for n in args.sizes:
         for phi in args.phis:
             if n >= 300 and phi < 1.0 and not args.big_below_jamming:
                 continue
             for integ in INTEGRATORS:
                 work = 3e6 if integ in TWO_KERNELS else 6e5
-                steps = max(20, int(work / n**2))
+                steps = max(300 if integ in TWO_KERNELS else 20, int(work / n**2))
                 if args.quick:
                     steps = max(10, steps // 20)
-                for kern, (per, per_no, reb, tb) in bench(n, phi, integ, steps).items():
-                    rows.append((n, phi, integ, kern, per, per_no, reb, tb, steps))
-                    print(f"{n:>4} {phi:>5} {integ:>16} {kern:>7} {per:>15.1f} {per_no:>11.1f} {reb:>9.0f} {tb:>10.1f}",
-                          flush=True)
+                for kern, (per, per_no, reb, tb, call) in bench(n, phi, integ, steps).items():
+                    rows.append((n, phi, integ, kern, per, per_no, reb, tb, steps, call))
+                    print(f"{n:>4} {phi:>5} {integ:>16} {kern:>7} {per:>15.1f} {per_no:>11.1f} {reb:>9.0f} {tb:>10.1f} "
+                          f"{call:>8.2f} {steps:>6}", flush=True)
     os.makedirs(os.path.dirname(args.output), exist_ok=True)
     with open(args.output, "w") as fh:
         fh.write("n,phi,integrator,kernel,ns_per_bubble_step,ns_per_bubble_step_no_rebuild,rebuilds,us_per_rebuild,"
-                 "steps\n")
+                 "steps,ms_per_call\n")
         for r in rows:
             fh.write(",".join(str(x) for x in r) + "\n")
     print(f"wrote {args.output}")
