@@ -75,12 +75,13 @@ IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY
 N_IP = 12
 #: ``IntegratorSettings.kernel``; ``ip[IP_KERNEL]`` holds 0 (vector pass of pairpass.py) or 1 (scalar pass)
 KERNELS = ("auto", "vector", "scalar")
-#: 'auto' uses the vector pass up to this many bubbles: beyond, its rows (64 bytes per pair per step)
-#: no longer fit in L2 and the scalar pass, which moves a third of the bytes, catches up.  Measured
-#: (benchmarks/results/step.csv): at N = 100 the explicit step is about as fast with either pass
-#: (scalar 12 % faster at phi = 1, vector 13 % at 0.85) and the trapezoids 1.1-1.5x faster with the
-#: vector pass; at N = 300 the scalar pass is as fast or faster for all three
-VECTOR_MAX_BUBBLES = {"euler": 6400, "trapezoid-block": 10000, "trapezoid-jacobi": 10000}
+#: 'auto' uses the vector pass up to this many bubbles.  Measured (benchmarks/results/step.csv,
+#: docs/performance.md): the explicit step is about as fast with either pass from N = 100 on (the
+#: vector pass's 64-byte rows no longer fit in L2, and the scalar pass moves a third of the bytes;
+#: at N = 300 the scalar pass is 6 % faster), while the trapezoids, whose scalar pass also scatters
+#: the stiffness blocks, stay 1.2-1.7x faster with the vector pass up to N = 300 (90 000 bubbles),
+#: the largest size measured; above it 'auto' keeps the scalar pass, which has no row buffer.
+VECTOR_MAX_BUBBLES = {"euler": 6400, "trapezoid-block": 90000, "trapezoid-jacobi": 90000}
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build
 FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P, FS_SREF = range(9)
 N_FS = 9

@@ -32,9 +32,10 @@ sweep towards the full trapezoid system, in vector lanes too, from the pair
 blocks kept in the rows).  At N = 30 the whole block-trapezoid step costs
 about 0.4 of the scalar one (docs/performance.md).  The rows are 64 bytes per pair and
 per step, three times what the scalar pass moves; past several thousand
-bubbles they no longer fit in L2 and the scalar pass catches up, which is
-why ``IntegratorSettings(kernel='auto')`` switches to it there
-(``integrate.VECTOR_MAX_BUBBLES``).
+bubbles they no longer fit in L2, and the scalar explicit step catches up,
+which is why ``IntegratorSettings(kernel='auto')`` switches to it there for
+``euler`` (``integrate.VECTOR_MAX_BUBBLES``); the trapezoids stay faster with
+the vector pass up to the largest size measured.
 
 Both are written as numba intrinsics in plain LLVM vector IR
 (``<8 x double>``, ``llvm.sqrt``, ``llvm.masked.gather``, ``shufflevector``): no target-specific
@@ -333,7 +334,7 @@ def _move8_codegen(kind):
                 if kind == STEP_EULER:
                     d0 = builder.fmul(h, builder.fadd(c[ROW_FX], builder.fmul(rate, builder.fsub(y, halfH))))
                     d1 = builder.fmul(h, c[ROW_FY])
-                else:  # the block solve of block_bubble, lane by lane
+                else:  # the block solve of block_solve, lane by lane
                     bxy = c[ROW_BXY]
                     m00 = builder.fsub(one, builder.fmul(hh, c[ROW_BXX]))
                     m01 = builder.fmul(mhh, builder.fadd(bxy, rate))
@@ -400,8 +401,8 @@ def step_move(kind, acc, du, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma,
     ``STEP_EULER`` the explicit ``h (F_i + rate (y_i - H/2) x_hat)``, ``STEP_BLOCK`` the block trapezoid of
     :func:`block_solve` (storing nothing), ``STEP_AFFINE``
     ``du_i`` (a Jacobi iterate) plus the affine displacement.  ``out`` receives
-    the new positions (walls moved rigidly by ``-+wall_dx``, as
-    ``integrate._move``); ``pos`` is left as it is, so a step that blew up can
+    the new positions (walls moved rigidly by ``-+wall_dx``: the bottom wall,
+    bubbles ``nb .. nb+nw-1``, to -x); ``pos`` is left as it is, so a step that blew up can
     be reported from the state before it.  Returns ``(bad, far)``: the number of
     non-finite displacements, and the number of bubbles whose
     :func:`cells.comoving_u2` exceeds ``thr2``.  Every lane does the scalar
