@@ -53,7 +53,7 @@ from .cells import build_pairs, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
 from .pairpass import (MAX_RELATIVE_OVERLAP, STEP_AFFINE, STEP_BLOCK, STEP_EULER, aligned_rows, block_rows,
-                       jacobi_rows, pair_rows, pull_rows, pull_structure, step_move)
+                       jacobi_rows, pair_rows, pull_rows, pull_structure, rows_and_pull, step_move)
 
 EULER, TRAP_BLOCK, TRAP_FULL, ADAPTIVE, TRAP_JACOBI = 0, 1, 2, 3, 4
 INTEGRATORS = {"euler": EULER, "trapezoid-block": TRAP_BLOCK, "trapezoid": TRAP_FULL, "adaptive": ADAPTIVE,
@@ -76,12 +76,15 @@ N_IP = 12
 #: ``IntegratorSettings.kernel``; ``ip[IP_KERNEL]`` holds 0 (vector pass of pairpass.py) or 1 (scalar pass)
 KERNELS = ("auto", "vector", "scalar")
 #: 'auto' uses the vector pass up to this many bubbles.  Measured (benchmarks/results/step.csv,
-#: docs/performance.md): the explicit step is about as fast with either pass from N = 100 on (the
-#: vector pass's 64-byte rows no longer fit in L2, and the scalar pass moves a third of the bytes;
-#: at N = 300 the scalar pass is 6 % faster), while the trapezoids, whose scalar pass also scatters
-#: the stiffness blocks, stay 1.2-1.7x faster with the vector pass up to N = 300 (90 000 bubbles),
-#: the largest size measured; above it 'auto' keeps the scalar pass, which has no row buffer.
-VECTOR_MAX_BUBBLES = {"euler": 6400, "trapezoid-block": 90000, "trapezoid-jacobi": 90000}
+#: docs/performance.md): with the pull interleaved into the pair rows from INTERLEAVE_MIN_BUBBLES on,
+#: all three steps stay faster with the vector pass up to N = 300 (90 000 bubbles, the largest size
+#: measured: Euler 1.1x, the trapezoids 1.2-1.9x); above it 'auto' keeps the scalar pass, which has
+#: no row buffer (64 bytes per pair).
+VECTOR_MAX_BUBBLES = {"euler": 90000, "trapezoid-block": 90000, "trapezoid-jacobi": 90000}
+#: the vector path interleaves the pull with the pair rows (pairpass.rows_and_pull, the same bits) from
+#: this many bubbles on, where the rows no longer stay in L2 between the two passes (measured:
+#: docs/performance.md)
+INTERLEAVE_MIN_BUBBLES = 10000
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build
 FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P, FS_SREF = range(9)
 N_FS = 9
@@ -557,8 +560,11 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         if clipped:
             h = t_end - t
         if fast:
-            nbad = pair_rows(pos, pi8, pj8, S, iS, L, rate * h, trows, eout)
-            pull_rows(rowptr, jptr, jq, trows, acc)
+            if n >= INTERLEAVE_MIN_BUBBLES:  # the same bits, with the rows read back while in cache
+                nbad = rows_and_pull(pos, pi8, pj8, S, iS, L, rate * h, trows, eout, rowptr, jptr, jq, acc)
+            else:
+                nbad = pair_rows(pos, pi8, pj8, S, iS, L, rate * h, trows, eout)
+                pull_rows(rowptr, jptr, jq, trows, acc)
             e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
         elif fused:

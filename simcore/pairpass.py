@@ -74,73 +74,129 @@ ROW_FX, ROW_FY, ROW_BXX, ROW_BXY, ROW_BYY, ROW_CX, ROW_CY, ROW_E = range(8)
 #: sign with which a pair's row enters the sum of its second partner
 PULL_SIGN = np.array([-1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 0.0])
 
-@intrinsic
-def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes):
-    """Vector body of :func:`pair_rows` (every block of 8 pairs)."""
+class _RowsCode:
+    """IR of the pair rows, one block of eight pairs at a time (shared by :func:`_pair_rows8` and :func:`_rows_pull8`).
+
+    Set up once per call (broadcast constants, the energy and deep-overlap
+    accumulators); :meth:`block` emits the rows of block ``b``; :meth:`finish`
+    stores the energy in ``eout[0]`` and returns the deep-overlap count.
+    """
+
+    def __init__(self, builder, posa, pia, pja, sa, isa, ta, ea, L, hr):
+        self.builder = builder
+        self.pia, self.pja, self.sa, self.isa, self.ta = pia, pja, sa, isa, ta
+        self.vL = broadcast(builder, L)
+        self.vhalf = builder.fmul(splat(0.5), self.vL)
+        self.vmhalf = builder.fsub(splat(0.0), self.vhalf)
+        self.vhr = broadcast(builder, hr)
+        self.base = builder.ptrtoint(posa.data, I64)
+        self.sqrt = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8]), "llvm.sqrt.v8f64")
+        self.vi64 = ir.VectorType(I64, 8)
+        self.bad = cgutils.alloca_once_value(builder, ir.Constant(self.vi64, [0] * 8))
+        self.eout = ea.data
+        self.esum = cgutils.alloca_once_value(builder, ir.Constant(V8, [0.0] * 8))
+        self.nblk = builder.udiv(builder.extract_value(sa.shape, 0), ir.Constant(I64, 8))
+
+    def block(self, b):
+        builder, vi64, base = self.builder, self.vi64, self.base
+        vL, vhalf, vmhalf, vhr = self.vL, self.vhalf, self.vmhalf, self.vhr
+        vi = builder.load(builder.bitcast(builder.gep(self.pia.data, [builder.mul(b, ir.Constant(I64, 8))]),
+                                          vi64.as_pointer()), align=8)
+        vj = builder.load(builder.bitcast(builder.gep(self.pja.data, [builder.mul(b, ir.Constant(I64, 8))]),
+                                          vi64.as_pointer()), align=8)
+        dx = builder.fsub(gather(builder, base, vi, 0), gather(builder, base, vj, 0))
+        dy = builder.fsub(gather(builder, base, vi, 8), gather(builder, base, vj, 8))
+        # minimum image along x, as cells.min_image
+        dx = builder.select(builder.fcmp_ordered(">", dx, vhalf), builder.fsub(dx, vL),
+                            builder.select(builder.fcmp_ordered("<", dx, vmhalf), builder.fadd(dx, vL), dx))
+        s = builder.load(vptr(builder, self.sa.data, b), align=8)
+        invs = builder.load(vptr(builder, self.isa.data, b), align=8)
+        r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
+        # "not r2 >= S^2": a NaN separation counts as a contact, so NaN reaches the energy
+        on = builder.fcmp_unordered("<", r2, builder.fmul(s, s))
+        deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(splat(DEEP), s), s))
+        builder.store(builder.add(builder.load(self.bad), builder.zext(deep, vi64)), self.bad)
+        r2s = builder.select(on, r2, splat(1.0))
+        ir_ = builder.fdiv(splat(1.0), builder.call(self.sqrt, [r2s]))
+        g = builder.select(on, builder.fsub(ir_, invs), splat(0.0))
+        c = builder.select(on, builder.fmul(builder.fmul(ir_, ir_), ir_), splat(0.0))
+        xi = builder.fsub(s, builder.fmul(r2s, ir_))
+        kxx = builder.fsub(g, builder.fmul(builder.fmul(c, dx), dx))
+        kxy = builder.fmul(builder.fmul(builder.fsub(splat(0.0), c), dx), dy)
+        kyy = builder.fsub(g, builder.fmul(builder.fmul(c, dy), dy))
+        a = builder.fmul(vhr, dy)
+        e = builder.select(on, builder.fmul(builder.fmul(splat(0.5), xi), builder.fmul(xi, invs)), splat(0.0))
+        builder.store(builder.fadd(builder.load(self.esum), e), self.esum)
+        q = [builder.fmul(g, dx), builder.fmul(g, dy), kxx, kxy, kyy,
+             builder.fmul(kxx, a), builder.fmul(kxy, a), e]
+        # quantity-major lanes -> one row per pair
+        row0 = builder.mul(b, ir.Constant(I64, 8))
+        for k, row in enumerate(transpose8(builder, q)):
+            builder.store(row, vptr(builder, self.ta.data, builder.add(row0, ir.Constant(I64, k))), align=8)
+
+    def finish(self):
+        builder = self.builder
+        tot = ir.Constant(I64, 0)
+        vb = builder.load(self.bad)
+        for k in range(8):
+            tot = builder.add(tot, builder.extract_element(vb, ir.Constant(I32, k)))
+        # the energy: lane k holds the pairs q = k mod 8; summed over the lanes in order, as lane_total
+        lanes = builder.load(self.esum)
+        e = ir.Constant(D, 0.0)
+        for k in range(8):
+            e = builder.fadd(e, builder.extract_element(lanes, ir.Constant(I32, k)))
+        builder.store(e, self.eout)
+        return tot
+
+
+def _pull_bubble(builder, ra, jpa, jqa, ta, aa, sg, i):
+    """IR of one bubble's pull: the two segment sums of :func:`pull_rows` and the store of ``acc[i]``."""
+    ip1 = builder.add(i, ir.Constant(I64, 1))
+
+    def second(s):  # pairs with pj == i, through jq, with the signs
+        q = builder.load(builder.gep(jqa.data, [s]))
+        return builder.fmul(sg, builder.load(vptr(builder, ta.data, q), align=8))
+
+    def first(s):  # pairs with pi == i: contiguous
+        return builder.load(vptr(builder, ta.data, s), align=8)
+
+    vj = segment_sum(builder, builder.load(builder.gep(jpa.data, [i])), builder.load(builder.gep(jpa.data, [ip1])),
+                     V8, second, "pull.j")
+    vi = segment_sum(builder, builder.load(builder.gep(ra.data, [i])), builder.load(builder.gep(ra.data, [ip1])),
+                     V8, first, "pull.i")
+    builder.store(builder.fadd(vj, vi), vptr(builder, aa.data, i), align=8)
+
+
+def _require_rows(pos, pi, pj, S, iS, t, eout):
     require(pos, 2, types.float64, "pos")
     require(pi, 1, types.int64, "pi8")
     require(pj, 1, types.int64, "pj8")
-    for a, name in ((S, "S"), (iS, "iS"), (lanes, "lanes")):
+    for a, name in ((S, "S"), (iS, "iS"), (eout, "eout")):
         require(a, 1, types.float64, name)
     require(t, 2, types.float64, "t")
-    sig = types.int64(pos, pi, pj, S, iS, L, hr, t, lanes)
+
+
+def _require_pull(rowptr, jptr, jq, acc, sign):
+    for a, name in ((rowptr, "rowptr"), (jptr, "jptr"), (jq, "jq")):
+        require(a, 1, types.int64, name)
+    require(acc, 2, types.float64, "acc")
+    require(sign, 1, types.float64, "sign")
+
+
+@intrinsic
+def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, eout):
+    """Vector body of :func:`pair_rows` (every block of 8 pairs)."""
+    _require_rows(pos, pi, pj, S, iS, t, eout)
+    sig = types.int64(pos, pi, pj, S, iS, L, hr, t, eout)
 
     def codegen(context, builder, sig, args):
         arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
                 for ty, v in zip(sig.args, args)]
         posa, pia, pja, sa, isa, _, _, ta, ea = arrs
-        nblk = builder.udiv(builder.extract_value(sa.shape, 0), ir.Constant(I64, 8))
-        vL = broadcast(builder, args[5])
-        vhalf = builder.fmul(splat(0.5), vL)
-        vmhalf = builder.fsub(splat(0.0), vhalf)
-        vhr = broadcast(builder, args[6])
-        base = builder.ptrtoint(posa.data, I64)
-        sqrt = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8]), "llvm.sqrt.v8f64")
-        vi64 = ir.VectorType(I64, 8)
-        bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
-        lanes_ptr = builder.bitcast(ea.data, V8.as_pointer())
-        esum = cgutils.alloca_once_value(builder, builder.load(lanes_ptr, align=8))
-        with cgutils.for_range(builder, nblk) as loop:
-            b = loop.index
-            vi = builder.load(builder.bitcast(builder.gep(pia.data, [builder.mul(b, ir.Constant(I64, 8))]),
-                                              vi64.as_pointer()), align=8)
-            vj = builder.load(builder.bitcast(builder.gep(pja.data, [builder.mul(b, ir.Constant(I64, 8))]),
-                                              vi64.as_pointer()), align=8)
-            dx = builder.fsub(gather(builder, base, vi, 0), gather(builder, base, vj, 0))
-            dy = builder.fsub(gather(builder, base, vi, 8), gather(builder, base, vj, 8))
-            # minimum image along x, as cells.min_image
-            dx = builder.select(builder.fcmp_ordered(">", dx, vhalf), builder.fsub(dx, vL),
-                                builder.select(builder.fcmp_ordered("<", dx, vmhalf), builder.fadd(dx, vL), dx))
-            s = builder.load(vptr(builder, sa.data, b), align=8)
-            invs = builder.load(vptr(builder, isa.data, b), align=8)
-            r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
-            # "not r2 >= S^2": a NaN separation counts as a contact, so NaN reaches the energy
-            on = builder.fcmp_unordered("<", r2, builder.fmul(s, s))
-            deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(splat(DEEP), s), s))
-            builder.store(builder.add(builder.load(bad), builder.zext(deep, vi64)), bad)
-            r2s = builder.select(on, r2, splat(1.0))
-            ir_ = builder.fdiv(splat(1.0), builder.call(sqrt, [r2s]))
-            g = builder.select(on, builder.fsub(ir_, invs), splat(0.0))
-            c = builder.select(on, builder.fmul(builder.fmul(ir_, ir_), ir_), splat(0.0))
-            xi = builder.fsub(s, builder.fmul(r2s, ir_))
-            kxx = builder.fsub(g, builder.fmul(builder.fmul(c, dx), dx))
-            kxy = builder.fmul(builder.fmul(builder.fsub(splat(0.0), c), dx), dy)
-            kyy = builder.fsub(g, builder.fmul(builder.fmul(c, dy), dy))
-            a = builder.fmul(vhr, dy)
-            e = builder.select(on, builder.fmul(builder.fmul(splat(0.5), xi), builder.fmul(xi, invs)), splat(0.0))
-            builder.store(builder.fadd(builder.load(esum), e), esum)
-            q = [builder.fmul(g, dx), builder.fmul(g, dy), kxx, kxy, kyy,
-                 builder.fmul(kxx, a), builder.fmul(kxy, a), e]
-            # quantity-major lanes -> one row per pair
-            row0 = builder.mul(b, ir.Constant(I64, 8))
-            for k, row in enumerate(transpose8(builder, q)):
-                builder.store(row, vptr(builder, ta.data, builder.add(row0, ir.Constant(I64, k))), align=8)
-        tot = ir.Constant(I64, 0)
-        vb = builder.load(bad)
-        for k in range(8):
-            tot = builder.add(tot, builder.extract_element(vb, ir.Constant(I32, k)))
-        builder.store(builder.load(esum), lanes_ptr, align=8)
-        return tot
+        code = _RowsCode(builder, posa, pia, pja, sa, isa, ta, ea, args[5], args[6])
+        with cgutils.for_range(builder, code.nblk) as loop:
+            code.block(loop.index)
+        return code.finish()
 
     return sig, codegen
 
@@ -148,35 +204,67 @@ def _pair_rows8(typingctx, pos, pi, pj, S, iS, L, hr, t, lanes):
 @intrinsic
 def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign):
     """Vector body of :func:`pull_rows`."""
-    for a, name in ((rowptr, "rowptr"), (jptr, "jptr"), (jq, "jq")):
-        require(a, 1, types.int64, name)
+    _require_pull(rowptr, jptr, jq, acc, sign)
     require(t, 2, types.float64, "t")
-    require(acc, 2, types.float64, "acc")
-    require(sign, 1, types.float64, "sign")
     sig = types.void(rowptr, jptr, jq, t, acc, sign)
 
     def codegen(context, builder, sig, args):
         ra, jpa, jqa, ta, aa, sa = [context.make_array(ty)(context, builder, v) for ty, v in zip(sig.args, args)]
         n = builder.sub(builder.extract_value(ra.shape, 0), ir.Constant(I64, 1))
         sg = builder.load(builder.bitcast(sa.data, V8.as_pointer()), align=8)
-        one = ir.Constant(I64, 1)
-
-        def second(s):  # pairs with pj == i, through jq, with the signs
-            q = builder.load(builder.gep(jqa.data, [s]))
-            return builder.fmul(sg, builder.load(vptr(builder, ta.data, q), align=8))
-
-        def first(s):  # pairs with pi == i: contiguous
-            return builder.load(vptr(builder, ta.data, s), align=8)
-
         with cgutils.for_range(builder, n) as loop:
-            i = loop.index
-            ip1 = builder.add(i, one)
-            vj = segment_sum(builder, builder.load(builder.gep(jpa.data, [i])),
-                              builder.load(builder.gep(jpa.data, [ip1])), V8, second, "pull.j")
-            vi = segment_sum(builder, builder.load(builder.gep(ra.data, [i])),
-                              builder.load(builder.gep(ra.data, [ip1])), V8, first, "pull.i")
-            builder.store(builder.fadd(vj, vi), vptr(builder, aa.data, i), align=8)
+            _pull_bubble(builder, ra, jpa, jqa, ta, aa, sg, loop.index)
         return context.get_dummy_value()
+
+    return sig, codegen
+
+
+#: rows between a pair's row being written and the interleaved pull reading it (16 kB: still in L1)
+PULL_LAG = 256
+
+
+@intrinsic
+def _rows_pull8(typingctx, pos, pi, pj, S, iS, L, hr, t, eout, rowptr, jptr, jq, acc, sign):
+    """Vector body of :func:`rows_and_pull`: the blocks of :func:`_pair_rows8`, each bubble pulled once its rows are in."""
+    _require_rows(pos, pi, pj, S, iS, t, eout)
+    _require_pull(rowptr, jptr, jq, acc, sign)
+    sig = types.int64(pos, pi, pj, S, iS, L, hr, t, eout, rowptr, jptr, jq, acc, sign)
+
+    def codegen(context, builder, sig, args):
+        arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
+                for ty, v in zip(sig.args, args)]
+        posa, pia, pja, sa, isa, _, _, ta, ea, ra, jpa, jqa, aa, sga = arrs
+        code = _RowsCode(builder, posa, pia, pja, sa, isa, ta, ea, args[5], args[6])
+        nbub = builder.sub(builder.extract_value(ra.shape, 0), ir.Constant(I64, 1))
+        sg = builder.load(builder.bitcast(sga.data, V8.as_pointer()), align=8)
+        nxt = cgutils.alloca_once_value(builder, ir.Constant(I64, 0))
+        one = ir.Constant(I64, 1)
+        with cgutils.for_range(builder, code.nblk) as loop:
+            b = loop.index
+            code.block(b)
+            # rows 0 .. 8(b+1)-1 are written: pull, in order, every bubble whose rows all lie PULL_LAG rows
+            # back (a bubble's rows are those with pi == i and, earlier still, those with pj == i)
+            ready = builder.sub(builder.mul(builder.add(b, one), ir.Constant(I64, 8)), ir.Constant(I64, PULL_LAG))
+            hdr = builder.append_basic_block("rp.hdr")
+            body = builder.append_basic_block("rp.body")
+            out = builder.append_basic_block("rp.out")
+            builder.branch(hdr)
+            builder.position_at_end(hdr)
+            i = builder.load(nxt)
+            more = builder.icmp_signed("<", i, nbub)
+            # rowptr[i + 1], read at i (in bounds) once every bubble is done
+            end = builder.load(builder.gep(ra.data, [builder.select(more, builder.add(i, one), i)]))
+            go = builder.and_(more, builder.icmp_signed("<=", end, ready))
+            builder.cbranch(go, body, out)
+            builder.position_at_end(body)
+            _pull_bubble(builder, ra, jpa, jqa, ta, aa, sg, i)
+            builder.store(builder.add(i, one), nxt)
+            builder.branch(hdr)
+            builder.position_at_end(out)
+        start = builder.load(nxt)
+        with cgutils.for_range(builder, builder.sub(nbub, start)) as loop:  # the rest: last rows' bubbles, walls
+            _pull_bubble(builder, ra, jpa, jqa, ta, aa, sg, builder.add(start, loop.index))
+        return code.finish()
 
     return sig, codegen
 
@@ -308,9 +396,9 @@ def _move8_codegen(kind):
     """Codegen of :func:`_move8` for one displacement kind (a Python-level constant)."""
 
     def codegen(context, builder, sig, args):
-        aa, da, pa, ra, oa, ca = [context.make_array(ty)(context, builder, v) for ty, v in zip(sig.args[:6], args[:6])]
-        nblk = args[6]
-        h, rate, halfH, dgamma, thr2 = [broadcast(builder, x) for x in args[7:12]]
+        aa, da, pa, ra, oa = [context.make_array(ty)(context, builder, v) for ty, v in zip(sig.args[:5], args[:5])]
+        nblk = args[5]
+        h, rate, halfH, dgamma, thr2 = [broadcast(builder, x) for x in args[6:11]]
         hh = builder.fmul(splat(0.5), h)
         mhh = builder.fmul(splat(-1.0), hh)
         hr = builder.fmul(h, rate)
@@ -366,23 +454,23 @@ def _move8_codegen(kind):
             w1 = builder.fsub(y1, ry)
             u2 = builder.fadd(builder.fmul(w0, w0), builder.fmul(w1, w1))
             builder.store(builder.add(builder.load(far), builder.zext(builder.fcmp_ordered(">", u2, thr2), vi64)), far)
-        for slot, acc in ((0, bad), (1, far)):
+        tots = []
+        for acc in (bad, far):
             v = builder.load(acc)
             tot = ir.Constant(I64, 0)
             for k in range(8):
                 tot = builder.add(tot, builder.extract_element(v, ir.Constant(I32, k)))
-            builder.store(tot, builder.gep(ca.data, [ir.Constant(I64, slot)]))
-        return context.get_dummy_value()
+            tots.append(tot)
+        return builder.add(tots[0], builder.shl(tots[1], ir.Constant(I64, 32)))  # both counts < 2^31
 
     return codegen
 
 
 def _move8_intrinsic(kind):
-    def typer(typingctx, acc, du, pos, ref, out, counts, nblk, h, rate, halfH, dgamma, thr2):
+    def typer(typingctx, acc, du, pos, ref, out, nblk, h, rate, halfH, dgamma, thr2):
         for a, name in ((acc, "acc"), (du, "du"), (pos, "pos"), (ref, "ref"), (out, "out")):
             require(a, 2, types.float64, name)
-        require(counts, 1, types.int64, "counts")
-        return types.void(acc, du, pos, ref, out, counts, nblk, h, rate, halfH, dgamma, thr2), _move8_codegen(kind)
+        return types.int64(acc, du, pos, ref, out, nblk, h, rate, halfH, dgamma, thr2), _move8_codegen(kind)
 
     typer.__name__ = f"_move8_{kind}"
     return intrinsic(typer)
@@ -414,20 +502,17 @@ def step_move(kind, acc, du, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma,
             or (kind != STEP_AFFINE and (acc.shape[0] < nb or acc.shape[1] != 8)) \
             or (kind == STEP_AFFINE and (du.shape[0] < nb or du.shape[1] != 2)):
         raise ValueError("step_move: (n, 2) pos, ref and out; (n, 8) sums or (n, 2) iterates")
-    counts = np.zeros(2, np.int64)
     nblk = nb // 8
     halfH = 0.5 * H
+    h, rate, dgamma, thr2 = np.float64(h), np.float64(rate), np.float64(dgamma), np.float64(thr2)
     if kind == STEP_EULER:
-        _move8_euler(acc, du, pos, ref, out, counts, nblk, np.float64(h), np.float64(rate), halfH, np.float64(dgamma),
-                     np.float64(thr2))
+        packed = _move8_euler(acc, du, pos, ref, out, nblk, h, rate, halfH, dgamma, thr2)
     elif kind == STEP_BLOCK:
-        _move8_block(acc, du, pos, ref, out, counts, nblk, np.float64(h), np.float64(rate), halfH, np.float64(dgamma),
-                     np.float64(thr2))
+        packed = _move8_block(acc, du, pos, ref, out, nblk, h, rate, halfH, dgamma, thr2)
     else:
-        _move8_affine(acc, du, pos, ref, out, counts, nblk, np.float64(h), np.float64(rate), halfH, np.float64(dgamma),
-                      np.float64(thr2))
+        packed = _move8_affine(acc, du, pos, ref, out, nblk, h, rate, halfH, dgamma, thr2)
     bad, far = _step_move_scalar(kind, acc, du, pos, ref, out, 8 * nblk, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
-    return counts[0] + bad, counts[1] + far
+    return (packed & 0xFFFFFFFF) + bad, (packed >> 32) + far
 
 
 @jit
@@ -534,13 +619,10 @@ def pair_rows(pos, pi8, pj8, S, iS, L, hr, t, eout):
     arrays are those of :func:`pull_structure` (padded to a multiple of 8);
     ``t`` has a row per padded pair.
     """
-    lanes = np.zeros(8)
     if S.size % 8 != 0 or pi8.size != S.size or pj8.size != S.size or pos.shape[1] != 2 or t.shape[0] < S.size \
-            or t.shape[1] != 8:
+            or t.shape[1] != 8 or eout.size < 1:
         raise ValueError("pair_rows: use the padded arrays of pull_structure and (n, 2) positions")
-    bad = _pair_rows8(pos, pi8, pj8, S, iS, np.float64(L), np.float64(hr), t, lanes)
-    eout[0] = lane_total(lanes)
-    return bad
+    return _pair_rows8(pos, pi8, pj8, S, iS, np.float64(L), np.float64(hr), t, eout)
 
 
 @jit
@@ -553,6 +635,24 @@ def pull_rows(rowptr, jptr, jq, t, acc):
     if acc.shape[0] != rowptr.size - 1 or acc.shape[1] != 8 or t.shape[1] != 8 or t.shape[0] < jq.size:
         raise ValueError("pull_rows: acc must be (n, 8) and t hold a row per pair")
     _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN)
+
+
+@jit
+def rows_and_pull(pos, pi8, pj8, S, iS, L, hr, t, eout, rowptr, jptr, jq, acc):
+    """:func:`pair_rows` then :func:`pull_rows`, interleaved: each bubble is summed as soon as its rows are in.
+
+    A bubble's rows are those of its pairs with ``pi == i`` and, earlier in the
+    list, with ``pj == i``; once the rows up to ``rowptr[i + 1]`` (plus
+    ``PULL_LAG``) are written, it is pulled, while they are still in cache.
+    The same operations in the same order as the two passes one after the
+    other, so the same bits; it pays where the rows no longer fit in L2
+    (``integrate.INTERLEAVE_MIN_BUBBLES``).  Returns the deep-overlap count.
+    """
+    if S.size % 8 != 0 or pi8.size != S.size or pj8.size != S.size or pos.shape[1] != 2 or t.shape[0] < S.size \
+            or t.shape[1] != 8 or acc.shape[0] != rowptr.size - 1 or acc.shape[1] != 8 or t.shape[0] < jq.size \
+            or eout.size < 1:
+        raise ValueError("rows_and_pull: use the tables of pull_structure, (n, 2) positions and (n, 8) sums")
+    return _rows_pull8(pos, pi8, pj8, S, iS, np.float64(L), np.float64(hr), t, eout, rowptr, jptr, jq, acc, PULL_SIGN)
 
 
 @jit

@@ -125,6 +125,14 @@ def test_vector_lanes_equal_scalar_twins_bit_for_bit(n_side, phi, w, seed, shift
     assert v["bad"] == r["bad"]
     assert_bitwise(v["e"], r["e"], "energy")
     assert_bitwise(v["acc"], r["acc"], "bubble sums")
+    # the interleaved pass (rows_and_pull): the same rows, sums, energy and count
+    t2, acc2, e2 = np.full_like(v["t"], np.nan), np.full_like(v["acc"], np.nan), np.full(1, np.nan)
+    bad2 = pp.rows_and_pull(pos, v["pi8"], v["pj8"], v["S"], v["iS"], s.L, hr, t2, e2, v["rowptr"], v["jptr"], v["jq"],
+                            acc2)
+    assert bad2 == r["bad"]
+    assert_bitwise(t2, r["t"], "interleaved rows")
+    assert_bitwise(acc2, r["acc"], "interleaved sums")
+    assert_bitwise(e2[0], r["e"], "interleaved energy")
     # one Jacobi correction: random du in the bulk rows, zero wall rows, random inverse blocks
     nb, n = s.n_bulk, pos.shape[0]
     rng = np.random.default_rng(seed)
@@ -522,16 +530,24 @@ def test_run_chunk_fast_path_follows_the_scalar_path(sheared_system, integrator,
         assert np.max(np.abs(a[key] - b[key])) <= 1e-9 * np.max(np.abs(b[key]))
 
 
-@pytest.mark.parametrize("integrator,sweeps", [("euler", 2), ("trapezoid-block", 2), ("trapezoid-jacobi", 1),
-                                               ("trapezoid-jacobi", 2)])
-def test_run_chunk_step_is_the_composition_of_the_pairpass_kernels(integrator, sweeps):
+@pytest.mark.parametrize("integrator,sweeps,n_side", [("euler", 2, 10), ("trapezoid-block", 2, 10),
+                                                      ("trapezoid-jacobi", 1, 10), ("trapezoid-jacobi", 2, 10),
+                                                      ("trapezoid-block", 2, 101)])
+def test_run_chunk_step_is_the_composition_of_the_pairpass_kernels(integrator, sweeps, n_side):
     """Bit for bit: one step of the Runner equals pair_rows -> pull_rows -> euler/block (+ Jacobi) called here.
 
     Besides the wiring (hr = rate h, which buffer the odd sweep leaves the result in, wall motion) this catches
     a stale numba cache: run_chunk's cached machine code has the pairpass kernels compiled in, and numba does
     not invalidate it when only pairpass.py changes.
     """
-    s = equilibrated_system(10, 1.0, 0.75, 3, noise=0.05)  # forces O(1e-2): a wrong dr shows in pos + dr
+    from simcore.integrate import INTERLEAVE_MIN_BUBBLES
+
+    if n_side > 10:  # large enough for the interleaved rows-and-pull pass; not equilibrated (slow at this size)
+        s = build_system(SystemParams(n=n_side, phi=1.0, w=0.75, seed=3))
+        s.pos[: s.n_bulk] += np.random.default_rng(3).normal(0, 0.05, size=(s.n_bulk, 2))
+        assert s.pos.shape[0] >= INTERLEAVE_MIN_BUBBLES
+    else:
+        s = equilibrated_system(10, 1.0, 0.75, 3, noise=0.05)  # forces O(1e-2): a wrong dr shows in pos + dr
     h, rate = 0.1, 3e-3
     r = Runner(s, IntegratorSettings(integrator=integrator, dt=h, sweeps=sweeps), rate=rate, stride=1)
     pos, pi, pj = r.pos.copy(), r.pi.copy(), r.pj.copy()
