@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cells import build_pairs, rebuild_due, rebuild_threshold2, wrap
+from .cells import build_pairs, min_image, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
 from .pairpass import (MAX_RELATIVE_OVERLAP, STEP_AFFINE, STEP_BLOCK, STEP_EULER, aligned_rows, block_rows,
@@ -336,16 +336,11 @@ def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hr, f, 
             cy[i] = 0.0
     e = 0.0
     worst = 0.0
-    halfL = 0.5 * L
     harmonic = alpha == 2.0
     for k in range(pi.size):
         i = pi[k]
         j = pj[k]
-        dx = pos[i, 0] - pos[j, 0]
-        if dx > halfL:
-            dx -= L
-        elif dx < -halfL:
-            dx += L
+        dx = min_image(pos[i, 0] - pos[j, 0], L)
         dy = pos[i, 1] - pos[j, 1]
         S = radius[i] + radius[j]
         r2 = dx * dx + dy * dy

@@ -59,7 +59,7 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from .cells import comoving_u2
+from .cells import comoving_u2, min_image
 from .config import jit
 from .lanes import (D, I32, I64, V2, V4, V8, broadcast, deinterleave, gather, require, segment_sum, shuffle,
                     shuffle4, splat, transpose8, vptr)
@@ -707,12 +707,7 @@ def row_terms(pos, i, j, s, invs, L, hr, row):
 
     Writes ``row[0:8]``; returns 1 if the pair overlaps by more than ``S/2``.
     """
-    halfL = 0.5 * L
-    dx = pos[i, 0] - pos[j, 0]
-    if dx > halfL:
-        dx -= L
-    elif dx < -halfL:
-        dx += L
+    dx = min_image(pos[i, 0] - pos[j, 0], L)
     dy = pos[i, 1] - pos[j, 1]
     r2 = dx * dx + dy * dy
     on = not (r2 >= s * s)  # NaN counts as a contact, as in the vector lanes
