@@ -511,7 +511,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
                                                               radius, nf8)
     acc = aligned_rows(nf8)
     eout = np.zeros(1)
-    kp = np.zeros((3, 0 if fast else pi.size))
+    kp = np.zeros((3, mp))
     du = np.zeros((n, 2))  # rows for the walls stay zero (jacobi_rows reads them)
     bxx = np.zeros(nbs)
     bxy = np.zeros(nbs)
