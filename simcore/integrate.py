@@ -52,6 +52,7 @@ import numpy as np
 from .cells import build_pairs, min_image, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
+from .bubblepass import bubble_step, neighbour_groups
 from .pairpass import (MAX_RELATIVE_OVERLAP, STEP_AFFINE, STEP_BLOCK, STEP_EULER, aligned_rows, block_rows,
                        jacobi_rows, pair_rows, pull_rows, pull_structure, rows_and_pull, step_move)
 
@@ -85,6 +86,13 @@ VECTOR_MAX_BUBBLES = {"euler": 90000, "trapezoid-block": 90000, "trapezoid-jacob
 #: this many bubbles on, where the rows no longer stay in L2 between the two passes (measured:
 #: docs/performance.md)
 INTERLEAVE_MIN_BUBBLES = 10000
+#: from this many bubbles on, the explicit and the block-trapezoid step take the one-pass group kernel
+#: (bubblepass.bubble_step: each pair evaluated from both sides, no row buffer), whose cost per bubble
+#: does not grow with N.  The explicit step, which needs only the forces, is faster with it at every
+#: size; the block trapezoid, with eight sums per pair, is faster with the pair rows and pull of
+#: pairpass.py (half the pair arithmetic) below about 6400 bubbles (measured: docs/performance.md)
+GROUP_MIN_BUBBLES = {"euler": 0, "trapezoid-block": 6400}
+GROUP_MIN_EULER, GROUP_MIN_BLOCK = GROUP_MIN_BUBBLES["euler"], GROUP_MIN_BUBBLES["trapezoid-block"]
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build
 FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P, FS_SREF = range(9)
 N_FS = 9
@@ -507,8 +515,14 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     sinv = inverse_contact_distance(radius, pi[:mp], pj[:mp])
     # the vector pass's tables (pairpass.pull_structure); empty ones when the scalar pass runs
     nf8 = n if fast else 0
-    S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi[:pi.size if fast else 0], pj[:pj.size if fast else 0],
-                                                              radius, nf8)
+    # ... or the group kernel's (bubblepass.neighbour_groups), for the explicit and block steps of large systems
+    grouped = fast and sweeps == 0 and n >= (GROUP_MIN_EULER if integ == EULER else GROUP_MIN_BLOCK)
+    npull = pi.size if fast and not grouped else 0
+    S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi[:npull], pj[:npull], radius, nf8)
+    ngr = pi.size if grouped else 0
+    goff, gnbr, gS, giS = neighbour_groups(pi[:ngr], pj[:ngr], radius, n if grouped else 0)
+    elanes = np.zeros(8)
+    gcounts = np.zeros(3, np.int64)
     acc = aligned_rows(nf8)
     eout = np.zeros(1)
     kp = np.zeros((3, mp))
@@ -524,6 +538,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     posb = np.empty((nf8, d))
     flips = 0
     due = -1  # rebuild verdict for this step: -1 unknown (test it), 0 no, 1 yes
+    nfin, far, dgam1, thr2 = 0, 0, 0.0, 0.0  # the step's verdicts (set before the move by the group kernel)
     status = RUNNING
     while True:
         if m >= M - 3 or (frame_every > 0 and nf >= F):
@@ -542,7 +557,9 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             pi, pj = build_pairs(pos, radius, L, skin, group)
             ref[:] = pos
             istate[IS_REBUILDS] += 1
-            if fast:
+            if grouped:
+                goff, gnbr, gS, giS = neighbour_groups(pi, pj, radius, n)
+            elif fast:
                 S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
             else:
                 sinv = inverse_contact_distance(radius, pi, pj)
@@ -554,7 +571,15 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         clipped = t + h > t_end
         if clipped:
             h = t_end - t
-        if fast:
+        kind = STEP_EULER if integ == EULER else STEP_BLOCK
+        if grouped:  # forces, energy and the step itself, into posb (swapped in below, if all is well)
+            dgam1 = strain + rate * h - fs[FS_SREF]
+            thr2 = rebuild_threshold2(dgam1, skin, ycut)
+            nbad, nfin, far = bubble_step(kind, pos, goff, gnbr, gS, giS, L, rate * h, acc, eout, ref, posb, nb, nw,
+                                          h, rate, H, vw_top * h, dgam1, thr2, elanes, gcounts)
+            e = eout[0]
+            worst = 1.0 if nbad > 0 else 0.0
+        elif fast:
             if n >= INTERLEAVE_MIN_BUBBLES:  # the same bits, with the rows read back while in cache
                 nbad = rows_and_pull(pos, pi8, pj8, S, iS, L, rate * h, trows, eout, rowptr, jptr, jq, acc)
             else:
@@ -627,21 +652,22 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             break
         # --- one step
         if fast:
-            # displacement, move and rebuild test in one pass (pairpass.step_move) into the other
-            # position buffer, which becomes the current one only if every displacement is finite
-            kind = STEP_EULER if integ == EULER else STEP_BLOCK
-            if sweeps > 0:
-                block_rows(acc, nb, h, rate, minv, du)
-                for sweep in range(sweeps):
-                    if sweep % 2 == 0:
-                        jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du, du2, nb, h)
-                    else:
-                        jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du2, du, nb, h)
-                kind = STEP_AFFINE
-            dgam1 = strain + rate * h - fs[FS_SREF]
-            thr2 = rebuild_threshold2(dgam1, skin, ycut)
-            nfin, far = step_move(kind, acc, du2 if sweeps % 2 == 1 else du, pos, ref, posb, nb, nw, h, rate, H,
-                                  vw_top * h, dgam1, thr2)
+            # displacement, move and rebuild test in one pass (pairpass.step_move; the group kernel did
+            # them above) into the other position buffer, which becomes the current one only if every
+            # displacement is finite
+            if not grouped:
+                if sweeps > 0:
+                    block_rows(acc, nb, h, rate, minv, du)
+                    for sweep in range(sweeps):
+                        if sweep % 2 == 0:
+                            jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du, du2, nb, h)
+                        else:
+                            jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du2, du, nb, h)
+                    kind = STEP_AFFINE
+                dgam1 = strain + rate * h - fs[FS_SREF]
+                thr2 = rebuild_threshold2(dgam1, skin, ycut)
+                nfin, far = step_move(kind, acc, du2 if sweeps % 2 == 1 else du, pos, ref, posb, nb, nw, h, rate, H,
+                                      vw_top * h, dgam1, thr2)
             if nfin > 0:
                 status = BLOWUP
                 break

@@ -392,75 +392,111 @@ def jacobi_rows_reference(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h
 STEP_EULER, STEP_BLOCK, STEP_AFFINE = 0, 1, 2
 
 
+class MoveLanes:
+    """IR of the step's arithmetic for eight bubbles, one per lane: displacement, finiteness, rebuild test.
+
+    Shared by :func:`_move8` (bubbles ``8b..8b+7`` from their stored sums) and
+    :mod:`simcore.bubblepass` (sums still in registers); either way each lane
+    does the operations of :func:`_step_move_scalar`.  ``h, rate, halfH,
+    dgamma, thr2`` are scalars, broadcast once here.
+    """
+
+    def __init__(self, builder, kind, h, rate, halfH, dgamma, thr2):
+        self.builder, self.kind = builder, kind
+        self.h, self.rate, self.halfH, self.dgamma, self.thr2 = [broadcast(builder, x)
+                                                                 for x in (h, rate, halfH, dgamma, thr2)]
+        self.hh = builder.fmul(splat(0.5), self.h)
+        self.mhh = builder.fmul(splat(-1.0), self.hh)
+        self.hr = builder.fmul(self.h, self.rate)
+        self.fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8]), "llvm.fabs.v8f64")
+
+    def displace(self, x, y, c=None, du=None):
+        """``(d0, d1)`` from the sums ``c`` (quantity-major: ``c[ROW_FX]`` holds the lanes' F_x) or the iterate ``du``."""
+        builder, kind, h, rate, hh, mhh, hr, halfH = (self.builder, self.kind, self.h, self.rate, self.hh, self.mhh,
+                                                      self.hr, self.halfH)
+        one = splat(1.0)
+        if kind == STEP_AFFINE:
+            u0, u1 = du
+            return builder.fadd(u0, builder.fmul(hr, builder.fsub(y, halfH))), u1
+        if kind == STEP_EULER:
+            return (builder.fmul(h, builder.fadd(c[ROW_FX], builder.fmul(rate, builder.fsub(y, halfH)))),
+                    builder.fmul(h, c[ROW_FY]))
+        # the block solve of block_solve, lane by lane
+        bxy = c[ROW_BXY]
+        m00 = builder.fsub(one, builder.fmul(hh, c[ROW_BXX]))
+        m01 = builder.fmul(mhh, builder.fadd(bxy, rate))
+        m10 = builder.fmul(mhh, bxy)
+        m11 = builder.fsub(one, builder.fmul(hh, c[ROW_BYY]))
+        idet = builder.fdiv(one, builder.fsub(builder.fmul(m00, m11), builder.fmul(m01, m10)))
+        a00 = builder.fmul(m11, idet)
+        a01 = builder.fmul(builder.fmul(splat(-1.0), m01), idet)
+        a10 = builder.fmul(builder.fmul(splat(-1.0), m10), idet)
+        a11 = builder.fmul(m00, idet)
+        b0 = builder.fadd(builder.fmul(h, c[ROW_FX]), builder.fmul(hh, c[ROW_CX]))
+        b1 = builder.fadd(builder.fmul(h, c[ROW_FY]), builder.fmul(hh, c[ROW_CY]))
+        u0 = builder.fadd(builder.fmul(a00, b0), builder.fmul(a01, b1))
+        u1 = builder.fadd(builder.fmul(a10, b0), builder.fmul(a11, b1))
+        return builder.fadd(u0, builder.fmul(hr, builder.fsub(y, halfH))), u1
+
+    def bad(self, d0, d1):
+        """``<8 x i1>``: the displacement is NaN or infinite (:func:`nonfinite`)."""
+        builder, inf = self.builder, splat(float("inf"))
+        fin = builder.and_(builder.fcmp_ordered("<", builder.call(self.fabs, [d0]), inf),
+                           builder.fcmp_ordered("<", builder.call(self.fabs, [d1]), inf))
+        return builder.not_(fin)
+
+    def far(self, x1, y1, rx, ry):
+        """``<8 x i1>``: :func:`cells.comoving_u2` of the new position exceeds ``thr2``."""
+        builder, halfH = self.builder, self.halfH
+        w0 = builder.fsub(builder.fsub(x1, rx), builder.fmul(self.dgamma, builder.fsub(ry, halfH)))
+        w1 = builder.fsub(y1, ry)
+        u2 = builder.fadd(builder.fmul(w0, w0), builder.fmul(w1, w1))
+        return builder.fcmp_ordered(">", u2, self.thr2)
+
+    def store(self, outa, b, x1, y1):
+        """Bubbles ``8b..8b+7`` of the (n, 2) array ``outa``, from their x and y lanes."""
+        builder = self.builder
+        o2 = builder.mul(b, ir.Constant(I64, 2))
+        builder.store(shuffle(builder, x1, y1, [0, 8, 1, 9, 2, 10, 3, 11]), vptr(builder, outa.data, o2), align=8)
+        builder.store(shuffle(builder, x1, y1, [4, 12, 5, 13, 6, 14, 7, 15]),
+                      vptr(builder, outa.data, builder.add(o2, ir.Constant(I64, 1))), align=8)
+
+
+def lane_count(builder, v):
+    """Sum of the eight i64 lanes of ``v``."""
+    tot = ir.Constant(I64, 0)
+    for k in range(8):
+        tot = builder.add(tot, builder.extract_element(v, ir.Constant(I32, k)))
+    return tot
+
+
 def _move8_codegen(kind):
     """Codegen of :func:`_move8` for one displacement kind (a Python-level constant)."""
 
     def codegen(context, builder, sig, args):
         aa, da, pa, ra, oa = [context.make_array(ty)(context, builder, v) for ty, v in zip(sig.args[:5], args[:5])]
         nblk = args[5]
-        h, rate, halfH, dgamma, thr2 = [broadcast(builder, x) for x in args[6:11]]
-        hh = builder.fmul(splat(0.5), h)
-        mhh = builder.fmul(splat(-1.0), hh)
-        hr = builder.fmul(h, rate)
-        one = splat(1.0)
+        mv = MoveLanes(builder, kind, *args[6:11])
         vi64 = ir.VectorType(I64, 8)
-        fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8]), "llvm.fabs.v8f64")
-        inf = splat(float("inf"))
         bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
         far = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
         with cgutils.for_range(builder, nblk) as loop:
             b = loop.index
             x, y = deinterleave(builder, pa.data, b)
             if kind == STEP_AFFINE:
-                u0, u1 = deinterleave(builder, da.data, b)
-                d0 = builder.fadd(u0, builder.fmul(hr, builder.fsub(y, halfH)))
-                d1 = u1
+                d0, d1 = mv.displace(x, y, du=deinterleave(builder, da.data, b))
             else:
                 row0 = builder.mul(b, ir.Constant(I64, 8))
                 c = transpose8(builder, [builder.load(vptr(builder, aa.data, builder.add(row0, ir.Constant(I64, k))),
                                                        align=8) for k in range(8)])
-                if kind == STEP_EULER:
-                    d0 = builder.fmul(h, builder.fadd(c[ROW_FX], builder.fmul(rate, builder.fsub(y, halfH))))
-                    d1 = builder.fmul(h, c[ROW_FY])
-                else:  # the block solve of block_solve, lane by lane
-                    bxy = c[ROW_BXY]
-                    m00 = builder.fsub(one, builder.fmul(hh, c[ROW_BXX]))
-                    m01 = builder.fmul(mhh, builder.fadd(bxy, rate))
-                    m10 = builder.fmul(mhh, bxy)
-                    m11 = builder.fsub(one, builder.fmul(hh, c[ROW_BYY]))
-                    idet = builder.fdiv(one, builder.fsub(builder.fmul(m00, m11), builder.fmul(m01, m10)))
-                    a00 = builder.fmul(m11, idet)
-                    a01 = builder.fmul(builder.fmul(splat(-1.0), m01), idet)
-                    a10 = builder.fmul(builder.fmul(splat(-1.0), m10), idet)
-                    a11 = builder.fmul(m00, idet)
-                    b0 = builder.fadd(builder.fmul(h, c[ROW_FX]), builder.fmul(hh, c[ROW_CX]))
-                    b1 = builder.fadd(builder.fmul(h, c[ROW_FY]), builder.fmul(hh, c[ROW_CY]))
-                    u0 = builder.fadd(builder.fmul(a00, b0), builder.fmul(a01, b1))
-                    u1 = builder.fadd(builder.fmul(a10, b0), builder.fmul(a11, b1))
-                    d0 = builder.fadd(u0, builder.fmul(hr, builder.fsub(y, halfH)))
-                    d1 = u1
-            fin = builder.and_(builder.fcmp_ordered("<", builder.call(fabs, [d0]), inf),
-                               builder.fcmp_ordered("<", builder.call(fabs, [d1]), inf))
-            builder.store(builder.add(builder.load(bad), builder.zext(builder.not_(fin), vi64)), bad)
+                d0, d1 = mv.displace(x, y, c=c)
+            builder.store(builder.add(builder.load(bad), builder.zext(mv.bad(d0, d1), vi64)), bad)
             x1 = builder.fadd(x, d0)
             y1 = builder.fadd(y, d1)
-            o2 = builder.mul(b, ir.Constant(I64, 2))
-            builder.store(shuffle(builder, x1, y1, [0, 8, 1, 9, 2, 10, 3, 11]), vptr(builder, oa.data, o2), align=8)
-            builder.store(shuffle(builder, x1, y1, [4, 12, 5, 13, 6, 14, 7, 15]),
-                          vptr(builder, oa.data, builder.add(o2, ir.Constant(I64, 1))), align=8)
-            # cells.comoving_u2 of the new position
+            mv.store(oa, b, x1, y1)
             rx, ry = deinterleave(builder, ra.data, b)
-            w0 = builder.fsub(builder.fsub(x1, rx), builder.fmul(dgamma, builder.fsub(ry, halfH)))
-            w1 = builder.fsub(y1, ry)
-            u2 = builder.fadd(builder.fmul(w0, w0), builder.fmul(w1, w1))
-            builder.store(builder.add(builder.load(far), builder.zext(builder.fcmp_ordered(">", u2, thr2), vi64)), far)
-        tots = []
-        for acc in (bad, far):
-            v = builder.load(acc)
-            tot = ir.Constant(I64, 0)
-            for k in range(8):
-                tot = builder.add(tot, builder.extract_element(v, ir.Constant(I32, k)))
-            tots.append(tot)
+            builder.store(builder.add(builder.load(far), builder.zext(mv.far(x1, y1, rx, ry), vi64)), far)
+        tots = [lane_count(builder, builder.load(a)) for a in (bad, far)]
         return builder.add(tots[0], builder.shl(tots[1], ir.Constant(I64, 32)))  # both counts < 2^31
 
     return codegen

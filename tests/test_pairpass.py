@@ -10,46 +10,14 @@ from simcore.cells import build_pairs
 from simcore.forces import jacobian_sparse
 from simcore.integrate import (IntegratorSettings, Runner, _jacobi_sweep, inverse_contact_distance,
                                mf_pass_2d)
-from simcore.minimize import equilibrate
 from simcore.system import SystemParams, build_system
 
 import naive
-
-SKIN = 0.3
+from packings import (CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_system, pair_scale,
+                      random_system)
 
 
 # ----------------------------------------------------------------------------- helpers
-
-def random_system(n_side, phi, w, seed, shift=0.37, unwrap=True):
-    """A wall-bounded system with the bulk placed uniformly at random (deep overlaps, rattlers), everything
-    shifted along x by ``shift * L`` so that many bubbles straddle the seam.
-
-    Returns the system (positions wrapped, for the list build) and the positions the kernels see: with
-    ``unwrap`` some bubbles near x = L are moved to just below x = 0 (legal between rebuilds, |dx| < 1.5 L).
-    """
-    s = build_system(SystemParams(n=n_side, phi=phi, w=w, seed=seed))
-    rng = np.random.default_rng(seed + 1000)
-    nb = s.n_bulk
-    s.pos[:nb, 0] = rng.uniform(0, s.L, nb)
-    s.pos[:nb, 1] = rng.uniform(0, s.H, nb)
-    s.pos[:, 0] = (s.pos[:, 0] + shift * s.L) % s.L
-    # a few bubbles right on the seam
-    k = max(2, nb // 8)
-    s.pos[:k, 0] = rng.uniform(-0.5, 0.5, k) % s.L
-    pos = s.pos.copy()
-    if unwrap:
-        far = pos[:, 0] > s.L - 0.8
-        pos[far, 0] -= s.L
-    return s, np.ascontiguousarray(pos)
-
-
-def equilibrated_system(n_side=8, phi=1.0, w=0.75, seed=3, noise=0.0):
-    s = build_system(SystemParams(n=n_side, phi=phi, w=w, seed=seed))
-    equilibrate(s)
-    if noise:
-        s.pos[: s.n_bulk] += np.random.default_rng(seed).normal(0, noise, size=(s.n_bulk, 2))
-    return s
-
 
 def split_pass(pos, radius, pi, pj, L, hr, kernel="vector"):
     """Both stages of the split pass; returns the tables, the rows, the bubble sums, the bad count and E."""
@@ -67,47 +35,6 @@ def split_pass(pos, radius, pi, pj, L, hr, kernel="vector"):
         pp.pull_rows_reference(rowptr, jptr, jq, t, acc)
     return dict(S=S, iS=iS, pi8=pi8, pj8=pj8, rowptr=rowptr, jptr=jptr, jq=jq, t=t, acc=acc, bad=int(bad),
                 e=float(eout[0]))
-
-
-def bits(a):
-    return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
-
-
-def assert_bitwise(a, b, what):
-    a, b = np.atleast_1d(np.asarray(a, np.float64)), np.atleast_1d(np.asarray(b, np.float64))
-    assert a.shape == b.shape, what
-    diff = bits(a) != bits(b)
-    assert not diff.any(), f"{what}: {int(diff.sum())} entries differ, e.g. {a[diff][:3]} vs {b[diff][:3]}"
-
-
-def dense_oracle(pos, radius, L, role, hr):
-    """O(N^2) NumPy: forces and energy from tests/naive.py, and the harmonic pair blocks
-    ``K_ij = dF_ij / d r_ij = (1/r - 1/S) I - r_ij r_ij^T / r^3`` summed into the diagonal blocks and the
-    co-moving terms ``c_i = sum_j K_ij (a_i - a_j)``, ``a = hr y x_hat``.  Wall-wall pairs are left out (as
-    in build_pairs with the roles)."""
-    n = pos.shape[0]
-    walls = lambda i, j: role[i] != 0 and role[j] != 0  # noqa: E731
-    e, f = naive.energy_forces(pos, radius, L, 2.0, skip=walls)
-    d = naive.separations(pos, L)
-    r = np.linalg.norm(d, axis=2)
-    S = radius[:, None] + radius[None, :]
-    on = (r < S) & ~np.eye(n, dtype=bool) & ~((role[:, None] != 0) & (role[None, :] != 0))
-    rs = np.where(on, r, 1.0)
-    g = np.where(on, 1 / rs - 1 / S, 0.0)
-    c = np.where(on, rs**-3, 0.0)
-    K = g[..., None, None] * np.eye(2) - c[..., None, None] * d[..., :, None] * d[..., None, :]
-    D = K.sum(axis=1)
-    rel = hr * (pos[:, None, 1] - pos[None, :, 1])
-    cc = (K[..., :, 0] * rel[..., None]).sum(axis=1)
-    return e, f, D, cc, on, r, S
-
-
-def pair_scale(t, cols):
-    """Largest magnitude of a pair term (sums over a bubble's pairs lose a few ulps of this)."""
-    return np.max(np.abs(t[:, cols])) if t.size else 0.0
-
-
-CASES = [(8, 1.0, 0.75, 0), (8, 0.85, 0.1, 1), (12, 1.0, 0.1, 2), (12, 0.85, 0.75, 3)]
 
 
 # ----------------------------------------------------------------------------- 1. bitwise twins
@@ -348,7 +275,7 @@ def test_empty_list():
 def test_jacobi_with_zero_du_is_the_block_solution(n_side, phi, w, seed):
     s, pos = random_system(n_side, phi, w, seed)
     nb, n = s.n_bulk, pos.shape[0]
-    h, rate, H = 0.1, 1e-3, s.H
+    h, rate = 0.1, 1e-3
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     v = split_pass(pos, s.radius, pi, pj, s.L, rate * h)
     minv = np.zeros((nb, 4))
@@ -522,7 +449,11 @@ def test_run_chunk_fast_path_follows_the_scalar_path(sheared_system, integrator,
         assert fast.rebuilds > 1  # the list was rebuilt inside the run (pull_structure redone)
     pa, pb = fast.unwrapped(), slow.unwrapped()
     assert np.max(np.abs(pa - pb)) <= 1e-10
-    assert not np.array_equal(pa, pb)  # the two runs really went through different kernels
+    if integrator == "euler":
+        # the group kernel (bubblepass) adds each bubble's forces in the order the scalar pass scatters them
+        np.testing.assert_array_equal(pa, pb)
+    else:
+        assert not np.array_equal(pa, pb)  # the two runs really went through different kernels
     moved = np.max(np.abs(pa - s.pos))
     assert moved > 1e-4
     np.testing.assert_allclose(a["energy"], b["energy"], rtol=1e-11)
@@ -532,15 +463,18 @@ def test_run_chunk_fast_path_follows_the_scalar_path(sheared_system, integrator,
 
 @pytest.mark.parametrize("integrator,sweeps,n_side", [("euler", 2, 10), ("trapezoid-block", 2, 10),
                                                       ("trapezoid-jacobi", 1, 10), ("trapezoid-jacobi", 2, 10),
-                                                      ("trapezoid-block", 2, 101)])
-def test_run_chunk_step_is_the_composition_of_the_pairpass_kernels(integrator, sweeps, n_side):
-    """Bit for bit: one step of the Runner equals pair_rows -> pull_rows -> euler/block (+ Jacobi) called here.
+                                                      ("trapezoid-block", 2, 101), ("trapezoid-jacobi", 2, 101),
+                                                      ("euler", 2, 101)])
+def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_side):
+    """Bit for bit: one step of the Runner equals the kernels of its path called here: the group kernel
+    (bubblepass.bubble_step_reference) where integrate.GROUP_MIN_BUBBLES puts it, else pair_rows -> pull_rows ->
+    euler/block (+ Jacobi).
 
     Besides the wiring (hr = rate h, which buffer the odd sweep leaves the result in, wall motion) this catches
-    a stale numba cache: run_chunk's cached machine code has the pairpass kernels compiled in, and numba does
-    not invalidate it when only pairpass.py changes.
+    a stale numba cache: run_chunk's cached machine code has the kernels compiled in.
     """
-    from simcore.integrate import INTERLEAVE_MIN_BUBBLES
+    from simcore import bubblepass as bp
+    from simcore.integrate import GROUP_MIN_BUBBLES, INTERLEAVE_MIN_BUBBLES
 
     if n_side > 10:  # large enough for the interleaved rows-and-pull pass; not equilibrated (slow at this size)
         s = build_system(SystemParams(n=n_side, phi=1.0, w=0.75, seed=3))
@@ -554,22 +488,30 @@ def test_run_chunk_step_is_the_composition_of_the_pairpass_kernels(integrator, s
     out = r.advance(steps=1)
     assert r.rebuilds == 1  # no rebuild at step 0: the list is the one built by the constructor
     nb, nw, n, H = s.n_bulk, s.n_wall, pos.shape[0], s.H
-    v = split_pass(pos, s.radius, pi, pj, s.L, rate * h)
-    assert_bitwise(out["energy"][0], v["e"], "energy of step 0")
-    kind, du = pp.STEP_EULER, np.zeros((n, 2))
-    js = sweeps if integrator == "trapezoid-jacobi" else 0
-    if integrator != "euler":
-        kind = pp.STEP_BLOCK
-    if js:
-        minv, du2 = np.zeros((nb, 4)), np.zeros((n, 2))
-        pp.block_rows(v["acc"], nb, h, rate, minv, du)
-        for k in range(js):
-            a, b = (du, du2) if k % 2 == 0 else (du2, du)
-            pp.jacobi_rows(v["rowptr"], v["jptr"], v["jq"], pi, pj, v["t"], v["acc"], minv, a, b, nb, h)
-        kind, du = pp.STEP_AFFINE, (du2 if js % 2 else du)
+    kind = pp.STEP_EULER if integrator == "euler" else pp.STEP_BLOCK
     want = np.full_like(pos, np.nan)
     wall_dx = 0.5 * rate * H * h
-    assert pp.step_move_reference(kind, v["acc"], du, pos, pos, want, nb, nw, h, rate, H, wall_dx, 0.0, 1e300)[0] == 0
+    if integrator != "trapezoid-jacobi" and n >= GROUP_MIN_BUBBLES[integrator]:
+        tables = bp.neighbour_groups(pi, pj, s.radius, n)
+        e = np.zeros(1)
+        got = bp.bubble_step_reference(kind, pos, *tables, s.L, rate * h, np.zeros((n, 8)), e, pos, want, nb, nw, h,
+                                       rate, H, wall_dx, 0.0, 1e300)
+        assert got[:2] == (0, 0)
+        assert_bitwise(out["energy"][0], e[0], "energy of step 0")
+    else:
+        v = split_pass(pos, s.radius, pi, pj, s.L, rate * h)
+        assert_bitwise(out["energy"][0], v["e"], "energy of step 0")
+        du = np.zeros((n, 2))
+        js = sweeps if integrator == "trapezoid-jacobi" else 0
+        if js:
+            minv, du2 = np.zeros((nb, 4)), np.zeros((n, 2))
+            pp.block_rows(v["acc"], nb, h, rate, minv, du)
+            for k in range(js):
+                a, b = (du, du2) if k % 2 == 0 else (du2, du)
+                pp.jacobi_rows(v["rowptr"], v["jptr"], v["jq"], pi, pj, v["t"], v["acc"], minv, a, b, nb, h)
+            kind, du = pp.STEP_AFFINE, (du2 if js % 2 else du)
+        assert pp.step_move_reference(kind, v["acc"], du, pos, pos, want, nb, nw, h, rate, H, wall_dx, 0.0,
+                                      1e300)[0] == 0
     assert_bitwise(r.pos, want, "positions after one step")
     # and the same step by hand: bulk by its displacement, walls rigidly
     assert np.all(want[nb:nb + nw, 0] == pos[nb:nb + nw, 0] - wall_dx)

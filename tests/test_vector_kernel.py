@@ -1,7 +1,8 @@
-"""The vector pass (simcore.pairpass) against the scalar pass along whole trajectories.
+"""The vector passes (simcore.pairpass, simcore.bubblepass) against the scalar pass along whole trajectories.
 
-Both evaluate the same forces, blocks and energy with sums in different
-orders, so trajectories agree to round-off over a few hundred steps (the
+They evaluate the same forces, blocks and energy with sums in different
+orders (the explicit step's group kernel: the scalar pass's order for the
+forces, so the same positions), so trajectories agree to round-off over a few hundred steps (the
 dynamics are dissipative: differences do not grow at these strains), and the
 recorded series, extrema included, agree to the same precision.
 """
@@ -37,8 +38,13 @@ def test_vector_and_scalar_trajectories_agree(foam, integrator):
     for col in (2, 3, 4):
         ref = np.abs(vs[:, col]).max()
         assert np.abs(vv[:, col] - vs[:, col]).max() <= 1e-11 * ref, col
-    # and they do differ somewhere: the two kernels really are two implementations
-    assert not np.array_equal(pv, ps)
+    if integrator == "euler":
+        # the group kernel (bubblepass) adds each bubble's forces in the scalar pass's order: the same positions
+        np.testing.assert_array_equal(pv, ps)
+        assert not np.array_equal(vv[:, 2], vs[:, 2])  # but its energy is summed in another order
+    else:
+        # they do differ somewhere: the two kernels really are two implementations
+        assert not np.array_equal(pv, ps)
 
 
 def test_vector_kernel_same_seed_same_bits(foam):

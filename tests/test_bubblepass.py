@@ -1,0 +1,228 @@
+"""The one-pass group kernel (simcore.bubblepass): vector lanes against their scalar twin (bit for bit), its
+tables, against the O(N^2) oracle, the scalar fused pass (the same order of additions, so the same bits) and the
+split pass of pairpass (round-off), and its step against step_move."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from simcore import bubblepass as bp
+from simcore import pairpass as pp
+from simcore.cells import build_pairs
+from simcore.integrate import inverse_contact_distance, mf_pass_2d
+
+from packings import CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_system, pair_scale, random_system
+
+
+def sums(pos, radius, pi, pj, L, hr, kernel="vector", full=True):
+    n = pos.shape[0]
+    off, nbr, S, iS = bp.neighbour_groups(pi, pj, radius, n)
+    acc = np.full((n, 8), np.nan)
+    e = np.full(1, np.nan)
+    if kernel == "vector":
+        deep = bp.bubble_sums(pos, off, nbr, S, iS, L, hr, acc, e)
+    else:
+        deep = bp.bubble_sums_reference(pos, off, nbr, S, iS, L, hr, acc, e, full)
+    return (off, nbr, S, iS), acc, float(e[0]), int(deep)
+
+
+# ----------------------------------------------------------------------------- tables
+
+@pytest.mark.parametrize("n_side,phi,w,seed", CASES)
+def test_neighbour_groups_tables(n_side, phi, w, seed):
+    s, _ = random_system(n_side, phi, w, seed)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    n = s.pos.shape[0]
+    off, nbr, S, iS = bp.neighbour_groups(pi, pj, s.radius, n)
+    ng = -(-n // 8)
+    assert off.shape == (ng + 2,) and off[0] == 0 and np.all(np.diff(off[:-1]) >= 0) and off[-1] == n
+    assert nbr.shape == S.shape == iS.shape == (off[ng] * 8,)
+    deg = np.bincount(pi, minlength=n) + np.bincount(pj, minlength=n)
+    for i in range(n):
+        g, lane = divmod(i, 8)
+        assert off[g + 1] - off[g] >= deg[i]
+        slots = (np.arange(off[g], off[g + 1]) * 8 + lane)
+        real, pad = slots[:deg[i]], slots[deg[i]:]
+        # the pairs where i is second, in list order, then those where it is first
+        want = np.concatenate([pi[pj == i], pj[pi == i]])
+        np.testing.assert_array_equal(nbr[real], want)
+        np.testing.assert_array_equal(S[real], s.radius[i] + s.radius[want])
+        np.testing.assert_array_equal(iS[real], 1.0 / (s.radius[i] + s.radius[want]))
+        assert np.all(nbr[pad] == i) and not S[pad].any() and not iS[pad].any()
+    # a group loops as often as its busiest bubble, and no more
+    for g in range(ng):
+        assert off[g + 1] - off[g] == deg[8 * g:8 * g + 8].max(initial=0)
+
+
+def test_empty_list_and_no_bubbles():
+    e0 = np.zeros(0, np.int64)
+    off, nbr, S, iS = bp.neighbour_groups(e0, e0, np.ones(11), 11)
+    assert off.tolist() == [0, 0, 0, 11] and nbr.size == 0
+    pos = np.random.default_rng(0).uniform(0, 5, (11, 2))
+    acc, e = np.full((11, 8), np.nan), np.full(1, np.nan)
+    assert bp.bubble_sums(pos, off, nbr, S, iS, 10.0, 0.0, acc, e) == 0
+    assert np.all(acc == 0.0) and e[0] == 0.0
+    off, nbr, S, iS = bp.neighbour_groups(e0, e0, np.ones(0), 0)
+    assert off.tolist() == [0, 0]
+    assert bp.bubble_sums(np.zeros((0, 2)), off, nbr, S, iS, 10.0, 0.0, np.zeros((0, 8)), e) == 0
+
+
+def test_bad_tables_are_refused():
+    s, pos = random_system(6, 1.0, 0.75, 1)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    n = pos.shape[0]
+    off, nbr, S, iS = bp.neighbour_groups(pi, pj, s.radius, n)
+    acc, e = np.zeros((n, 8)), np.zeros(1)
+    with pytest.raises(ValueError):
+        bp.bubble_sums(pos[:-1], off, nbr, S, iS, s.L, 0.0, acc[:-1], e)  # tables of another system
+    with pytest.raises(ValueError):
+        bp.bubble_sums(pos, off, nbr[:-8], S[:-8], iS[:-8], s.L, 0.0, acc, e)
+    with pytest.raises(ValueError):
+        bp.bubble_sums(pos, off, nbr, S, iS, s.L, 0.0, np.zeros((n, 7)), e)
+    out, ref = np.zeros_like(pos), pos.copy()
+    args = (s.L, 0.0, acc, e, ref, out, s.n_bulk, s.n_wall, 0.1, 0.0, s.H, 0.0, 0.0, 1.0)
+    with pytest.raises(ValueError):
+        bp.bubble_step(pp.STEP_AFFINE, pos, off, nbr, S, iS, *args, np.zeros(8), np.zeros(3, np.int64))
+    with pytest.raises(ValueError):
+        bp.bubble_step(pp.STEP_EULER, pos, off, nbr, S, iS, *args, np.zeros(7), np.zeros(3, np.int64))
+
+
+# ----------------------------------------------------------------------------- bitwise twins
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(n_side=st.sampled_from([3, 4, 6, 9, 14]), phi=st.sampled_from([0.85, 1.0]), w=st.sampled_from([0.75, 0.1]),
+       seed=st.integers(0, 10_000), shift=st.floats(0.0, 1.0, exclude_max=True),
+       hr=st.sampled_from([0.0, 1e-4, 3e-2]), unwrap=st.booleans())
+def test_vector_lanes_equal_scalar_twin_bit_for_bit(n_side, phi, w, seed, shift, hr, unwrap):
+    s, pos = random_system(n_side, phi, w, seed, shift, unwrap)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    _, a, ea, da = sums(pos, s.radius, pi, pj, s.L, hr, "vector")
+    _, b, eb, db = sums(pos, s.radius, pi, pj, s.L, hr, "scalar")
+    assert_bitwise(a, b, "bubble sums")
+    assert_bitwise(ea, eb, "energy")
+    assert da == db
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(n_side=st.sampled_from([3, 5, 8, 11]), kind=st.sampled_from([pp.STEP_EULER, pp.STEP_BLOCK]),
+       seed=st.integers(0, 10_000), thr2=st.sampled_from([-1.0, 0.0, 1e-6, 1e-3, 1e300]),
+       dgamma=st.sampled_from([0.0, 2e-3]), poison=st.booleans())
+def test_step_equals_scalar_twin_bit_for_bit(n_side, kind, seed, thr2, dgamma, poison):
+    s, pos = random_system(n_side, 1.0, 0.75, seed)
+    if poison:  # a bubble at NaN: its displacement, and its neighbours', are not finite
+        pos[seed % s.n_bulk] = np.nan
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    n, nb, nw = pos.shape[0], s.n_bulk, s.n_wall
+    tables = bp.neighbour_groups(pi, pj, s.radius, n)
+    ref = pos + np.random.default_rng(seed).normal(0, 1e-3, pos.shape)
+    h, rate, wall_dx = 0.1, 1e-3, 1e-4
+    outs = []
+    for fn in (bp.bubble_step, bp.bubble_step_reference):
+        out, acc, e = np.full_like(pos, np.nan), np.full((n, 8), np.nan), np.full(1, np.nan)
+        extra = (np.full(8, np.nan), np.full(3, -1, np.int64)) if fn is bp.bubble_step else ()
+        got = fn(kind, pos, *tables, s.L, rate * h, acc, e, ref, out, nb, nw, h, rate, s.H, wall_dx, dgamma, thr2,
+                 *extra)
+        outs.append((out, acc, e[0], tuple(int(x) for x in got)))
+    (o1, a1, e1, c1), (o2, a2, e2, c2) = outs
+    assert_bitwise(o1, o2, "positions")
+    assert_bitwise(e1, e2, "energy")
+    assert c1 == c2
+    assert (c1[1] > 0) == poison
+    assert_bitwise(a1[8 * (nb // 8):], a2[8 * (nb // 8):], "stored sums (walls)")
+    # and the twin is step_move on the sums of bubble_sums
+    acc, e = np.zeros((n, 8)), np.zeros(1)
+    bp.bubble_sums_reference(pos, *tables, s.L, rate * h, acc, e, kind != pp.STEP_EULER)
+    want = np.full_like(pos, np.nan)
+    bad, far = pp.step_move(kind, acc, acc, pos, ref, want, nb, nw, h, rate, s.H, wall_dx, dgamma, thr2)
+    assert_bitwise(o1, want, "step_move on the sums")
+    assert (bad, far) == c1[1:]
+
+
+# ----------------------------------------------------------------------------- physics
+
+@pytest.mark.parametrize("n_side,phi,w,seed", CASES)
+def test_sums_match_naive_oracle(n_side, phi, w, seed):
+    s, pos = random_system(n_side, phi, w, seed)
+    hr = 2e-3
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    _, acc, e, deep = sums(pos, s.radius, pi, pj, s.L, hr)
+    e_ref, f_ref, D, cc, on, r, S = dense_oracle(pos, s.radius, s.L, s.role, hr)
+    assert e == pytest.approx(e_ref, rel=1e-12)
+    assert acc[:, 7].sum() == pytest.approx(e_ref, rel=1e-12)  # each pair's energy once, with its first bubble
+    scale = np.abs(f_ref).max()
+    assert np.max(np.abs(acc[:, :2] - f_ref)) <= 1e-12 * scale
+    sb = np.abs(D).max()
+    assert np.max(np.abs(acc[:, [2, 3, 4]] - D[:, [0, 0, 1], [0, 1, 1]])) <= 1e-12 * sb
+    assert np.max(np.abs(acc[:, 5:7] - cc)) <= 1e-12 * np.abs(cc).max()
+    iu = np.triu_indices(pos.shape[0], 1)
+    assert deep == int(((r[iu] < 0.5 * S[iu]) & on[iu]).sum())
+    # Newton's third law to the bit: the forces on all bubbles cancel pair by pair
+    assert np.abs(acc[:, :2].sum(axis=0)).max() <= 1e-12 * scale
+
+
+@pytest.mark.parametrize("which", ["random", "equilibrated"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_sums_are_the_scalar_fused_pass_bit_for_bit(which, seed):
+    """Each bubble's terms are added in the order mf_pass_2d scatters them (the pairs where it is second come
+    first in the list), so the force, the blocks and the c terms are the scalar pass's, bit for bit."""
+    if which == "random":
+        s, pos = random_system(10, 1.0, 0.75, seed)
+    else:
+        s = equilibrated_system(8, 1.0, 0.75, seed, noise=0.02)
+        pos = s.pos
+    hr = 1e-3
+    nb, nw, n = s.n_bulk, s.n_wall, pos.shape[0]
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    _, acc, e, deep = sums(pos, s.radius, pi, pj, s.L, hr)
+    f = np.zeros((n, 2))
+    arr = [np.zeros(nb) for _ in range(5)]
+    e2, worst = mf_pass_2d(pos, s.radius, inverse_contact_distance(s.radius, pi, pj), pi, pj, s.L, 2.0, nb, nw,
+                           True, hr, f, *arr, False, np.zeros((3, 0)))
+    assert_bitwise(acc[:, :2], f, "forces")
+    assert_bitwise(acc[:nb, 2:7], np.column_stack(arr), "blocks and c terms")
+    assert e == pytest.approx(e2, rel=1e-13)  # the energy in lanes: another order
+    assert (deep > 0) == (worst > 0.5)
+
+
+@pytest.mark.parametrize("n_side,phi,w,seed", CASES[:2])
+def test_sums_match_the_split_pass(n_side, phi, w, seed):
+    s, pos = random_system(n_side, phi, w, seed)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    n = pos.shape[0]
+    _, acc, e, deep = sums(pos, s.radius, pi, pj, s.L, 1e-3)
+    S, iS, pi8, pj8, rowptr, jptr, jq, t = pp.pull_structure(pi, pj, s.radius, n)
+    acc2, e2 = pp.aligned_rows(n), np.zeros(1)
+    deep2 = pp.pair_rows(pos, pi8, pj8, S, iS, s.L, 1e-3, t, e2)
+    pp.pull_rows(rowptr, jptr, jq, t, acc2)
+    for cols in ([0, 1], [2, 3, 4], [5, 6]):
+        assert np.max(np.abs(acc[:, cols] - acc2[:, cols])) <= 1e-13 * pair_scale(t, cols)
+    assert_bitwise(acc[:, 7], acc2[:, 7], "energy shares")  # the first bubble's pairs, in list order
+    assert e == pytest.approx(e2[0], rel=1e-13) and deep == deep2
+
+
+def test_explicit_sums_leave_the_block_terms_out():
+    s, pos = random_system(9, 1.0, 0.75, 4)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    _, full, e1, _ = sums(pos, s.radius, pi, pj, s.L, 1e-3, "scalar", True)
+    _, part, e2, _ = sums(pos, s.radius, pi, pj, s.L, 1e-3, "scalar", False)
+    assert_bitwise(part[:, [0, 1, 7]], full[:, [0, 1, 7]], "force and energy")
+    assert not part[:, 2:7].any() and full[:, 2:7].any() and e1 == e2
+
+
+@pytest.mark.parametrize("kind", [pp.STEP_EULER, pp.STEP_BLOCK])
+def test_step_moves_bulk_and_walls(kind):
+    s = equilibrated_system(9, 1.0, 0.75, 2, noise=0.03)
+    pos, n, nb, nw = s.pos, s.pos.shape[0], s.n_bulk, s.n_wall
+    pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n)
+    out, acc, e = np.full_like(pos, np.nan), np.zeros((n, 8)), np.zeros(1)
+    wall_dx = 1e-3
+    deep, bad, far = bp.bubble_step(kind, pos, *tables, s.L, 1e-4, acc, e, pos, out, nb, nw, 0.1, 1e-3, s.H,
+                                    wall_dx, 0.0, 1e-12, np.zeros(8), np.zeros(3, np.int64))
+    assert deep == 0 and bad == 0
+    assert np.all(out[nb:nb + nw, 0] == pos[nb:nb + nw, 0] - wall_dx) and np.all(out[nb:, 1] == pos[nb:, 1])
+    assert np.all(out[nb + nw:, 0] == pos[nb + nw:, 0] + wall_dx)
+    moved = np.sum((out - pos) ** 2, axis=1) > 1e-12
+    assert far == int(moved.sum()) and moved[:nb].any()
+    # the wall sums are stored (wall stress and pressure): the oracle's forces on the walls
+    _, f_ref = dense_oracle(pos, s.radius, s.L, s.role, 0.0)[:2]
+    assert np.max(np.abs(acc[nb:, :2] - f_ref[nb:])) <= 1e-12 * np.abs(f_ref).max()
