@@ -50,8 +50,8 @@ from numba.extending import intrinsic
 
 from .config import jit
 from .lanes import D, I32, I64, V8, broadcast, deinterleave, gather, require, splat, transpose8, vptr
-from .pairpass import (DEEP, STEP_BLOCK, STEP_EULER, MoveLanes, _step_move_scalar, lane_count, lane_total,
-                       row_terms, step_move_reference)
+from .pairpass import (DEEP, STEP_BLOCK, STEP_EULER, MoveLanes, _step_move_scalar, block_solve, lane_count,
+                       lane_total, row_terms, step_move_reference)
 
 #: the third kind of :func:`_group_pass8`: sums only, stored for every bubble
 SUMS_ONLY = -1
@@ -117,10 +117,12 @@ class _GroupCode:
         self.elanes = cgutils.alloca_once_value(builder, ir.Constant(V8, [0.0] * 8))
         self.sums = [cgutils.alloca_once(builder, V8) for _ in range(8)]
 
-    def sums_of(self, g, full=True):
+    def sums_of(self, g, full=True, kout=None):
         """The eight sums of group ``g`` (quantity-major, a lane per bubble) and the group's x and y lanes.
 
         ``full=False`` (the explicit step): only the force and the energy; the other sums are zeros.
+        ``kout``: an array for every slot's pair block (kxx, kxy, kyy at vectors ``3k, 3k+1, 3k+2``), the
+        Jacobi sweeps' matrix.
         """
         builder, vi64 = self.builder, self.vi64
         vL, vhalf, vmhalf, vhr = self.vL, self.vhalf, self.vmhalf, self.vhr
@@ -164,6 +166,10 @@ class _GroupCode:
                 kyy = builder.fsub(gg, builder.fmul(builder.fmul(c, dy), dy))
                 a = builder.fmul(vhr, dy)
                 q[2:7] = [kxx, kxy, kyy, builder.fmul(kxx, a), builder.fmul(kxy, a)]
+                if kout is not None:
+                    k3 = builder.mul(k, ir.Constant(I64, 3))
+                    for m, term in enumerate((kxx, kxy, kyy)):
+                        builder.store(term, vptr(builder, kout.data, builder.add(k3, ir.Constant(I64, m))), align=8)
             for acc, term in zip(self.sums, q):
                 if term is not None:
                     builder.store(builder.fadd(builder.load(acc), term), acc)
@@ -251,10 +257,11 @@ def _check(pos, off, nbr, S, iS, acc):
 
 
 @jit
-def _sums_scalar(pos, off, nbr, S, iS, L, hr, lo, hi, acc, elanes, full):
+def _sums_scalar(pos, off, nbr, S, iS, L, hr, lo, hi, acc, elanes, full, kout):
     """Bubbles ``lo .. hi-1`` in scalar, lane by lane: the operations of one lane of the vector pass.
 
     ``full=False``: the sums of the explicit step, the force and the energy only (zeros in columns 2-6).
+    A non-empty ``kout`` receives each slot's pair block, as :meth:`_GroupCode.sums_of` stores it.
     """
     row = np.empty(8)
     v = np.empty(8)
@@ -267,6 +274,9 @@ def _sums_scalar(pos, off, nbr, S, iS, L, hr, lo, hi, acc, elanes, full):
             at = k * 8 + lane
             j = nbr[at]
             d = row_terms(pos, i, j, S[at], iS[at], L, hr, row)
+            if kout.size > 0:
+                for m in range(3):
+                    kout[(3 * k + m) * 8 + lane] = row[2 + m]
             upper = j > i
             if not upper:
                 row[7] = 0.0
@@ -295,7 +305,7 @@ def bubble_sums(pos, off, nbr, S, iS, L, hr, acc, eout):
     counts = np.zeros(3, np.int64)
     _group_sums8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, pos, pos, ngv, np.int64(0),
                  0.0, 0.0, 0.0, 0.0, 0.0, counts)
-    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, L, hr, 8 * ngv, n, acc, elanes, True)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, L, hr, 8 * ngv, n, acc, elanes, True, np.empty(0))
     eout[0] = lane_total(elanes)
     return deep
 
@@ -306,7 +316,7 @@ def bubble_sums_reference(pos, off, nbr, S, iS, L, hr, acc, eout, full=True):
     the force and the energy, as the explicit step computes them."""
     _check(pos, off, nbr, S, iS, acc)
     elanes = np.zeros(8)
-    deep = _sums_scalar(pos, off, nbr, S, iS, L, hr, 0, pos.shape[0], acc, elanes, full)
+    deep = _sums_scalar(pos, off, nbr, S, iS, L, hr, 0, pos.shape[0], acc, elanes, full, np.empty(0))
     eout[0] = lane_total(elanes)
     return deep
 
@@ -346,7 +356,8 @@ def bubble_step(kind, pos, off, nbr, S, iS, L, hr, acc, eout, ref, out, nb, nw, 
     else:
         _group_block8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, ref, out, ngv, gmove, h, rate,
                       0.5 * H, dgamma, thr2, counts)
-    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, L, hr, 8 * ngv, n, acc, elanes, kind != STEP_EULER)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, L, hr, 8 * ngv, n, acc, elanes, kind != STEP_EULER,
+                                    np.empty(0))
     eout[0] = lane_total(elanes)
     bad, far = _step_move_scalar(kind, acc, acc, pos, ref, out, 8 * gmove, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
     return deep, counts[1] + bad, counts[2] + far
@@ -359,3 +370,217 @@ def bubble_step_reference(kind, pos, off, nbr, S, iS, L, hr, acc, eout, ref, out
     deep = bubble_sums_reference(pos, off, nbr, S, iS, L, hr, acc, eout, kind != STEP_EULER)
     bad, far = step_move_reference(kind, acc, acc, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
     return deep, bad, far
+
+
+# --- trapezoid-jacobi: the block solve and the Jacobi sweeps in group form
+
+@jit
+def jacobi_tables(off):
+    """Work arrays of the Jacobi pass for the tables ``off`` of :func:`neighbour_groups`: ``K`` (every slot's pair
+    block, 3 vectors per slot) and ``gq`` (per group: the inverse block ``a00, a01, a10, a11`` and ``b = h F + h/2 c``,
+    6 vectors)."""
+    ng = off.size - 2
+    return np.zeros(off[ng] * 24), np.zeros(ng * 48)
+
+
+def _jstart_codegen(context, builder, sig, args):
+    arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
+            for ty, v in zip(sig.args, args)]
+    posa, nbra, sa, isa, offa, _, _, acca, ela, ka, gqa, dua, _, _, _, _, cnta = arrs
+    ngv, nb = args[12], args[13]
+    code = _GroupCode(builder, posa, nbra, sa, isa, offa, args[5], args[6])
+    mv = MoveLanes(builder, STEP_BLOCK, args[14], args[15], args[14], args[14], args[14])  # h, rate (others unused)
+    vi64 = ir.VectorType(I64, 8)
+    lanes = ir.Constant(vi64, list(range(8)))
+    gmove = builder.sdiv(nb, ir.Constant(I64, 8))
+    with cgutils.for_range(builder, ngv) as loop:
+        g = loop.index
+        c, _, _ = code.sums_of(g, True, ka)
+        sol = mv.solve(c)
+        g6 = builder.mul(g, ir.Constant(I64, 6))
+        for m in range(6):
+            builder.store(sol[m], vptr(builder, gqa.data, builder.add(g6, ir.Constant(I64, m))), align=8)
+        bulk = builder.icmp_signed("<", builder.add(broadcast_i64(builder, builder.mul(g, ir.Constant(I64, 8))),
+                                                    lanes), broadcast_i64(builder, nb))
+        du0 = builder.select(bulk, sol[6], splat(0.0))  # walls: no iterate (they move rigidly)
+        du1 = builder.select(bulk, sol[7], splat(0.0))
+        mv.store(dua, g, du0, du1)
+        with builder.if_then(builder.icmp_signed(">=", g, gmove)):  # a group with walls: its sums, for sigma and P
+            code.store_sums(acca, g, c)
+    builder.store(builder.load(code.elanes), builder.bitcast(ela.data, V8.as_pointer()), align=8)
+    builder.store(lane_count(builder, builder.load(code.deep)), builder.gep(cnta.data, [ir.Constant(I64, 0)]))
+    return context.get_dummy_value()
+
+
+@intrinsic
+def _jacobi_start8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, ngv, nb, h, rate, counts):
+    for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int64, "nbr"), (S, 1, types.float64, "S"),
+                            (iS, 1, types.float64, "iS"), (off, 1, types.int64, "off"),
+                            (acc, 2, types.float64, "acc"), (elanes, 1, types.float64, "elanes"),
+                            (K, 1, types.float64, "K"), (gq, 1, types.float64, "gq"), (du, 2, types.float64, "du"),
+                            (counts, 1, types.int64, "counts")):
+        require(a, nd, dt, name)
+    return (types.void(pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, ngv, nb, h, rate, counts),
+            _jstart_codegen)
+
+
+def _jsweep_codegen(context, builder, sig, args):
+    nbra, offa, ka, gqa, dia, doa = [context.make_array(ty)(context, builder, v)
+                                     for ty, v in zip(sig.args[:6], args[:6])]
+    ngb, nb, h = args[6], args[7], args[8]
+    vi64 = ir.VectorType(I64, 8)
+    lanes = ir.Constant(vi64, list(range(8)))
+    hh = builder.fmul(splat(0.5), broadcast(builder, h))
+    base = builder.ptrtoint(dia.data, I64)
+    sx = cgutils.alloca_once(builder, V8)
+    sy = cgutils.alloca_once(builder, V8)
+    with cgutils.for_range(builder, ngb) as loop:
+        g = loop.index
+        builder.store(splat(0.0), sx)
+        builder.store(splat(0.0), sy)
+        lo = builder.load(builder.gep(offa.data, [g]))
+        hi = builder.load(builder.gep(offa.data, [builder.add(g, ir.Constant(I64, 1))]))
+        with cgutils.for_range(builder, builder.sub(hi, lo)) as inner:
+            k = builder.add(lo, inner.index)
+            vj = builder.load(builder.bitcast(builder.gep(nbra.data, [builder.mul(k, ir.Constant(I64, 8))]),
+                                              vi64.as_pointer()), align=8)
+            k3 = builder.mul(k, ir.Constant(I64, 3))
+            kxx, kxy, kyy = [builder.load(vptr(builder, ka.data, builder.add(k3, ir.Constant(I64, m))), align=8)
+                             for m in range(3)]
+            ux, uy = gather(builder, base, vj, 0), gather(builder, base, vj, 8)
+            builder.store(builder.fadd(builder.load(sx), builder.fadd(builder.fmul(kxx, ux), builder.fmul(kxy, uy))),
+                          sx)
+            builder.store(builder.fadd(builder.load(sy), builder.fadd(builder.fmul(kxy, ux), builder.fmul(kyy, uy))),
+                          sy)
+        g6 = builder.mul(g, ir.Constant(I64, 6))
+        a00, a01, a10, a11, b0, b1 = [builder.load(vptr(builder, gqa.data, builder.add(g6, ir.Constant(I64, m))),
+                                                   align=8) for m in range(6)]
+        r0 = builder.fsub(b0, builder.fmul(hh, builder.load(sx)))
+        r1 = builder.fsub(b1, builder.fmul(hh, builder.load(sy)))
+        u0 = builder.fadd(builder.fmul(a00, r0), builder.fmul(a01, r1))
+        u1 = builder.fadd(builder.fmul(a10, r0), builder.fmul(a11, r1))
+        bulk = builder.icmp_signed("<", builder.add(broadcast_i64(builder, builder.mul(g, ir.Constant(I64, 8))),
+                                                    lanes), broadcast_i64(builder, nb))
+        u0 = builder.select(bulk, u0, splat(0.0))
+        u1 = builder.select(bulk, u1, splat(0.0))
+        o2 = builder.mul(g, ir.Constant(I64, 2))
+        builder.store(builder.shuffle_vector(u0, u1, ir.Constant(ir.VectorType(I32, 8), [0, 8, 1, 9, 2, 10, 3, 11])),
+                      vptr(builder, doa.data, o2), align=8)
+        builder.store(builder.shuffle_vector(u0, u1, ir.Constant(ir.VectorType(I32, 8), [4, 12, 5, 13, 6, 14, 7, 15])),
+                      vptr(builder, doa.data, builder.add(o2, ir.Constant(I64, 1))), align=8)
+    return context.get_dummy_value()
+
+
+@intrinsic
+def _jacobi_sweep8(typingctx, nbr, off, K, gq, du, out, ngb, nb, h):
+    for a, nd, dt, name in ((nbr, 1, types.int64, "nbr"), (off, 1, types.int64, "off"), (K, 1, types.float64, "K"),
+                            (gq, 1, types.float64, "gq"), (du, 2, types.float64, "du"),
+                            (out, 2, types.float64, "out")):
+        require(a, nd, dt, name)
+    return types.void(nbr, off, K, gq, du, out, ngb, nb, h), _jsweep_codegen
+
+
+@jit
+def _check_jacobi(pos, off, K, gq, du, nb):
+    ng = off.size - 2
+    if K.size != off[ng] * 24 or gq.size != ng * 48 or du.shape[0] != pos.shape[0] or du.shape[1] != 2 \
+            or nb < 0 or nb > pos.shape[0]:
+        raise ValueError("bubblepass: use the work arrays of jacobi_tables and (n, 2) iterates")
+
+
+@jit
+def _jstart_scalar(acc, gq, du, lo, hi, nb, h, rate):
+    """Block solve of bubbles ``lo .. hi-1`` (their sums in ``acc``) into ``gq`` and ``du``, in scalar."""
+    hh = 0.5 * h
+    for i in range(lo, hi):
+        g, lane = i // 8, i % 8
+        a00, a01, a10, a11, u0, u1 = block_solve(acc, i, h, hh, rate)
+        vals = (a00, a01, a10, a11, h * acc[i, 0] + hh * acc[i, 5], h * acc[i, 1] + hh * acc[i, 6])
+        for m in range(6):
+            gq[(6 * g + m) * 8 + lane] = vals[m]
+        du[i, 0] = u0 if i < nb else 0.0
+        du[i, 1] = u1 if i < nb else 0.0
+
+
+@jit
+def jacobi_start(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, nb, h, rate, elanes, counts):
+    """The force pass of ``trapezoid-jacobi`` in group form, and the start of its sweeps.
+
+    The sums of :func:`bubble_sums` (stored in ``acc`` only for the groups that
+    hold walls, and for the last partial group), each slot's pair block into
+    ``K``, and for every bubble the block solve of :func:`pairpass.block_solve`:
+    the inverse block and ``b = h F + h/2 c`` into ``gq``, the block-trapezoid
+    displacement into ``du`` (zero for the walls).  ``eout[0]``: the energy;
+    returns the deep-overlap count.  ``elanes`` (8,), ``counts`` (3,): work arrays.
+    """
+    _check(pos, off, nbr, S, iS, acc)
+    _check_jacobi(pos, off, K, gq, du, nb)
+    n = pos.shape[0]
+    ngv = n // 8
+    elanes[:] = 0.0
+    h, rate = np.float64(h), np.float64(rate)
+    _jacobi_start8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, K, gq, du, ngv, np.int64(nb),
+                   h, rate, counts)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, L, hr, 8 * ngv, n, acc, elanes, True, K)
+    _jstart_scalar(acc, gq, du, 8 * ngv, n, nb, h, rate)
+    eout[0] = lane_total(elanes)
+    return deep
+
+
+@jit
+def _jsweep_scalar(off, nbr, K, gq, du, out, lo, hi, h):
+    """Jacobi sweep of bulk bubbles ``lo .. hi-1`` in scalar: the operations of one lane of the vector sweep."""
+    hh = 0.5 * h
+    for i in range(lo, hi):
+        g, lane = i // 8, i % 8
+        sx = 0.0
+        sy = 0.0
+        for k in range(off[g], off[g + 1]):
+            j = nbr[k * 8 + lane]
+            kxx, kxy, kyy = K[(3 * k) * 8 + lane], K[(3 * k + 1) * 8 + lane], K[(3 * k + 2) * 8 + lane]
+            sx = sx + (kxx * du[j, 0] + kxy * du[j, 1])
+            sy = sy + (kxy * du[j, 0] + kyy * du[j, 1])
+        at = 48 * g + lane
+        r0 = gq[at + 32] - hh * sx
+        r1 = gq[at + 40] - hh * sy
+        out[i, 0] = gq[at] * r0 + gq[at + 8] * r1
+        out[i, 1] = gq[at + 16] * r0 + gq[at + 24] * r1
+
+
+@jit
+def jacobi_sweep(off, nbr, K, gq, du, out, nb, h):
+    """One block-Jacobi sweep towards the full trapezoid system, in group form (:func:`pairpass.jacobi_rows`).
+
+    ``out_i = A_i (b_i - h/2 sum_j K_ij du_j)`` for the bulk bubbles, with
+    ``A_i, b_i`` from ``gq`` and the pair blocks from ``K`` (both from
+    :func:`jacobi_start`); the walls' rows of ``out`` are left as they are
+    (zeros: walls have no iterate).  Each bubble's sum runs over its slots in
+    order; the same bits as :func:`jacobi_sweep_reference`.
+    """
+    n = du.shape[0]
+    ng = off.size - 2
+    if off[ng + 1] != n or nbr.size != off[ng] * 8 or K.size != off[ng] * 24 or gq.size != ng * 48 \
+            or du.shape[1] != 2 or out.shape[0] != n or out.shape[1] != 2 or nb < 0 or nb > n:
+        raise ValueError("jacobi_sweep: use the tables of neighbour_groups and jacobi_start, (n, 2) iterates")
+    ngv = n // 8
+    ngb = min(ngv, (nb + 7) // 8)
+    _jacobi_sweep8(nbr, off, K, gq, du, out, ngb, np.int64(nb), np.float64(h))
+    _jsweep_scalar(off, nbr, K, gq, du, out, 8 * ngb, nb, h)
+
+
+@jit
+def jacobi_start_reference(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, nb, h, rate):
+    """Scalar twin of :func:`jacobi_start` (every bubble's sums are stored in ``acc``)."""
+    _check(pos, off, nbr, S, iS, acc)
+    _check_jacobi(pos, off, K, gq, du, nb)
+    elanes = np.zeros(8)
+    deep = _sums_scalar(pos, off, nbr, S, iS, L, hr, 0, pos.shape[0], acc, elanes, True, K)
+    _jstart_scalar(acc, gq, du, 0, pos.shape[0], nb, h, rate)
+    eout[0] = lane_total(elanes)
+    return deep
+
+
+@jit
+def jacobi_sweep_reference(off, nbr, K, gq, du, out, nb, h):
+    """Scalar twin of :func:`jacobi_sweep`."""
+    _jsweep_scalar(off, nbr, K, gq, du, out, 0, nb, h)

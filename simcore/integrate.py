@@ -52,7 +52,7 @@ import numpy as np
 from .cells import build_pairs, min_image, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
-from .bubblepass import bubble_step, neighbour_groups
+from .bubblepass import bubble_step, jacobi_start, jacobi_sweep, jacobi_tables, neighbour_groups
 from .pairpass import (MAX_RELATIVE_OVERLAP, STEP_AFFINE, STEP_BLOCK, STEP_EULER, aligned_rows, block_rows,
                        jacobi_rows, pair_rows, pull_rows, pull_structure, rows_and_pull, step_move)
 
@@ -86,13 +86,18 @@ VECTOR_MAX_BUBBLES = {"euler": 90000, "trapezoid-block": 90000, "trapezoid-jacob
 #: this many bubbles on, where the rows no longer stay in L2 between the two passes (measured:
 #: docs/performance.md)
 INTERLEAVE_MIN_BUBBLES = 10000
-#: from this many bubbles on, the explicit and the block-trapezoid step take the one-pass group kernel
-#: (bubblepass.bubble_step: each pair evaluated from both sides, no row buffer), whose cost per bubble
-#: does not grow with N.  The explicit step, which needs only the forces, is faster with it at every
-#: size; the block trapezoid, with eight sums per pair, is faster with the pair rows and pull of
-#: pairpass.py (half the pair arithmetic) below about 6400 bubbles (measured: docs/performance.md)
-GROUP_MIN_BUBBLES = {"euler": 0, "trapezoid-block": 6400}
-GROUP_MIN_EULER, GROUP_MIN_BLOCK = GROUP_MIN_BUBBLES["euler"], GROUP_MIN_BUBBLES["trapezoid-block"]
+#: from this many bubbles on, the vector path takes the group kernels of bubblepass.py (each pair
+#: evaluated from both sides, no row buffer, no pull), whose cost per bubble grows little with N:
+#: bubble_step for 'euler' and 'trapezoid-block', jacobi_start / jacobi_sweep for 'trapezoid-jacobi'.
+#: The explicit step, which needs only the forces, is faster with it at every size (and its forces
+#: are added in the scalar pass's order: the same positions as kernel='scalar').  The block
+#: trapezoid is faster with the pair rows and pull of pairpass.py (half the pair arithmetic) below
+#: about 6400 bubbles.  trapezoid-jacobi is faster with the group kernels at N = 30 already (by
+#: about 13 %), but switches at 6400 too: the paper's sizes (N <= 30) then keep the bits of the
+#: recorded Table I runs (data/results).  Measured: docs/performance.md.
+GROUP_MIN_BUBBLES = {"euler": 0, "trapezoid-block": 6400, "trapezoid-jacobi": 6400}
+GROUP_MIN_EULER, GROUP_MIN_BLOCK, GROUP_MIN_JACOBI = (GROUP_MIN_BUBBLES["euler"], GROUP_MIN_BUBBLES["trapezoid-block"],
+                                                      GROUP_MIN_BUBBLES["trapezoid-jacobi"])
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build
 FS_T, FS_STRAIN, FS_H, FS_PT, FS_PSTRAIN, FS_E, FS_SIG, FS_P, FS_SREF = range(9)
 N_FS = 9
@@ -517,10 +522,12 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     nf8 = n if fast else 0
     # ... or the group kernel's (bubblepass.neighbour_groups), for the explicit and block steps of large systems
     grouped = fast and sweeps == 0 and n >= (GROUP_MIN_EULER if integ == EULER else GROUP_MIN_BLOCK)
-    npull = pi.size if fast and not grouped else 0
+    jgrouped = fast and sweeps > 0 and n >= GROUP_MIN_JACOBI
+    npull = pi.size if fast and not (grouped or jgrouped) else 0
     S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi[:npull], pj[:npull], radius, nf8)
-    ngr = pi.size if grouped else 0
-    goff, gnbr, gS, giS = neighbour_groups(pi[:ngr], pj[:ngr], radius, n if grouped else 0)
+    ngr = pi.size if grouped or jgrouped else 0
+    goff, gnbr, gS, giS = neighbour_groups(pi[:ngr], pj[:ngr], radius, n if grouped or jgrouped else 0)
+    gK, gq = jacobi_tables(goff if jgrouped else goff[:2])
     elanes = np.zeros(8)
     gcounts = np.zeros(3, np.int64)
     acc = aligned_rows(nf8)
@@ -557,8 +564,10 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             pi, pj = build_pairs(pos, radius, L, skin, group)
             ref[:] = pos
             istate[IS_REBUILDS] += 1
-            if grouped:
+            if grouped or jgrouped:
                 goff, gnbr, gS, giS = neighbour_groups(pi, pj, radius, n)
+                if jgrouped:
+                    gK, gq = jacobi_tables(goff)
             elif fast:
                 S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
             else:
@@ -577,6 +586,11 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             thr2 = rebuild_threshold2(dgam1, skin, ycut)
             nbad, nfin, far = bubble_step(kind, pos, goff, gnbr, gS, giS, L, rate * h, acc, eout, ref, posb, nb, nw,
                                           h, rate, H, vw_top * h, dgam1, thr2, elanes, gcounts)
+            e = eout[0]
+            worst = 1.0 if nbad > 0 else 0.0
+        elif jgrouped:  # forces, energy, pair blocks and the block-trapezoid start of the sweeps (into du)
+            nbad = jacobi_start(pos, goff, gnbr, gS, giS, L, rate * h, acc, eout, gK, gq, du, nb, h, rate, elanes,
+                                gcounts)
             e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
         elif fast:
@@ -656,7 +670,14 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             # them above) into the other position buffer, which becomes the current one only if every
             # displacement is finite
             if not grouped:
-                if sweeps > 0:
+                if jgrouped:
+                    for sweep in range(sweeps):
+                        if sweep % 2 == 0:
+                            jacobi_sweep(goff, gnbr, gK, gq, du, du2, nb, h)
+                        else:
+                            jacobi_sweep(goff, gnbr, gK, gq, du2, du, nb, h)
+                    kind = STEP_AFFINE
+                elif sweeps > 0:
                     block_rows(acc, nb, h, rate, minv, du)
                     for sweep in range(sweeps):
                         if sweep % 2 == 0:

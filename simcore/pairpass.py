@@ -411,17 +411,22 @@ class MoveLanes:
         self.fabs = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8]), "llvm.fabs.v8f64")
 
     def displace(self, x, y, c=None, du=None):
-        """``(d0, d1)`` from the sums ``c`` (quantity-major: ``c[ROW_FX]`` holds the lanes' F_x) or the iterate ``du``."""
-        builder, kind, h, rate, hh, mhh, hr, halfH = (self.builder, self.kind, self.h, self.rate, self.hh, self.mhh,
-                                                      self.hr, self.halfH)
-        one = splat(1.0)
+        """``(d0, d1)`` from the sums ``c`` (quantity-major: ``c[ROW_FX]`` holds the lanes' F_x) or the
+        iterate ``du``."""
+        builder, kind, h, rate, hr, halfH = self.builder, self.kind, self.h, self.rate, self.hr, self.halfH
         if kind == STEP_AFFINE:
             u0, u1 = du
             return builder.fadd(u0, builder.fmul(hr, builder.fsub(y, halfH))), u1
         if kind == STEP_EULER:
             return (builder.fmul(h, builder.fadd(c[ROW_FX], builder.fmul(rate, builder.fsub(y, halfH)))),
                     builder.fmul(h, c[ROW_FY]))
-        # the block solve of block_solve, lane by lane
+        u0, u1 = self.solve(c)[6:]
+        return builder.fadd(u0, builder.fmul(hr, builder.fsub(y, halfH))), u1
+
+    def solve(self, c):
+        """The block solve of :func:`block_solve`, lane by lane: ``a00, a01, a10, a11, b0, b1, du0, du1``."""
+        builder, h, rate, hh, mhh = self.builder, self.h, self.rate, self.hh, self.mhh
+        one = splat(1.0)
         bxy = c[ROW_BXY]
         m00 = builder.fsub(one, builder.fmul(hh, c[ROW_BXX]))
         m01 = builder.fmul(mhh, builder.fadd(bxy, rate))
@@ -436,7 +441,7 @@ class MoveLanes:
         b1 = builder.fadd(builder.fmul(h, c[ROW_FY]), builder.fmul(hh, c[ROW_CY]))
         u0 = builder.fadd(builder.fmul(a00, b0), builder.fmul(a01, b1))
         u1 = builder.fadd(builder.fmul(a10, b0), builder.fmul(a11, b1))
-        return builder.fadd(u0, builder.fmul(hr, builder.fsub(y, halfH))), u1
+        return a00, a01, a10, a11, b0, b1, u0, u1
 
     def bad(self, d0, d1):
         """``<8 x i1>``: the displacement is NaN or infinite (:func:`nonfinite`)."""

@@ -226,3 +226,89 @@ def test_step_moves_bulk_and_walls(kind):
     # the wall sums are stored (wall stress and pressure): the oracle's forces on the walls
     _, f_ref = dense_oracle(pos, s.radius, s.L, s.role, 0.0)[:2]
     assert np.max(np.abs(acc[nb:, :2] - f_ref[nb:])) <= 1e-12 * np.abs(f_ref).max()
+
+
+# ----------------------------------------------------------------------------- trapezoid-jacobi in group form
+
+def jacobi_run(pos, s, pi, pj, h, rate, sweeps, kernel="vector"):
+    n, nb = pos.shape[0], s.n_bulk
+    tables = bp.neighbour_groups(pi, pj, s.radius, n)
+    K, gq = bp.jacobi_tables(tables[0])
+    acc, e = np.zeros((n, 8)), np.zeros(1)
+    du, du2 = np.zeros((n, 2)), np.zeros((n, 2))
+    if kernel == "vector":
+        deep = bp.jacobi_start(pos, *tables, s.L, rate * h, acc, e, K, gq, du, nb, h, rate, np.zeros(8),
+                               np.zeros(3, np.int64))
+        sweep = bp.jacobi_sweep
+    else:
+        deep = bp.jacobi_start_reference(pos, *tables, s.L, rate * h, acc, e, K, gq, du, nb, h, rate)
+        sweep = bp.jacobi_sweep_reference
+    starts = du.copy()
+    for k in range(sweeps):
+        a, b = (du, du2) if k % 2 == 0 else (du2, du)
+        sweep(tables[0], tables[1], K, gq, a, b, nb, h)
+    return dict(acc=acc, e=e[0], deep=deep, K=K, gq=gq, start=starts, du=du2 if sweeps % 2 else du)
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(n_side=st.sampled_from([3, 4, 6, 9, 13]), phi=st.sampled_from([0.85, 1.0]), seed=st.integers(0, 10_000),
+       sweeps=st.integers(0, 3), rate=st.sampled_from([0.0, 1e-3, 5e-2]))
+def test_jacobi_vector_lanes_equal_scalar_twin_bit_for_bit(n_side, phi, seed, sweeps, rate):
+    s, pos = random_system(n_side, phi, 0.75, seed)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    v = jacobi_run(pos, s, pi, pj, 0.1, rate, sweeps, "vector")
+    r = jacobi_run(pos, s, pi, pj, 0.1, rate, sweeps, "scalar")
+    for key in ("K", "gq", "start", "du"):
+        assert_bitwise(v[key], r[key], key)
+    assert_bitwise(v["e"], r["e"], "energy")
+    assert v["deep"] == r["deep"]
+    nb = s.n_bulk
+    rows = np.arange(pos.shape[0]) >= 8 * (nb // 8)  # the rows the vector start stores: groups that hold walls
+    assert_bitwise(v["acc"][rows], r["acc"][rows], "stored sums")
+    assert np.all(v["du"][nb:] == 0.0) and np.all(v["start"][nb:] == 0.0)  # walls have no iterate
+
+
+def test_jacobi_start_and_sweeps_match_pairpass_and_the_full_system():
+    s = equilibrated_system(8, 1.0, 0.75, 2, noise=0.05)
+    pos, nb, n = s.pos, s.n_bulk, s.pos.shape[0]
+    h, rate = 0.1, 0.05
+    pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
+    # against the split pass: block_rows, then one jacobi_rows sweep (other summation order: round-off)
+    S, iS, pi8, pj8, rowptr, jptr, jq, t = pp.pull_structure(pi, pj, s.radius, n)
+    acc, e = pp.aligned_rows(n), np.zeros(1)
+    pp.pair_rows(pos, pi8, pj8, S, iS, s.L, rate * h, t, e)
+    pp.pull_rows(rowptr, jptr, jq, t, acc)
+    minv, du, du2 = np.zeros((nb, 4)), np.zeros((n, 2)), np.zeros((n, 2))
+    pp.block_rows(acc, nb, h, rate, minv, du)
+    pp.jacobi_rows(rowptr, jptr, jq, pi, pj, t, acc, minv, du, du2, nb, h)
+    g0, g1 = jacobi_run(pos, s, pi, pj, h, rate, 0), jacobi_run(pos, s, pi, pj, h, rate, 1)
+    assert np.max(np.abs(g0["start"] - du)) <= 1e-13 * np.abs(du).max()
+    assert np.max(np.abs(g1["du"] - du2)) <= 1e-13 * np.abs(du2).max()
+    assert np.max(np.abs(du2[:nb] - du[:nb])) > 1e-6 * np.abs(du).max()  # the sweep did correct something
+    # many sweeps: the solution of (I - h/2 J) du = h F + h/2 c over the bulk, J the full Jacobian (with rate)
+    from simcore.forces import jacobian_sparse
+
+    J = jacobian_sparse(pos, s.radius, pi, pj, s.L, 2.0, rate=rate, dofs=np.arange(nb)).toarray()
+    b = (h * acc[:nb, 0:2] + 0.5 * h * acc[:nb, 5:7]).ravel()
+    ref = np.linalg.solve(np.eye(2 * nb) - 0.5 * h * J, b).reshape(nb, 2)
+    g40 = jacobi_run(pos, s, pi, pj, h, rate, 40)
+    assert np.all(g40["du"][nb:] == 0.0)
+    assert np.max(np.abs(g40["du"][:nb] - ref)) <= 1e-12 * np.abs(ref).max()
+
+
+def test_jacobi_tables_are_checked():
+    s, pos = random_system(6, 1.0, 0.75, 1)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    n, nb = pos.shape[0], s.n_bulk
+    off, nbr, S, iS = bp.neighbour_groups(pi, pj, s.radius, n)
+    K, gq = bp.jacobi_tables(off)
+    acc, e, du = np.zeros((n, 8)), np.zeros(1), np.zeros((n, 2))
+    w8, c3 = np.zeros(8), np.zeros(3, np.int64)
+    with pytest.raises(ValueError):
+        bp.jacobi_start(pos, off, nbr, S, iS, s.L, 0.0, acc, e, K[:-1], gq, du, nb, 0.1, 0.0, w8, c3)
+    with pytest.raises(ValueError):
+        bp.jacobi_start(pos, off, nbr, S, iS, s.L, 0.0, acc, e, K, gq, du[:-1], nb, 0.1, 0.0, w8, c3)
+    with pytest.raises(ValueError):
+        bp.jacobi_sweep(off, nbr, K, gq[:-8], du, du.copy(), nb, 0.1)
+    with pytest.raises(ValueError):
+        bp.jacobi_sweep(off, nbr, K, gq, du, du.copy(), n + 1, 0.1)

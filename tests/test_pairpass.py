@@ -491,18 +491,29 @@ def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_
     kind = pp.STEP_EULER if integrator == "euler" else pp.STEP_BLOCK
     want = np.full_like(pos, np.nan)
     wall_dx = 0.5 * rate * H * h
-    if integrator != "trapezoid-jacobi" and n >= GROUP_MIN_BUBBLES[integrator]:
+    js = sweeps if integrator == "trapezoid-jacobi" else 0
+    if n >= GROUP_MIN_BUBBLES[integrator]:
         tables = bp.neighbour_groups(pi, pj, s.radius, n)
-        e = np.zeros(1)
-        got = bp.bubble_step_reference(kind, pos, *tables, s.L, rate * h, np.zeros((n, 8)), e, pos, want, nb, nw, h,
-                                       rate, H, wall_dx, 0.0, 1e300)
-        assert got[:2] == (0, 0)
+        e, acc = np.zeros(1), np.zeros((n, 8))
+        if js:
+            K, gq = bp.jacobi_tables(tables[0])
+            du, du2 = np.zeros((n, 2)), np.zeros((n, 2))
+            assert bp.jacobi_start_reference(pos, *tables, s.L, rate * h, acc, e, K, gq, du, nb, h, rate) == 0
+            for k in range(js):
+                a, b = (du, du2) if k % 2 == 0 else (du2, du)
+                bp.jacobi_sweep_reference(tables[0], tables[1], K, gq, a, b, nb, h)
+            du = du2 if js % 2 else du
+            assert pp.step_move_reference(pp.STEP_AFFINE, acc, du, pos, pos, want, nb, nw, h, rate, H, wall_dx, 0.0,
+                                          1e300)[0] == 0
+        else:
+            got = bp.bubble_step_reference(kind, pos, *tables, s.L, rate * h, acc, e, pos, want, nb, nw, h, rate,
+                                           H, wall_dx, 0.0, 1e300)
+            assert got[:2] == (0, 0)
         assert_bitwise(out["energy"][0], e[0], "energy of step 0")
     else:
         v = split_pass(pos, s.radius, pi, pj, s.L, rate * h)
         assert_bitwise(out["energy"][0], v["e"], "energy of step 0")
         du = np.zeros((n, 2))
-        js = sweeps if integrator == "trapezoid-jacobi" else 0
         if js:
             minv, du2 = np.zeros((nb, 4)), np.zeros((n, 2))
             pp.block_rows(v["acc"], nb, h, rate, minv, du)
