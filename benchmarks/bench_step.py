@@ -7,9 +7,10 @@ is divided by steps x bubbles (at least 300 steps for the three fast
 integrators, so that the set-up of an ``advance`` call, reported in its own
 column, is a few per cent at most).  'euler', 'trapezoid-block' and
 'trapezoid-jacobi' run with both force kernels (``IntegratorSettings.kernel``:
-the vector pass of simcore/pairpass.py and the scalar pass), alternating run
-by run so that the ratio is measured side by side ('auto', the default, picks
-between them by integrator and size: ``simcore.integrate.VECTOR_MAX_BUBBLES``).  "no rebuild" subtracts the measured cost of
+'vector', the passes of simcore/pairpass.py and simcore/bubblepass.py as
+``simcore.integrate.GROUP_MIN_BUBBLES`` picks them, and 'scalar', the scalar
+pass), alternating run by run so that the ratio is measured side by side
+('auto', the default, takes the vector passes).  "no rebuild" subtracts the measured cost of
 the rebuilds that happened (rebuild count x the median time of one
 ``build_pairs`` call on the same system).  Each figure is the median of 5
 runs; compile time is measured once, in a fresh process, before any timing.

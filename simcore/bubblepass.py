@@ -22,7 +22,7 @@ group loops as many times as its bubble with the most neighbours; about
 
 Tables (:func:`neighbour_groups`, once per list rebuild): bubble ``i``
 (group ``g = i // 8``, lane ``l = i % 8``) has its ``k``-th neighbour in slot
-``(off[g] + k) * 8 + l`` of ``nbr`` with the contact distance ``S`` and its
+``(off[g] + k) * 8 + l`` of ``nbr`` (int32) with the contact distance ``S`` and its
 inverse ``iS``; its neighbours are those of the half list where it is the
 second partner, in list order, then those where it is the first, in list
 order; a slot past its last neighbour holds the bubble itself with
@@ -49,9 +49,9 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from .config import jit
-from .lanes import D, I32, I64, V8, broadcast, deinterleave, gather, require, splat, transpose8, vptr
-from .pairpass import (DEEP, STEP_BLOCK, STEP_EULER, MoveLanes, _step_move_scalar, block_solve, lane_count,
-                       lane_total, row_terms, step_move_reference)
+from .lanes import I32, I64, V8, broadcast, deinterleave, gather, require, splat, transpose8, vptr
+from .pairpass import (DEEP, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, _step_move_scalar, block_solve,
+                       lane_count, lane_total, row_terms, step_move, step_move_reference)
 
 #: the third kind of :func:`_group_pass8`: sums only, stored for every bubble
 SUMS_ONLY = -1
@@ -64,6 +64,8 @@ def neighbour_groups(pi, pj, radius, n):
     ``off`` has ``ng + 2`` entries for ``ng = ceil(n / 8)`` groups: the slot offsets, then ``n`` itself, which
     every call checks against the positions it is given.
     """
+    if n >= 2 ** 31:
+        raise ValueError("neighbour_groups: the neighbour table holds int32 indices (under 2^31 bubbles)")
     m = pi.size
     deg = np.zeros(n, np.int64)
     for q in range(m):
@@ -78,7 +80,7 @@ def neighbour_groups(pi, pj, radius, n):
         off[g + 1] = off[g] + c
     off[ng + 1] = n  # what the tables were built for (checked at each call)
     slots = off[ng] * 8
-    nbr = np.empty(slots, np.int64)
+    nbr = np.empty(slots, np.int32)
     S = np.zeros(slots)
     iS = np.zeros(slots)
     for g in range(ng):
@@ -135,8 +137,7 @@ class _GroupCode:
         hi = builder.load(builder.gep(self.offa.data, [builder.add(g, ir.Constant(I64, 1))]))
         with cgutils.for_range(builder, builder.sub(hi, lo)) as loop:
             k = builder.add(lo, loop.index)
-            vj = builder.load(builder.bitcast(builder.gep(self.nbra.data, [builder.mul(k, ir.Constant(I64, 8))]),
-                                              vi64.as_pointer()), align=8)
+            vj = load_nbr(builder, self.nbra, k)
             s = builder.load(vptr(builder, self.sa.data, k), align=8)
             invs = builder.load(vptr(builder, self.isa.data, k), align=8)
             dx = builder.fsub(xi, gather(builder, self.base, vj, 0))
@@ -181,6 +182,13 @@ class _GroupCode:
         row0 = builder.mul(g, ir.Constant(I64, 8))
         for k, row in enumerate(transpose8(builder, c)):
             builder.store(row, vptr(builder, acca.data, builder.add(row0, ir.Constant(I64, k))), align=8)
+
+
+def load_nbr(builder, nbra, k):
+    """The eight neighbour indices of slot ``k`` (int32 in memory: half the bytes of the table), as ``<8 x i64>``."""
+    v = builder.load(builder.bitcast(builder.gep(nbra.data, [builder.mul(k, ir.Constant(I64, 8))]),
+                                     ir.VectorType(I32, 8).as_pointer()), align=4)
+    return builder.sext(v, ir.VectorType(I64, 8))
 
 
 def broadcast_i64(builder, x):
@@ -228,7 +236,7 @@ def _group_codegen(kind):
 def _group_intrinsic(kind):
     def typer(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, ref, out, ngv, gmove, h, rate, halfH, dgamma,
               thr2, counts):
-        for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int64, "nbr"),
+        for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"),
                                 (S, 1, types.float64, "S"), (iS, 1, types.float64, "iS"),
                                 (off, 1, types.int64, "off"), (acc, 2, types.float64, "acc"),
                                 (elanes, 1, types.float64, "elanes"), (ref, 2, types.float64, "ref"),
@@ -383,6 +391,23 @@ def jacobi_tables(off):
     return np.zeros(off[ng] * 24), np.zeros(ng * 48)
 
 
+def _jstart_group(builder, code, mv, acca, ka, gqa, dua, nb, gmove, g):
+    """IR of the Jacobi start of group ``g``: sums and pair blocks, block solve into ``gq`` and ``du``."""
+    lanes = ir.Constant(ir.VectorType(I64, 8), list(range(8)))
+    c, x, y = code.sums_of(g, True, ka)
+    sol = mv.solve(c)
+    g6 = builder.mul(g, ir.Constant(I64, 6))
+    for m in range(6):
+        builder.store(sol[m], vptr(builder, gqa.data, builder.add(g6, ir.Constant(I64, m))), align=8)
+    bulk = builder.icmp_signed("<", builder.add(broadcast_i64(builder, builder.mul(g, ir.Constant(I64, 8))), lanes),
+                               broadcast_i64(builder, nb))
+    du0 = builder.select(bulk, sol[6], splat(0.0))  # walls: no iterate (they move rigidly)
+    du1 = builder.select(bulk, sol[7], splat(0.0))
+    mv.store(dua, g, du0, du1)
+    with builder.if_then(builder.icmp_signed(">=", g, gmove)):  # a group with walls: its sums, for sigma and P
+        code.store_sums(acca, g, c)
+
+
 def _jstart_codegen(context, builder, sig, args):
     arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
             for ty, v in zip(sig.args, args)]
@@ -390,23 +415,9 @@ def _jstart_codegen(context, builder, sig, args):
     ngv, nb = args[12], args[13]
     code = _GroupCode(builder, posa, nbra, sa, isa, offa, args[5], args[6])
     mv = MoveLanes(builder, STEP_BLOCK, args[14], args[15], args[14], args[14], args[14])  # h, rate (others unused)
-    vi64 = ir.VectorType(I64, 8)
-    lanes = ir.Constant(vi64, list(range(8)))
     gmove = builder.sdiv(nb, ir.Constant(I64, 8))
     with cgutils.for_range(builder, ngv) as loop:
-        g = loop.index
-        c, _, _ = code.sums_of(g, True, ka)
-        sol = mv.solve(c)
-        g6 = builder.mul(g, ir.Constant(I64, 6))
-        for m in range(6):
-            builder.store(sol[m], vptr(builder, gqa.data, builder.add(g6, ir.Constant(I64, m))), align=8)
-        bulk = builder.icmp_signed("<", builder.add(broadcast_i64(builder, builder.mul(g, ir.Constant(I64, 8))),
-                                                    lanes), broadcast_i64(builder, nb))
-        du0 = builder.select(bulk, sol[6], splat(0.0))  # walls: no iterate (they move rigidly)
-        du1 = builder.select(bulk, sol[7], splat(0.0))
-        mv.store(dua, g, du0, du1)
-        with builder.if_then(builder.icmp_signed(">=", g, gmove)):  # a group with walls: its sums, for sigma and P
-            code.store_sums(acca, g, c)
+        _jstart_group(builder, code, mv, acca, ka, gqa, dua, nb, gmove, loop.index)
     builder.store(builder.load(code.elanes), builder.bitcast(ela.data, V8.as_pointer()), align=8)
     builder.store(lane_count(builder, builder.load(code.deep)), builder.gep(cnta.data, [ir.Constant(I64, 0)]))
     return context.get_dummy_value()
@@ -414,7 +425,7 @@ def _jstart_codegen(context, builder, sig, args):
 
 @intrinsic
 def _jacobi_start8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, ngv, nb, h, rate, counts):
-    for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int64, "nbr"), (S, 1, types.float64, "S"),
+    for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"), (S, 1, types.float64, "S"),
                             (iS, 1, types.float64, "iS"), (off, 1, types.int64, "off"),
                             (acc, 2, types.float64, "acc"), (elanes, 1, types.float64, "elanes"),
                             (K, 1, types.float64, "K"), (gq, 1, types.float64, "gq"), (du, 2, types.float64, "du"),
@@ -424,28 +435,28 @@ def _jacobi_start8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, d
             _jstart_codegen)
 
 
-def _jsweep_codegen(context, builder, sig, args):
-    nbra, offa, ka, gqa, dia, doa = [context.make_array(ty)(context, builder, v)
-                                     for ty, v in zip(sig.args[:6], args[:6])]
-    ngb, nb, h = args[6], args[7], args[8]
-    vi64 = ir.VectorType(I64, 8)
-    lanes = ir.Constant(vi64, list(range(8)))
-    hh = builder.fmul(splat(0.5), broadcast(builder, h))
-    base = builder.ptrtoint(dia.data, I64)
-    sx = cgutils.alloca_once(builder, V8)
-    sy = cgutils.alloca_once(builder, V8)
-    with cgutils.for_range(builder, ngb) as loop:
-        g = loop.index
+class _SweepCode:
+    """IR of one Jacobi sweep, group by group (set up once per call)."""
+
+    def __init__(self, builder, nbra, offa, ka, gqa, nb, h):
+        self.builder, self.nbra, self.offa, self.ka, self.gqa, self.nb = builder, nbra, offa, ka, gqa, nb
+        self.hh = builder.fmul(splat(0.5), broadcast(builder, h))
+        self.sx = cgutils.alloca_once(builder, V8)
+        self.sy = cgutils.alloca_once(builder, V8)
+
+    def group(self, g, din, dout):
+        """``out`` rows of group ``g`` from the iterate ``du`` (data pointers ``din``, ``dout``)."""
+        builder, sx, sy = self.builder, self.sx, self.sy
+        base = builder.ptrtoint(din, I64)
         builder.store(splat(0.0), sx)
         builder.store(splat(0.0), sy)
-        lo = builder.load(builder.gep(offa.data, [g]))
-        hi = builder.load(builder.gep(offa.data, [builder.add(g, ir.Constant(I64, 1))]))
+        lo = builder.load(builder.gep(self.offa.data, [g]))
+        hi = builder.load(builder.gep(self.offa.data, [builder.add(g, ir.Constant(I64, 1))]))
         with cgutils.for_range(builder, builder.sub(hi, lo)) as inner:
             k = builder.add(lo, inner.index)
-            vj = builder.load(builder.bitcast(builder.gep(nbra.data, [builder.mul(k, ir.Constant(I64, 8))]),
-                                              vi64.as_pointer()), align=8)
+            vj = load_nbr(builder, self.nbra, k)
             k3 = builder.mul(k, ir.Constant(I64, 3))
-            kxx, kxy, kyy = [builder.load(vptr(builder, ka.data, builder.add(k3, ir.Constant(I64, m))), align=8)
+            kxx, kxy, kyy = [builder.load(vptr(builder, self.ka.data, builder.add(k3, ir.Constant(I64, m))), align=8)
                              for m in range(3)]
             ux, uy = gather(builder, base, vj, 0), gather(builder, base, vj, 8)
             builder.store(builder.fadd(builder.load(sx), builder.fadd(builder.fmul(kxx, ux), builder.fmul(kxy, uy))),
@@ -453,27 +464,36 @@ def _jsweep_codegen(context, builder, sig, args):
             builder.store(builder.fadd(builder.load(sy), builder.fadd(builder.fmul(kxy, ux), builder.fmul(kyy, uy))),
                           sy)
         g6 = builder.mul(g, ir.Constant(I64, 6))
-        a00, a01, a10, a11, b0, b1 = [builder.load(vptr(builder, gqa.data, builder.add(g6, ir.Constant(I64, m))),
+        a00, a01, a10, a11, b0, b1 = [builder.load(vptr(builder, self.gqa.data, builder.add(g6, ir.Constant(I64, m))),
                                                    align=8) for m in range(6)]
-        r0 = builder.fsub(b0, builder.fmul(hh, builder.load(sx)))
-        r1 = builder.fsub(b1, builder.fmul(hh, builder.load(sy)))
+        r0 = builder.fsub(b0, builder.fmul(self.hh, builder.load(sx)))
+        r1 = builder.fsub(b1, builder.fmul(self.hh, builder.load(sy)))
         u0 = builder.fadd(builder.fmul(a00, r0), builder.fmul(a01, r1))
         u1 = builder.fadd(builder.fmul(a10, r0), builder.fmul(a11, r1))
+        lanes = ir.Constant(ir.VectorType(I64, 8), list(range(8)))
         bulk = builder.icmp_signed("<", builder.add(broadcast_i64(builder, builder.mul(g, ir.Constant(I64, 8))),
-                                                    lanes), broadcast_i64(builder, nb))
+                                                    lanes), broadcast_i64(builder, self.nb))
         u0 = builder.select(bulk, u0, splat(0.0))
         u1 = builder.select(bulk, u1, splat(0.0))
         o2 = builder.mul(g, ir.Constant(I64, 2))
         builder.store(builder.shuffle_vector(u0, u1, ir.Constant(ir.VectorType(I32, 8), [0, 8, 1, 9, 2, 10, 3, 11])),
-                      vptr(builder, doa.data, o2), align=8)
+                      vptr(builder, dout, o2), align=8)
         builder.store(builder.shuffle_vector(u0, u1, ir.Constant(ir.VectorType(I32, 8), [4, 12, 5, 13, 6, 14, 7, 15])),
-                      vptr(builder, doa.data, builder.add(o2, ir.Constant(I64, 1))), align=8)
+                      vptr(builder, dout, builder.add(o2, ir.Constant(I64, 1))), align=8)
+
+
+def _jsweep_codegen(context, builder, sig, args):
+    nbra, offa, ka, gqa, dia, doa = [context.make_array(ty)(context, builder, v)
+                                     for ty, v in zip(sig.args[:6], args[:6])]
+    code = _SweepCode(builder, nbra, offa, ka, gqa, args[7], args[8])
+    with cgutils.for_range(builder, args[6]) as loop:
+        code.group(loop.index, dia.data, doa.data)
     return context.get_dummy_value()
 
 
 @intrinsic
 def _jacobi_sweep8(typingctx, nbr, off, K, gq, du, out, ngb, nb, h):
-    for a, nd, dt, name in ((nbr, 1, types.int64, "nbr"), (off, 1, types.int64, "off"), (K, 1, types.float64, "K"),
+    for a, nd, dt, name in ((nbr, 1, types.int32, "nbr"), (off, 1, types.int64, "off"), (K, 1, types.float64, "K"),
                             (gq, 1, types.float64, "gq"), (du, 2, types.float64, "du"),
                             (out, 2, types.float64, "out")):
         require(a, nd, dt, name)
@@ -584,3 +604,133 @@ def jacobi_start_reference(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, nb
 def jacobi_sweep_reference(off, nbr, K, gq, du, out, nb, h):
     """Scalar twin of :func:`jacobi_sweep`."""
     _jsweep_scalar(off, nbr, K, gq, du, out, 0, nb, h)
+
+
+# --- trapezoid-jacobi in one pipelined pass: start, sweeps and move, each a fixed number of groups behind
+
+@jit
+def group_lag(off, nbr, nb):
+    """The largest distance, in groups, between two bulk bubbles that are neighbours (the pipeline's lag)."""
+    lag = 0
+    ng = off.size - 2
+    for g in range(ng):
+        for k in range(off[g], off[g + 1]):
+            for lane in range(8):
+                i = 8 * g + lane
+                j = nbr[k * 8 + lane]
+                if i < nb and j < nb:
+                    lag = max(lag, abs(j // 8 - g))
+    return lag
+
+
+def _jpipe_codegen(context, builder, sig, args):
+    arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
+            for ty, v in zip(sig.args, args)]
+    (posa, nbra, sa, isa, offa, _, _, acca, ela, ka, gqa, dua, du2a, refa, outa, _, _, _, _, _, _, _, _, _,
+     cnta) = arrs
+    ngv, nb, h, rate, halfH, dgamma, thr2, sweeps, lag = args[15:24]
+    one = ir.Constant(I64, 1)
+    code = _GroupCode(builder, posa, nbra, sa, isa, offa, args[5], args[6])
+    solver = MoveLanes(builder, STEP_BLOCK, h, rate, h, h, h)
+    mv = MoveLanes(builder, STEP_AFFINE, h, rate, halfH, dgamma, thr2)
+    sweep = _SweepCode(builder, nbra, offa, ka, gqa, nb, h)
+    gmove = builder.sdiv(nb, ir.Constant(I64, 8))
+    ngb = builder.select(builder.icmp_signed("<", ngv, builder.sdiv(builder.add(nb, ir.Constant(I64, 7)),
+                                                                     ir.Constant(I64, 8))),
+                         ngv, builder.sdiv(builder.add(nb, ir.Constant(I64, 7)), ir.Constant(I64, 8)))
+    vi64 = ir.VectorType(I64, 8)
+    bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
+    far = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
+    final = builder.select(builder.icmp_signed("==", builder.srem(sweeps, ir.Constant(I64, 2)), one), du2a.data,
+                           dua.data)
+    span = builder.add(ngv, builder.mul(sweeps, lag))
+
+    def in_range(g, hi):
+        return builder.and_(builder.icmp_signed(">=", g, ir.Constant(I64, 0)), builder.icmp_signed("<", g, hi))
+
+    with cgutils.for_range(builder, span) as loop:
+        t = loop.index
+        with builder.if_then(builder.icmp_signed("<", t, ngv)):
+            _jstart_group(builder, code, solver, acca, ka, gqa, dua, nb, gmove, t)
+        with cgutils.for_range(builder, sweeps) as sl:  # sweep k + 1, lag (k + 1) groups behind; in order of k
+            k = sl.index
+            g = builder.sub(t, builder.mul(builder.add(k, one), lag))
+            odd = builder.icmp_signed("==", builder.srem(k, ir.Constant(I64, 2)), ir.Constant(I64, 0))
+            with builder.if_then(in_range(g, ngb)):
+                sweep.group(g, builder.select(odd, dua.data, du2a.data), builder.select(odd, du2a.data, dua.data))
+        g = builder.sub(t, builder.mul(sweeps, lag))
+        with builder.if_then(in_range(g, gmove)):  # the move of a group of bulk bubbles, its iterate final
+            x, y = deinterleave(builder, posa.data, g)
+            d0, d1 = mv.displace(x, y, du=deinterleave(builder, final, g))
+            builder.store(builder.add(builder.load(bad), builder.zext(mv.bad(d0, d1), vi64)), bad)
+            x1 = builder.fadd(x, d0)
+            y1 = builder.fadd(y, d1)
+            mv.store(outa, g, x1, y1)
+            rx, ry = deinterleave(builder, refa.data, g)
+            builder.store(builder.add(builder.load(far), builder.zext(mv.far(x1, y1, rx, ry), vi64)), far)
+    builder.store(builder.load(code.elanes), builder.bitcast(ela.data, V8.as_pointer()), align=8)
+    for slot, val in enumerate((builder.load(code.deep), builder.load(bad), builder.load(far))):
+        builder.store(lane_count(builder, val), builder.gep(cnta.data, [ir.Constant(I64, slot)]))
+    return context.get_dummy_value()
+
+
+@intrinsic
+def _jacobi_pipe8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, du2, ref, out, ngv, nb, h, rate,
+                  halfH, dgamma, thr2, sweeps, lag, counts):
+    for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"), (S, 1, types.float64, "S"),
+                            (iS, 1, types.float64, "iS"), (off, 1, types.int64, "off"),
+                            (acc, 2, types.float64, "acc"), (elanes, 1, types.float64, "elanes"),
+                            (K, 1, types.float64, "K"), (gq, 1, types.float64, "gq"), (du, 2, types.float64, "du"),
+                            (du2, 2, types.float64, "du2"), (ref, 2, types.float64, "ref"),
+                            (out, 2, types.float64, "out"), (counts, 1, types.int64, "counts")):
+        require(a, nd, dt, name)
+    sig = types.void(pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, du2, ref, out, ngv, nb, h, rate, halfH,
+                     dgamma, thr2, sweeps, lag, counts)
+    return sig, _jpipe_codegen
+
+
+@jit
+def jacobi_step(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, du2, ref, out, nb, nw, h, rate, H, wall_dx,
+                dgamma, thr2, sweeps, lag, elanes, counts):
+    """One ``trapezoid-jacobi`` step in a single pass: :func:`jacobi_start`, ``sweeps`` times
+    :func:`jacobi_sweep`, and :func:`pairpass.step_move` on the last iterate, pipelined.
+
+    Group ``t``'s start, sweep ``k`` of group ``t - k lag`` and the move of
+    group ``t - sweeps lag`` run in the same iteration, in that order; with
+    ``lag`` at least :func:`group_lag` (no bulk bubble has a bulk neighbour
+    more than ``lag`` groups away), every stage finds the iterates it needs
+    already written and not yet overwritten, so the result is that of the
+    passes one after the other, bit for bit, while the pair blocks, the
+    solves and the iterates of the groups in flight stay in cache.  New
+    positions go to ``out``; ``du`` and ``du2`` are the two iterate buffers
+    (zero wall rows).  Returns ``(deep, bad, far)`` as :func:`bubble_step`.
+    Where the last partial group holds bulk bubbles (tiny systems) the
+    passes run one after the other.
+    """
+    _check(pos, off, nbr, S, iS, acc)
+    _check_jacobi(pos, off, K, gq, du, nb)
+    n = pos.shape[0]
+    if du2.shape[0] != n or du2.shape[1] != 2 or ref.shape[0] != n or out.shape[0] != n or nb + 2 * nw != n \
+            or sweeps < 0 or lag < 0 or elanes.size != 8 or counts.size < 3:
+        raise ValueError("jacobi_step: (n, 2) iterates, ref and out, nb + 2 nw = n, sweeps and lag >= 0")
+    ngv = n // 8
+    h, rate, dgamma, thr2 = np.float64(h), np.float64(rate), np.float64(dgamma), np.float64(thr2)
+    final = du2 if sweeps % 2 == 1 else du
+    if 8 * ngv < nb:
+        deep = jacobi_start(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, nb, h, rate, elanes, counts)
+        for k in range(sweeps):
+            if k % 2 == 0:
+                jacobi_sweep(off, nbr, K, gq, du, du2, nb, h)
+            else:
+                jacobi_sweep(off, nbr, K, gq, du2, du, nb, h)
+        bad, far = step_move(STEP_AFFINE, acc, final, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
+        return deep, bad, far
+    elanes[:] = 0.0
+    _jacobi_pipe8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, K, gq, du, du2, ref, out, ngv,
+                  np.int64(nb), h, rate, 0.5 * H, dgamma, thr2, np.int64(sweeps), np.int64(lag), counts)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, L, hr, 8 * ngv, n, acc, elanes, True, K)  # walls
+    eout[0] = lane_total(elanes)
+    gmove = nb // 8
+    bad, far = _step_move_scalar(STEP_AFFINE, acc, final, pos, ref, out, 8 * gmove, nb, nw, h, rate, H, wall_dx,
+                                 dgamma, thr2)
+    return deep, counts[1] + bad, counts[2] + far

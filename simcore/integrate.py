@@ -52,9 +52,9 @@ import numpy as np
 from .cells import build_pairs, min_image, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
-from .bubblepass import bubble_step, jacobi_start, jacobi_sweep, jacobi_tables, neighbour_groups
+from .bubblepass import bubble_step, group_lag, jacobi_step, jacobi_tables, neighbour_groups
 from .pairpass import (MAX_RELATIVE_OVERLAP, STEP_AFFINE, STEP_BLOCK, STEP_EULER, aligned_rows, block_rows,
-                       jacobi_rows, pair_rows, pull_rows, pull_structure, rows_and_pull, step_move)
+                       jacobi_rows, pair_rows, pull_rows, pull_structure, step_move)
 
 EULER, TRAP_BLOCK, TRAP_FULL, ADAPTIVE, TRAP_JACOBI = 0, 1, 2, 3, 4
 INTEGRATORS = {"euler": EULER, "trapezoid-block": TRAP_BLOCK, "trapezoid": TRAP_FULL, "adaptive": ADAPTIVE,
@@ -74,21 +74,16 @@ N_FP = 12
 IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL, IP_EXTREMA, \
     IP_SWEEPS, IP_KERNEL = range(12)
 N_IP = 12
-#: ``IntegratorSettings.kernel``; ``ip[IP_KERNEL]`` holds 0 (vector pass of pairpass.py) or 1 (scalar pass)
+#: ``IntegratorSettings.kernel``; ``ip[IP_KERNEL]`` holds 0 (the vector passes: pairpass.py, bubblepass.py)
+#: or 1 (the scalar pass)
 KERNELS = ("auto", "vector", "scalar")
-#: 'auto' uses the vector pass up to this many bubbles.  Measured (benchmarks/results/step.csv,
-#: docs/performance.md): with the pull interleaved into the pair rows from INTERLEAVE_MIN_BUBBLES on,
-#: all three steps stay faster with the vector pass up to N = 300 (90 000 bubbles, the largest size
-#: measured: Euler 1.1x, the trapezoids 1.2-1.9x); above it 'auto' keeps the scalar pass, which has
-#: no row buffer (64 bytes per pair).
-VECTOR_MAX_BUBBLES = {"euler": 90000, "trapezoid-block": 90000, "trapezoid-jacobi": 90000}
-#: the vector path interleaves the pull with the pair rows (pairpass.rows_and_pull, the same bits) from
-#: this many bubbles on, where the rows no longer stay in L2 between the two passes (measured:
-#: docs/performance.md)
-INTERLEAVE_MIN_BUBBLES = 10000
+#: the integrators with a vector pass (2-D, mean-field, alpha = 2); 'auto' takes it for them at every size:
+#: measured faster than the scalar pass from N = 6 to N = 300 (benchmarks/results/step.csv)
+VECTOR_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
 #: from this many bubbles on, the vector path takes the group kernels of bubblepass.py (each pair
 #: evaluated from both sides, no row buffer, no pull), whose cost per bubble grows little with N:
-#: bubble_step for 'euler' and 'trapezoid-block', jacobi_start / jacobi_sweep for 'trapezoid-jacobi'.
+#: bubble_step for 'euler' and 'trapezoid-block', jacobi_step (start, sweeps and move, pipelined) for
+#: 'trapezoid-jacobi'.
 #: The explicit step, which needs only the forces, is faster with it at every size (and its forces
 #: are added in the scalar pass's order: the same positions as kernel='scalar').  The block
 #: trapezoid is faster with the pair rows and pull of pairpass.py (half the pair arithmetic) below
@@ -528,6 +523,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     ngr = pi.size if grouped or jgrouped else 0
     goff, gnbr, gS, giS = neighbour_groups(pi[:ngr], pj[:ngr], radius, n if grouped or jgrouped else 0)
     gK, gq = jacobi_tables(goff if jgrouped else goff[:2])
+    glag = group_lag(goff, gnbr, nb) if jgrouped else 0
     elanes = np.zeros(8)
     gcounts = np.zeros(3, np.int64)
     acc = aligned_rows(nf8)
@@ -568,6 +564,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
                 goff, gnbr, gS, giS = neighbour_groups(pi, pj, radius, n)
                 if jgrouped:
                     gK, gq = jacobi_tables(goff)
+                    glag = group_lag(goff, gnbr, nb)
             elif fast:
                 S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
             else:
@@ -588,17 +585,17 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
                                           h, rate, H, vw_top * h, dgam1, thr2, elanes, gcounts)
             e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
-        elif jgrouped:  # forces, energy, pair blocks and the block-trapezoid start of the sweeps (into du)
-            nbad = jacobi_start(pos, goff, gnbr, gS, giS, L, rate * h, acc, eout, gK, gq, du, nb, h, rate, elanes,
-                                gcounts)
+        elif jgrouped:  # the whole step, pipelined: forces, energy, block solve, sweeps, move into posb
+            dgam1 = strain + rate * h - fs[FS_SREF]
+            thr2 = rebuild_threshold2(dgam1, skin, ycut)
+            nbad, nfin, far = jacobi_step(pos, goff, gnbr, gS, giS, L, rate * h, acc, eout, gK, gq, du, du2, ref,
+                                          posb, nb, nw, h, rate, H, vw_top * h, dgam1, thr2, sweeps, glag, elanes,
+                                          gcounts)
             e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
         elif fast:
-            if n >= INTERLEAVE_MIN_BUBBLES:  # the same bits, with the rows read back while in cache
-                nbad = rows_and_pull(pos, pi8, pj8, S, iS, L, rate * h, trows, eout, rowptr, jptr, jq, acc)
-            else:
-                nbad = pair_rows(pos, pi8, pj8, S, iS, L, rate * h, trows, eout)
-                pull_rows(rowptr, jptr, jq, trows, acc)
+            nbad = pair_rows(pos, pi8, pj8, S, iS, L, rate * h, trows, eout)
+            pull_rows(rowptr, jptr, jq, trows, acc)
             e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
         elif fused:
@@ -669,15 +666,8 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             # displacement, move and rebuild test in one pass (pairpass.step_move; the group kernel did
             # them above) into the other position buffer, which becomes the current one only if every
             # displacement is finite
-            if not grouped:
-                if jgrouped:
-                    for sweep in range(sweeps):
-                        if sweep % 2 == 0:
-                            jacobi_sweep(goff, gnbr, gK, gq, du, du2, nb, h)
-                        else:
-                            jacobi_sweep(goff, gnbr, gK, gq, du2, du, nb, h)
-                    kind = STEP_AFFINE
-                elif sweeps > 0:
+            if not (grouped or jgrouped):
+                if sweeps > 0:
                     block_rows(acc, nb, h, rate, minv, du)
                     for sweep in range(sweeps):
                         if sweep % 2 == 0:
@@ -882,11 +872,11 @@ class IntegratorSettings:
     kernel : {'auto', 'vector', 'scalar'}
         How the forces are evaluated for 2-D, mean-field, harmonic (alpha = 2)
         runs with 'euler', 'trapezoid-block' or 'trapezoid-jacobi': 'vector'
-        uses the vector pass of ``simcore.pairpass``; 'scalar' the one-sweep
+        uses the vector passes (``simcore.pairpass`` below ``GROUP_MIN_BUBBLES``,
+        ``simcore.bubblepass`` from there on); 'scalar' the one-sweep
         scalar pass ``mf_pass_2d`` (same physics, other summation order);
-        'auto' (default) the vector pass up to ``VECTOR_MAX_BUBBLES`` bubbles
-        (per integrator) and the scalar one above, whichever measured faster.  Other scenes
-        have one kernel and ignore this.
+        'auto' (default) the vector pass, which measured faster at every size
+        (``VECTOR_INTEGRATORS``).  Other scenes have one kernel and ignore this.
     """
 
     integrator: str = "trapezoid-jacobi"
@@ -1118,7 +1108,7 @@ class Runner:
 def _kernel_code(kernel, integrator, n):
     """``ip[IP_KERNEL]`` for ``IntegratorSettings.kernel``, the integrator and ``n`` bubbles: 0 vector, 1 scalar."""
     if kernel == "auto":
-        return 0 if n <= VECTOR_MAX_BUBBLES.get(integrator, 0) else 1
+        return 0 if integrator in VECTOR_INTEGRATORS else 1
     return 0 if kernel == "vector" else 1
 
 

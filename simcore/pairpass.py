@@ -32,10 +32,11 @@ sweep towards the full trapezoid system, in vector lanes too, from the pair
 blocks kept in the rows).  At N = 30 the whole block-trapezoid step costs
 about 0.4 of the scalar one (docs/performance.md).  The rows are 64 bytes per pair and
 per step, three times what the scalar pass moves; past several thousand
-bubbles they no longer fit in L2, and the scalar explicit step catches up,
-which is why ``IntegratorSettings(kernel='auto')`` switches to it there for
-``euler`` (``integrate.VECTOR_MAX_BUBBLES``); the trapezoids stay faster with
-the vector pass up to the largest size measured.
+bubbles they no longer fit in L2, and the cost per bubble grows with N.
+There, and for the explicit step at every size, run_chunk takes the group
+kernels of :mod:`simcore.bubblepass` instead (``integrate.GROUP_MIN_BUBBLES``),
+which need no rows; this module's pass stays the faster one for the two
+trapezoids below about 6400 bubbles.
 
 Both are written as numba intrinsics in plain LLVM vector IR
 (``<8 x double>``, ``llvm.sqrt``, ``llvm.masked.gather``, ``shufflevector``): no target-specific
@@ -75,7 +76,7 @@ ROW_FX, ROW_FY, ROW_BXX, ROW_BXY, ROW_BYY, ROW_CX, ROW_CY, ROW_E = range(8)
 PULL_SIGN = np.array([-1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 0.0])
 
 class _RowsCode:
-    """IR of the pair rows, one block of eight pairs at a time (shared by :func:`_pair_rows8` and :func:`_rows_pull8`).
+    """IR of the pair rows, one block of eight pairs at a time (the body of :func:`_pair_rows8`).
 
     Set up once per call (broadcast constants, the energy and deep-overlap
     accumulators); :meth:`block` emits the rows of block ``b``; :meth:`finish`
@@ -215,56 +216,6 @@ def _pull_rows8(typingctx, rowptr, jptr, jq, t, acc, sign):
         with cgutils.for_range(builder, n) as loop:
             _pull_bubble(builder, ra, jpa, jqa, ta, aa, sg, loop.index)
         return context.get_dummy_value()
-
-    return sig, codegen
-
-
-#: rows between a pair's row being written and the interleaved pull reading it (16 kB: still in L1)
-PULL_LAG = 256
-
-
-@intrinsic
-def _rows_pull8(typingctx, pos, pi, pj, S, iS, L, hr, t, eout, rowptr, jptr, jq, acc, sign):
-    """Vector body of :func:`rows_and_pull`: the blocks of :func:`_pair_rows8`, each bubble pulled once its rows are in."""
-    _require_rows(pos, pi, pj, S, iS, t, eout)
-    _require_pull(rowptr, jptr, jq, acc, sign)
-    sig = types.int64(pos, pi, pj, S, iS, L, hr, t, eout, rowptr, jptr, jq, acc, sign)
-
-    def codegen(context, builder, sig, args):
-        arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
-                for ty, v in zip(sig.args, args)]
-        posa, pia, pja, sa, isa, _, _, ta, ea, ra, jpa, jqa, aa, sga = arrs
-        code = _RowsCode(builder, posa, pia, pja, sa, isa, ta, ea, args[5], args[6])
-        nbub = builder.sub(builder.extract_value(ra.shape, 0), ir.Constant(I64, 1))
-        sg = builder.load(builder.bitcast(sga.data, V8.as_pointer()), align=8)
-        nxt = cgutils.alloca_once_value(builder, ir.Constant(I64, 0))
-        one = ir.Constant(I64, 1)
-        with cgutils.for_range(builder, code.nblk) as loop:
-            b = loop.index
-            code.block(b)
-            # rows 0 .. 8(b+1)-1 are written: pull, in order, every bubble whose rows all lie PULL_LAG rows
-            # back (a bubble's rows are those with pi == i and, earlier still, those with pj == i)
-            ready = builder.sub(builder.mul(builder.add(b, one), ir.Constant(I64, 8)), ir.Constant(I64, PULL_LAG))
-            hdr = builder.append_basic_block("rp.hdr")
-            body = builder.append_basic_block("rp.body")
-            out = builder.append_basic_block("rp.out")
-            builder.branch(hdr)
-            builder.position_at_end(hdr)
-            i = builder.load(nxt)
-            more = builder.icmp_signed("<", i, nbub)
-            # rowptr[i + 1], read at i (in bounds) once every bubble is done
-            end = builder.load(builder.gep(ra.data, [builder.select(more, builder.add(i, one), i)]))
-            go = builder.and_(more, builder.icmp_signed("<=", end, ready))
-            builder.cbranch(go, body, out)
-            builder.position_at_end(body)
-            _pull_bubble(builder, ra, jpa, jqa, ta, aa, sg, i)
-            builder.store(builder.add(i, one), nxt)
-            builder.branch(hdr)
-            builder.position_at_end(out)
-        start = builder.load(nxt)
-        with cgutils.for_range(builder, builder.sub(nbub, start)) as loop:  # the rest: last rows' bubbles, walls
-            _pull_bubble(builder, ra, jpa, jqa, ta, aa, sg, builder.add(start, loop.index))
-        return code.finish()
 
     return sig, codegen
 
@@ -676,24 +627,6 @@ def pull_rows(rowptr, jptr, jq, t, acc):
     if acc.shape[0] != rowptr.size - 1 or acc.shape[1] != 8 or t.shape[1] != 8 or t.shape[0] < jq.size:
         raise ValueError("pull_rows: acc must be (n, 8) and t hold a row per pair")
     _pull_rows8(rowptr, jptr, jq, t, acc, PULL_SIGN)
-
-
-@jit
-def rows_and_pull(pos, pi8, pj8, S, iS, L, hr, t, eout, rowptr, jptr, jq, acc):
-    """:func:`pair_rows` then :func:`pull_rows`, interleaved: each bubble is summed as soon as its rows are in.
-
-    A bubble's rows are those of its pairs with ``pi == i`` and, earlier in the
-    list, with ``pj == i``; once the rows up to ``rowptr[i + 1]`` (plus
-    ``PULL_LAG``) are written, it is pulled, while they are still in cache.
-    The same operations in the same order as the two passes one after the
-    other, so the same bits; it pays where the rows no longer fit in L2
-    (``integrate.INTERLEAVE_MIN_BUBBLES``).  Returns the deep-overlap count.
-    """
-    if S.size % 8 != 0 or pi8.size != S.size or pj8.size != S.size or pos.shape[1] != 2 or t.shape[0] < S.size \
-            or t.shape[1] != 8 or acc.shape[0] != rowptr.size - 1 or acc.shape[1] != 8 or t.shape[0] < jq.size \
-            or eout.size < 1:
-        raise ValueError("rows_and_pull: use the tables of pull_structure, (n, 2) positions and (n, 8) sums")
-    return _rows_pull8(pos, pi8, pj8, S, iS, np.float64(L), np.float64(hr), t, eout, rowptr, jptr, jq, acc, PULL_SIGN)
 
 
 @jit

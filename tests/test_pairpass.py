@@ -52,14 +52,6 @@ def test_vector_lanes_equal_scalar_twins_bit_for_bit(n_side, phi, w, seed, shift
     assert v["bad"] == r["bad"]
     assert_bitwise(v["e"], r["e"], "energy")
     assert_bitwise(v["acc"], r["acc"], "bubble sums")
-    # the interleaved pass (rows_and_pull): the same rows, sums, energy and count
-    t2, acc2, e2 = np.full_like(v["t"], np.nan), np.full_like(v["acc"], np.nan), np.full(1, np.nan)
-    bad2 = pp.rows_and_pull(pos, v["pi8"], v["pj8"], v["S"], v["iS"], s.L, hr, t2, e2, v["rowptr"], v["jptr"], v["jq"],
-                            acc2)
-    assert bad2 == r["bad"]
-    assert_bitwise(t2, r["t"], "interleaved rows")
-    assert_bitwise(acc2, r["acc"], "interleaved sums")
-    assert_bitwise(e2[0], r["e"], "interleaved energy")
     # one Jacobi correction: random du in the bulk rows, zero wall rows, random inverse blocks
     nb, n = s.n_bulk, pos.shape[0]
     rng = np.random.default_rng(seed)
@@ -474,12 +466,12 @@ def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_
     a stale numba cache: run_chunk's cached machine code has the kernels compiled in.
     """
     from simcore import bubblepass as bp
-    from simcore.integrate import GROUP_MIN_BUBBLES, INTERLEAVE_MIN_BUBBLES
+    from simcore.integrate import GROUP_MIN_BUBBLES
 
-    if n_side > 10:  # large enough for the interleaved rows-and-pull pass; not equilibrated (slow at this size)
+    if n_side > 10:  # large enough for the group kernels of every integrator; not equilibrated (slow at this size)
         s = build_system(SystemParams(n=n_side, phi=1.0, w=0.75, seed=3))
         s.pos[: s.n_bulk] += np.random.default_rng(3).normal(0, 0.05, size=(s.n_bulk, 2))
-        assert s.pos.shape[0] >= INTERLEAVE_MIN_BUBBLES
+        assert s.pos.shape[0] >= max(GROUP_MIN_BUBBLES.values())
     else:
         s = equilibrated_system(10, 1.0, 0.75, 3, noise=0.05)  # forces O(1e-2): a wrong dr shows in pos + dr
     h, rate = 0.1, 3e-3
