@@ -39,7 +39,28 @@ once, from the side of its first partner (``j > i``); the energy is summed per
 lane (lane ``l`` holds the bubbles ``i = l mod 8``, in order) and then over the lanes.
 
 The sums differ from :mod:`simcore.pairpass`'s only in the order of each
-bubble's additions (one chain here, two there), i.e. by round-off.
+bubble's additions (one chain here, two there), i.e. by round-off; they are
+added in the order in which the scalar pass ``integrate.mf_pass_2d`` scatters
+them (a bubble's pairs as second partner come earlier in the list), so the
+forces, blocks and ``c`` terms are the scalar pass's, bit for bit, and the
+explicit step gives the scalar kernel's positions.
+
+Entry points (``integrate.GROUP_MIN_BUBBLES`` says where run_chunk takes them):
+
+- :func:`bubble_step`: the explicit or block-trapezoid step, sums and move in
+  one pass (the explicit one without the block terms it does not use);
+- :func:`jacobi_step`: ``trapezoid-jacobi``.  :func:`jacobi_start` computes
+  the sums, stores each slot's pair block ``K_ij`` (quantity-major, no
+  transpose) and solves the blocks; :func:`jacobi_sweep` is one block-Jacobi
+  sweep ``du_i <- A_i (b_i - h/2 sum_j K_ij du_j)`` gathering the partners'
+  iterates; :func:`jacobi_step` runs the start, the sweeps and the move in one
+  pipelined loop, each stage :func:`group_lag` groups behind the previous
+  one, so that the blocks and iterates in flight stay in L2 (at N = 300 the
+  passes one after the other stream about 300 bytes per bubble per sweep
+  from L3).  The same bits either way;
+- :func:`bubble_sums`: the sums alone (tests, analysis).
+
+Each has a scalar twin (``*_reference``) that the tests compare bit for bit.
 """
 from __future__ import annotations
 
@@ -50,8 +71,9 @@ from numba.extending import intrinsic
 
 from .config import jit
 from .lanes import I32, I64, V8, broadcast, deinterleave, gather, require, splat, transpose8, vptr
-from .pairpass import (DEEP, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, _step_move_scalar, block_solve,
-                       lane_count, lane_total, row_terms, step_move, step_move_reference)
+from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes,
+                       _step_move_scalar, block_solve, lane_count, lane_total, row_terms, step_move,
+                       step_move_reference)
 
 #: the third kind of :func:`_group_pass8`: sums only, stored for every bubble
 SUMS_ONLY = -1
@@ -108,12 +130,8 @@ class _GroupCode:
     def __init__(self, builder, posa, nbra, sa, isa, offa, L, hr):
         self.builder = builder
         self.posa, self.nbra, self.sa, self.isa, self.offa = posa, nbra, sa, isa, offa
-        self.vL = broadcast(builder, L)
-        self.vhalf = builder.fmul(splat(0.5), self.vL)
-        self.vmhalf = builder.fsub(splat(0.0), self.vhalf)
-        self.vhr = broadcast(builder, hr)
+        self.lanes = PairLanes(builder, L, hr)
         self.base = builder.ptrtoint(posa.data, I64)
-        self.sqrt = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8]), "llvm.sqrt.v8f64")
         self.vi64 = ir.VectorType(I64, 8)
         self.deep = cgutils.alloca_once_value(builder, ir.Constant(self.vi64, [0] * 8))
         self.elanes = cgutils.alloca_once_value(builder, ir.Constant(V8, [0.0] * 8))
@@ -127,7 +145,6 @@ class _GroupCode:
         Jacobi sweeps' matrix.
         """
         builder, vi64 = self.builder, self.vi64
-        vL, vhalf, vmhalf, vhr = self.vL, self.vhalf, self.vmhalf, self.vhr
         xi, yi = deinterleave(builder, self.posa.data, g)
         ii = builder.add(broadcast_i64(builder, builder.mul(g, ir.Constant(I64, 8))),
                          ir.Constant(vi64, list(range(8))))
@@ -142,35 +159,17 @@ class _GroupCode:
             invs = builder.load(vptr(builder, self.isa.data, k), align=8)
             dx = builder.fsub(xi, gather(builder, self.base, vj, 0))
             dy = builder.fsub(yi, gather(builder, self.base, vj, 8))
-            # minimum image along x, as cells.min_image
-            dx = builder.select(builder.fcmp_ordered(">", dx, vhalf), builder.fsub(dx, vL),
-                                builder.select(builder.fcmp_ordered("<", dx, vmhalf), builder.fadd(dx, vL), dx))
-            r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
-            # "not r2 >= S^2": a NaN separation counts as a contact, so NaN reaches the energy
-            on = builder.fcmp_unordered("<", r2, builder.fmul(s, s))
+            q, deep = self.lanes.terms(dx, dy, s, invs, full)
             upper = builder.icmp_signed(">", vj, ii)  # the pair's own side: energy and count once per pair
-            deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(splat(DEEP), s), s))
             builder.store(builder.add(builder.load(self.deep), builder.zext(builder.and_(deep, upper), vi64)),
                           self.deep)
-            r2s = builder.select(on, r2, splat(1.0))
-            ir_ = builder.fdiv(splat(1.0), builder.call(self.sqrt, [r2s]))
-            gg = builder.select(on, builder.fsub(ir_, invs), splat(0.0))
-            xi_ = builder.fsub(s, builder.fmul(r2s, ir_))
-            e = builder.select(on, builder.fmul(builder.fmul(splat(0.5), xi_), builder.fmul(xi_, invs)), splat(0.0))
-            e = builder.select(upper, e, splat(0.0))
-            builder.store(builder.fadd(builder.load(self.elanes), e), self.elanes)
-            q = [builder.fmul(gg, dx), builder.fmul(gg, dy)] + [None] * 5 + [e]
-            if full:
-                c = builder.select(on, builder.fmul(builder.fmul(ir_, ir_), ir_), splat(0.0))
-                kxx = builder.fsub(gg, builder.fmul(builder.fmul(c, dx), dx))
-                kxy = builder.fmul(builder.fmul(builder.fsub(splat(0.0), c), dx), dy)
-                kyy = builder.fsub(gg, builder.fmul(builder.fmul(c, dy), dy))
-                a = builder.fmul(vhr, dy)
-                q[2:7] = [kxx, kxy, kyy, builder.fmul(kxx, a), builder.fmul(kxy, a)]
-                if kout is not None:
-                    k3 = builder.mul(k, ir.Constant(I64, 3))
-                    for m, term in enumerate((kxx, kxy, kyy)):
-                        builder.store(term, vptr(builder, kout.data, builder.add(k3, ir.Constant(I64, m))), align=8)
+            q[ROW_E] = builder.select(upper, q[ROW_E], splat(0.0))
+            builder.store(builder.fadd(builder.load(self.elanes), q[ROW_E]), self.elanes)
+            if kout is not None:
+                k3 = builder.mul(k, ir.Constant(I64, 3))
+                for m in range(3):
+                    builder.store(q[ROW_BXX + m], vptr(builder, kout.data, builder.add(k3, ir.Constant(I64, m))),
+                                  align=8)
             for acc, term in zip(self.sums, q):
                 if term is not None:
                     builder.store(builder.fadd(builder.load(acc), term), acc)

@@ -75,6 +75,54 @@ ROW_FX, ROW_FY, ROW_BXX, ROW_BXY, ROW_BYY, ROW_CX, ROW_CY, ROW_E = range(8)
 #: sign with which a pair's row enters the sum of its second partner
 PULL_SIGN = np.array([-1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 0.0])
 
+class PairLanes:
+    """IR of the harmonic (alpha = 2) pair terms of eight pairs, one per lane: the arithmetic of :func:`row_terms`.
+
+    Set up once per intrinsic call (the broadcasts of ``L``, ``L/2`` and ``hr``,
+    ``llvm.sqrt``); shared by this module's pair rows and by the group kernels
+    of :mod:`simcore.bubblepass`, so that the pair physics is written once.
+    """
+
+    def __init__(self, builder, L, hr):
+        self.builder = builder
+        self.vL = broadcast(builder, L)
+        self.vhalf = builder.fmul(splat(0.5), self.vL)
+        self.vmhalf = builder.fsub(splat(0.0), self.vhalf)
+        self.vhr = broadcast(builder, hr)
+        self.sqrt = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8]), "llvm.sqrt.v8f64")
+
+    def terms(self, dx, dy, s, invs, full=True):
+        """``(q, deep)`` for the separations ``dx`` (before the minimum image), ``dy``.
+
+        ``q``: ``[g dx, g dy, kxx, kxy, kyy, kxx a, kxy a, e]`` (the row layout,
+        ``a = hr dy``), with ``None`` for the five block terms when not
+        ``full``; out of contact every term is an exact zero.  ``deep``
+        (``<8 x i1>``): the pair overlaps by more than S/2.
+        """
+        builder, vL = self.builder, self.vL
+        # minimum image along x, as cells.min_image
+        dx = builder.select(builder.fcmp_ordered(">", dx, self.vhalf), builder.fsub(dx, vL),
+                            builder.select(builder.fcmp_ordered("<", dx, self.vmhalf), builder.fadd(dx, vL), dx))
+        r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
+        # "not r2 >= S^2": a NaN separation counts as a contact, so NaN reaches the energy
+        on = builder.fcmp_unordered("<", r2, builder.fmul(s, s))
+        deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(splat(DEEP), s), s))
+        r2s = builder.select(on, r2, splat(1.0))
+        ir_ = builder.fdiv(splat(1.0), builder.call(self.sqrt, [r2s]))
+        g = builder.select(on, builder.fsub(ir_, invs), splat(0.0))
+        xi = builder.fsub(s, builder.fmul(r2s, ir_))
+        e = builder.select(on, builder.fmul(builder.fmul(splat(0.5), xi), builder.fmul(xi, invs)), splat(0.0))
+        q = [builder.fmul(g, dx), builder.fmul(g, dy)] + [None] * 5 + [e]
+        if full:
+            c = builder.select(on, builder.fmul(builder.fmul(ir_, ir_), ir_), splat(0.0))
+            kxx = builder.fsub(g, builder.fmul(builder.fmul(c, dx), dx))
+            kxy = builder.fmul(builder.fmul(builder.fsub(splat(0.0), c), dx), dy)
+            kyy = builder.fsub(g, builder.fmul(builder.fmul(c, dy), dy))
+            a = builder.fmul(self.vhr, dy)
+            q[2:7] = [kxx, kxy, kyy, builder.fmul(kxx, a), builder.fmul(kxy, a)]
+        return q, deep
+
+
 class _RowsCode:
     """IR of the pair rows, one block of eight pairs at a time (the body of :func:`_pair_rows8`).
 
@@ -86,12 +134,8 @@ class _RowsCode:
     def __init__(self, builder, posa, pia, pja, sa, isa, ta, ea, L, hr):
         self.builder = builder
         self.pia, self.pja, self.sa, self.isa, self.ta = pia, pja, sa, isa, ta
-        self.vL = broadcast(builder, L)
-        self.vhalf = builder.fmul(splat(0.5), self.vL)
-        self.vmhalf = builder.fsub(splat(0.0), self.vhalf)
-        self.vhr = broadcast(builder, hr)
+        self.lanes = PairLanes(builder, L, hr)
         self.base = builder.ptrtoint(posa.data, I64)
-        self.sqrt = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8]), "llvm.sqrt.v8f64")
         self.vi64 = ir.VectorType(I64, 8)
         self.bad = cgutils.alloca_once_value(builder, ir.Constant(self.vi64, [0] * 8))
         self.eout = ea.data
@@ -100,36 +144,17 @@ class _RowsCode:
 
     def block(self, b):
         builder, vi64, base = self.builder, self.vi64, self.base
-        vL, vhalf, vmhalf, vhr = self.vL, self.vhalf, self.vmhalf, self.vhr
         vi = builder.load(builder.bitcast(builder.gep(self.pia.data, [builder.mul(b, ir.Constant(I64, 8))]),
                                           vi64.as_pointer()), align=8)
         vj = builder.load(builder.bitcast(builder.gep(self.pja.data, [builder.mul(b, ir.Constant(I64, 8))]),
                                           vi64.as_pointer()), align=8)
         dx = builder.fsub(gather(builder, base, vi, 0), gather(builder, base, vj, 0))
         dy = builder.fsub(gather(builder, base, vi, 8), gather(builder, base, vj, 8))
-        # minimum image along x, as cells.min_image
-        dx = builder.select(builder.fcmp_ordered(">", dx, vhalf), builder.fsub(dx, vL),
-                            builder.select(builder.fcmp_ordered("<", dx, vmhalf), builder.fadd(dx, vL), dx))
         s = builder.load(vptr(builder, self.sa.data, b), align=8)
         invs = builder.load(vptr(builder, self.isa.data, b), align=8)
-        r2 = builder.fadd(builder.fmul(dx, dx), builder.fmul(dy, dy))
-        # "not r2 >= S^2": a NaN separation counts as a contact, so NaN reaches the energy
-        on = builder.fcmp_unordered("<", r2, builder.fmul(s, s))
-        deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(splat(DEEP), s), s))
+        q, deep = self.lanes.terms(dx, dy, s, invs)
         builder.store(builder.add(builder.load(self.bad), builder.zext(deep, vi64)), self.bad)
-        r2s = builder.select(on, r2, splat(1.0))
-        ir_ = builder.fdiv(splat(1.0), builder.call(self.sqrt, [r2s]))
-        g = builder.select(on, builder.fsub(ir_, invs), splat(0.0))
-        c = builder.select(on, builder.fmul(builder.fmul(ir_, ir_), ir_), splat(0.0))
-        xi = builder.fsub(s, builder.fmul(r2s, ir_))
-        kxx = builder.fsub(g, builder.fmul(builder.fmul(c, dx), dx))
-        kxy = builder.fmul(builder.fmul(builder.fsub(splat(0.0), c), dx), dy)
-        kyy = builder.fsub(g, builder.fmul(builder.fmul(c, dy), dy))
-        a = builder.fmul(vhr, dy)
-        e = builder.select(on, builder.fmul(builder.fmul(splat(0.5), xi), builder.fmul(xi, invs)), splat(0.0))
-        builder.store(builder.fadd(builder.load(self.esum), e), self.esum)
-        q = [builder.fmul(g, dx), builder.fmul(g, dy), kxx, kxy, kyy,
-             builder.fmul(kxx, a), builder.fmul(kxy, a), e]
+        builder.store(builder.fadd(builder.load(self.esum), q[ROW_E]), self.esum)
         # quantity-major lanes -> one row per pair
         row0 = builder.mul(b, ir.Constant(I64, 8))
         for k, row in enumerate(transpose8(builder, q)):

@@ -1,6 +1,8 @@
 """Packings and checks shared by the tests of the 2-D mean-field kernels (test_pairpass, test_bubblepass)."""
 import numpy as np
 
+from simcore.cells import build_pairs
+from simcore.integrate import inverse_contact_distance, mf_pass_2d
 from simcore.minimize import equilibrate
 from simcore.system import SystemParams, build_system
 
@@ -78,3 +80,24 @@ def pair_scale(t, cols):
 
 
 CASES = [(8, 1.0, 0.75, 0), (8, 0.85, 0.1, 1), (12, 1.0, 0.1, 2), (12, 0.85, 0.75, 3)]
+
+
+def fused_scalar_case(which, seed, hr):
+    """A random or an equilibrated (noisy) packing, its list, and the scalar fused pass (integrate.mf_pass_2d) on it.
+
+    Returns ``(s, pos, pi, pj, f, blocks, e, worst, kp)``: the system, the positions, the list, the forces, the
+    bulk's ``[bxx, bxy, byy, cx, cy]``, the energy, the largest relative overlap and the stored pair blocks.
+    """
+    if which == "random":
+        s, pos = random_system(10, 1.0, 0.75, seed)
+    else:
+        s = equilibrated_system(8, 1.0, 0.75, seed, noise=0.02)
+        pos = s.pos
+    nb, nw, n = s.n_bulk, s.n_wall, pos.shape[0]
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    f = np.zeros((n, 2))
+    blocks = [np.zeros(nb) for _ in range(5)]
+    kp = np.zeros((3, pi.size))
+    e, worst = mf_pass_2d(pos, s.radius, inverse_contact_distance(s.radius, pi, pj), pi, pj, s.L, 2.0, nb, nw,
+                          True, hr, f, *blocks, True, kp)
+    return s, pos, pi, pj, f, blocks, e, worst, kp

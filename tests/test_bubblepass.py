@@ -8,9 +8,9 @@ from hypothesis import given, settings, strategies as st
 from simcore import bubblepass as bp
 from simcore import pairpass as pp
 from simcore.cells import build_pairs
-from simcore.integrate import inverse_contact_distance, mf_pass_2d
 
-from packings import CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_system, pair_scale, random_system
+from packings import (CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_system, fused_scalar_case, pair_scale,
+                      random_system)
 
 
 def sums(pos, radius, pi, pj, L, hr, kernel="vector", full=True):
@@ -164,21 +164,12 @@ def test_sums_match_naive_oracle(n_side, phi, w, seed):
 def test_sums_are_the_scalar_fused_pass_bit_for_bit(which, seed):
     """Each bubble's terms are added in the order mf_pass_2d scatters them (the pairs where it is second come
     first in the list), so the force, the blocks and the c terms are the scalar pass's, bit for bit."""
-    if which == "random":
-        s, pos = random_system(10, 1.0, 0.75, seed)
-    else:
-        s = equilibrated_system(8, 1.0, 0.75, seed, noise=0.02)
-        pos = s.pos
     hr = 1e-3
-    nb, nw, n = s.n_bulk, s.n_wall, pos.shape[0]
-    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    s, pos, pi, pj, f, blocks, e2, worst, _ = fused_scalar_case(which, seed, hr)
+    nb = s.n_bulk
     _, acc, e, deep = sums(pos, s.radius, pi, pj, s.L, hr)
-    f = np.zeros((n, 2))
-    arr = [np.zeros(nb) for _ in range(5)]
-    e2, worst = mf_pass_2d(pos, s.radius, inverse_contact_distance(s.radius, pi, pj), pi, pj, s.L, 2.0, nb, nw,
-                           True, hr, f, *arr, False, np.zeros((3, 0)))
     assert_bitwise(acc[:, :2], f, "forces")
-    assert_bitwise(acc[:nb, 2:7], np.column_stack(arr), "blocks and c terms")
+    assert_bitwise(acc[:nb, 2:7], np.column_stack(blocks), "blocks and c terms")
     assert e == pytest.approx(e2, rel=1e-13)  # the energy in lanes: another order
     assert (deep > 0) == (worst > 0.5)
 

@@ -13,8 +13,8 @@ from simcore.integrate import (IntegratorSettings, Runner, _jacobi_sweep, invers
 from simcore.system import SystemParams, build_system
 
 import naive
-from packings import (CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_system, pair_scale,
-                      random_system)
+from packings import (CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_system, fused_scalar_case,
+                      pair_scale, random_system)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -147,21 +147,10 @@ def test_dense_oracle_blocks_are_derivatives_of_naive_forces():
 @pytest.mark.parametrize("which", ["random", "equilibrated"])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_split_pass_matches_fused_scalar_kernel(which, seed):
-    if which == "random":
-        s, pos = random_system(10, 1.0, 0.75, seed)
-    else:
-        s = equilibrated_system(8, 1.0, 0.75, seed, noise=0.02)
-        pos = s.pos
     hr = 1e-3
-    nb, nw, n = s.n_bulk, s.n_wall, pos.shape[0]
-    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    s, pos, pi, pj, f, (bxx, bxy, byy, cx, cy), e, worst, kp = fused_scalar_case(which, seed, hr)
+    nb = s.n_bulk
     v = split_pass(pos, s.radius, pi, pj, s.L, hr)
-    f = np.zeros((n, 2))
-    arr = [np.zeros(nb) for _ in range(5)]
-    kp = np.zeros((3, pi.size))
-    e, worst = mf_pass_2d(pos, s.radius, inverse_contact_distance(s.radius, pi, pj), pi, pj, s.L, 2.0, nb, nw,
-                          True, hr, f, *arr, True, kp)
-    bxx, bxy, byy, cx, cy = arr
     acc, t = v["acc"], v["t"]
     assert v["e"] == pytest.approx(e, rel=1e-13)
     assert (v["bad"] > 0) == (worst > 0.5)
