@@ -8,6 +8,7 @@ from hypothesis import given, settings, strategies as st
 from simcore import bubblepass as bp
 from simcore import pairpass as pp
 from simcore.cells import build_pairs
+from simcore.system import SystemParams, build_system
 
 from packings import (CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_system, fused_scalar_case, pair_scale,
                       random_system)
@@ -303,3 +304,68 @@ def test_jacobi_tables_are_checked():
         bp.jacobi_sweep(off, nbr, K, gq[:-8], du, du.copy(), nb, 0.1)
     with pytest.raises(ValueError):
         bp.jacobi_sweep(off, nbr, K, gq, du, du.copy(), n + 1, 0.1)
+
+
+@settings(max_examples=20, deadline=None, derandomize=True)
+@given(n_side=st.sampled_from([3, 5, 8, 12, 20]), lattice=st.booleans(), seed=st.integers(0, 10_000),
+       sweeps=st.integers(0, 4), thr2=st.sampled_from([0.0, 1e-6, 1e300]))
+def test_pipelined_jacobi_step_is_the_passes_bit_for_bit(n_side, lattice, seed, sweeps, thr2):
+    """jacobi_step runs start, sweeps and move in one loop, each stage group_lag groups behind: the same bits as
+    the passes one after the other, whether the lag is small (the builder's row order) or the whole system."""
+    if lattice:
+        s = build_system(SystemParams(n=n_side, phi=1.0, w=0.75, seed=seed))
+        s.pos[: s.n_bulk] += np.random.default_rng(seed).normal(0, 0.05, size=(s.n_bulk, 2))
+        pos = s.pos
+    else:
+        s, pos = random_system(n_side, 1.0, 0.75, seed)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    n, nb, nw = pos.shape[0], s.n_bulk, s.n_wall
+    tables = bp.neighbour_groups(pi, pj, s.radius, n)
+    lag = bp.group_lag(tables[0], tables[1], nb)
+    h, rate, wall_dx = 0.1, 1e-3, 1e-4
+    ref = pos + np.random.default_rng(seed).normal(0, 1e-3, pos.shape)
+    # the passes
+    want = jacobi_run(pos, s, pi, pj, h, rate, sweeps)
+    out_ref = np.full_like(pos, np.nan)
+    counts_ref = pp.step_move(pp.STEP_AFFINE, want["acc"], want["du"], pos, ref, out_ref, nb, nw, h, rate, s.H,
+                              wall_dx, 0.0, thr2)
+    # the pipeline
+    K, gq = bp.jacobi_tables(tables[0])
+    acc, e = np.zeros((n, 8)), np.zeros(1)
+    du, du2, out = np.zeros((n, 2)), np.zeros((n, 2)), np.full_like(pos, np.nan)
+    deep, bad, far = bp.jacobi_step(pos, *tables, s.L, rate * h, acc, e, K, gq, du, du2, ref, out, nb, nw, h, rate,
+                                    s.H, wall_dx, 0.0, thr2, sweeps, lag, np.zeros(8), np.zeros(3, np.int64))
+    assert_bitwise(out, out_ref, "positions")
+    assert_bitwise(e[0], want["e"], "energy")
+    assert (deep, bad, far) == (want["deep"],) + tuple(int(c) for c in counts_ref)
+    assert_bitwise(du2 if sweeps % 2 else du, want["du"], "last iterate")
+    if lattice and n_side >= 12:
+        assert lag < n // 16  # the builder's row order keeps neighbours a few rows apart: a short pipeline
+
+
+def test_group_lag():
+    s = build_system(SystemParams(n=16, phi=1.0, w=0.75, seed=1))
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    off, nbr, _, _ = bp.neighbour_groups(pi, pj, s.radius, s.pos.shape[0])
+    nb = s.n_bulk
+    gaps = [abs(int(j) // 8 - int(i) // 8) for i, j in zip(pi, pj) if j < nb]
+    assert bp.group_lag(off, nbr, nb) == max(gaps)
+
+
+def test_pipeline_one_group_short_reads_stale_iterates():
+    """The lag matters: one group short of group_lag, a sweep reads iterates not yet written (so the bitwise
+    test above can fail)."""
+    s = build_system(SystemParams(n=20, phi=1.0, w=0.75, seed=3))
+    s.pos[: s.n_bulk] += np.random.default_rng(3).normal(0, 0.05, size=(s.n_bulk, 2))
+    pos, n, nb, nw = s.pos, s.pos.shape[0], s.n_bulk, s.n_wall
+    pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n)
+    lag = bp.group_lag(tables[0], tables[1], nb)
+    outs = []
+    for lg in (lag, lag - 1):
+        K, gq = bp.jacobi_tables(tables[0])
+        du, du2, out = np.zeros((n, 2)), np.zeros((n, 2)), np.full_like(pos, np.nan)
+        bp.jacobi_step(pos, *tables, s.L, 1e-4, np.zeros((n, 8)), np.zeros(1), K, gq, du, du2, pos, out, nb, nw, 0.1,
+                       1e-3, s.H, 1e-4, 0.0, 1.0, 2, lg, np.zeros(8), np.zeros(3, np.int64))
+        outs.append(out)
+    assert lag > 0 and not np.array_equal(outs[0], outs[1])
