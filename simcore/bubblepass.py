@@ -1,4 +1,4 @@
-"""The explicit and block-trapezoid steps of the 2-D mean-field protocols in one pass, eight bubbles per vector.
+"""The 2-D mean-field steps (explicit, block trapezoid, Jacobi trapezoid) in group form: eight bubbles per vector.
 
 :mod:`simcore.pairpass` evaluates each pair of the half Verlet list once, in
 the lanes of a vector, transposes the eight terms into a row per pair, and
@@ -70,7 +70,7 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from .config import jit
-from .lanes import I32, I64, V8, broadcast, deinterleave, gather, require, splat, transpose8, vptr
+from .lanes import I32, I64, V8, broadcast, deinterleave, gather, interleave, require, splat, transpose8, vptr
 from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes,
                        _step_move_scalar, block_solve, lane_count, lane_total, row_terms, step_move,
                        step_move_reference)
@@ -188,6 +188,13 @@ def load_nbr(builder, nbra, k):
     v = builder.load(builder.bitcast(builder.gep(nbra.data, [builder.mul(k, ir.Constant(I64, 8))]),
                                      ir.VectorType(I32, 8).as_pointer()), align=4)
     return builder.sext(v, ir.VectorType(I64, 8))
+
+
+def bulk_lanes(builder, g, nb):
+    """``<8 x i1>``: which lanes of group ``g`` hold bulk bubbles (``8g + l < nb``)."""
+    ii = builder.add(broadcast_i64(builder, builder.mul(g, ir.Constant(I64, 8))),
+                     ir.Constant(ir.VectorType(I64, 8), list(range(8))))
+    return builder.icmp_signed("<", ii, broadcast_i64(builder, nb))
 
 
 def broadcast_i64(builder, x):
@@ -392,14 +399,12 @@ def jacobi_tables(off):
 
 def _jstart_group(builder, code, mv, acca, ka, gqa, dua, nb, gmove, g):
     """IR of the Jacobi start of group ``g``: sums and pair blocks, block solve into ``gq`` and ``du``."""
-    lanes = ir.Constant(ir.VectorType(I64, 8), list(range(8)))
     c, x, y = code.sums_of(g, True, ka)
     sol = mv.solve(c)
     g6 = builder.mul(g, ir.Constant(I64, 6))
     for m in range(6):
         builder.store(sol[m], vptr(builder, gqa.data, builder.add(g6, ir.Constant(I64, m))), align=8)
-    bulk = builder.icmp_signed("<", builder.add(broadcast_i64(builder, builder.mul(g, ir.Constant(I64, 8))), lanes),
-                               broadcast_i64(builder, nb))
+    bulk = bulk_lanes(builder, g, nb)
     du0 = builder.select(bulk, sol[6], splat(0.0))  # walls: no iterate (they move rigidly)
     du1 = builder.select(bulk, sol[7], splat(0.0))
     mv.store(dua, g, du0, du1)
@@ -469,16 +474,8 @@ class _SweepCode:
         r1 = builder.fsub(b1, builder.fmul(self.hh, builder.load(sy)))
         u0 = builder.fadd(builder.fmul(a00, r0), builder.fmul(a01, r1))
         u1 = builder.fadd(builder.fmul(a10, r0), builder.fmul(a11, r1))
-        lanes = ir.Constant(ir.VectorType(I64, 8), list(range(8)))
-        bulk = builder.icmp_signed("<", builder.add(broadcast_i64(builder, builder.mul(g, ir.Constant(I64, 8))),
-                                                    lanes), broadcast_i64(builder, self.nb))
-        u0 = builder.select(bulk, u0, splat(0.0))
-        u1 = builder.select(bulk, u1, splat(0.0))
-        o2 = builder.mul(g, ir.Constant(I64, 2))
-        builder.store(builder.shuffle_vector(u0, u1, ir.Constant(ir.VectorType(I32, 8), [0, 8, 1, 9, 2, 10, 3, 11])),
-                      vptr(builder, dout, o2), align=8)
-        builder.store(builder.shuffle_vector(u0, u1, ir.Constant(ir.VectorType(I32, 8), [4, 12, 5, 13, 6, 14, 7, 15])),
-                      vptr(builder, dout, builder.add(o2, ir.Constant(I64, 1))), align=8)
+        bulk = bulk_lanes(builder, g, self.nb)  # walls: no iterate
+        interleave(builder, dout, g, builder.select(bulk, u0, splat(0.0)), builder.select(bulk, u1, splat(0.0)))
 
 
 def _jsweep_codegen(context, builder, sig, args):

@@ -535,13 +535,13 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     byy = np.zeros(nbs)
     cx = np.zeros(nbs)
     cy = np.zeros(nbs)
-    minv = np.zeros((nb if fast else 0, 4))
+    minv = np.zeros((nb if fast and not (grouped or jgrouped) else 0, 4))
     du2 = np.zeros((nf8, 2))
     # the vector path's second position buffer (swapped with pos at each step; see the end)
     posb = np.empty((nf8, d))
     flips = 0
     due = -1  # rebuild verdict for this step: -1 unknown (test it), 0 no, 1 yes
-    nfin, far, dgam1, thr2 = 0, 0, 0.0, 0.0  # the step's verdicts (set before the move by the group kernel)
+    nfin, far, dgam1, thr2 = 0, 0, 0.0, 0.0  # the step's verdicts (the group kernels set them with the forces)
     status = RUNNING
     while True:
         if m >= M - 3 or (frame_every > 0 and nf >= F):
@@ -578,16 +578,15 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
         if clipped:
             h = t_end - t
         kind = STEP_EULER if integ == EULER else STEP_BLOCK
-        if grouped:  # forces, energy and the step itself, into posb (swapped in below, if all is well)
+        if fast:  # the rebuild test of the step about to be taken (at its end: strain + rate h)
             dgam1 = strain + rate * h - fs[FS_SREF]
             thr2 = rebuild_threshold2(dgam1, skin, ycut)
+        if grouped:  # forces, energy and the step itself, into posb (swapped in below, if all is well)
             nbad, nfin, far = bubble_step(kind, pos, goff, gnbr, gS, giS, L, rate * h, acc, eout, ref, posb, nb, nw,
                                           h, rate, H, vw_top * h, dgam1, thr2, elanes, gcounts)
             e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
         elif jgrouped:  # the whole step, pipelined: forces, energy, block solve, sweeps, move into posb
-            dgam1 = strain + rate * h - fs[FS_SREF]
-            thr2 = rebuild_threshold2(dgam1, skin, ycut)
             nbad, nfin, far = jacobi_step(pos, goff, gnbr, gS, giS, L, rate * h, acc, eout, gK, gq, du, du2, ref,
                                           posb, nb, nw, h, rate, H, vw_top * h, dgam1, thr2, sweeps, glag, elanes,
                                           gcounts)
@@ -675,8 +674,6 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
                         else:
                             jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du2, du, nb, h)
                     kind = STEP_AFFINE
-                dgam1 = strain + rate * h - fs[FS_SREF]
-                thr2 = rebuild_threshold2(dgam1, skin, ycut)
                 nfin, far = step_move(kind, acc, du2 if sweeps % 2 == 1 else du, pos, ref, posb, nb, nw, h, rate, H,
                                       vw_top * h, dgam1, thr2)
             if nfin > 0:
@@ -1005,7 +1002,7 @@ class Runner:
         self.ip[[IP_NBULK, IP_NWALL, IP_CLOSURE, IP_INTEG, IP_STEP_END, IP_STRIDE, IP_FRAME_EVERY, IP_CGMAX, IP_FINAL,
                  IP_EXTREMA, IP_SWEEPS, IP_KERNEL]] = [
             p.n_bulk, p.n_wall, CLOSURES[settings.drag], INTEGRATORS[settings.integrator], 0, stride, frame_every,
-            settings.cg_maxit, 1, int(extrema), settings.sweeps, _kernel_code(settings.kernel, settings.integrator, n)]
+            settings.cg_maxit, 1, int(extrema), settings.sweeps, _kernel_code(settings.kernel, settings.integrator)]
         self.fs = np.zeros(N_FS)
         self.fs[FS_H] = settings.dt
         self.fs[FS_STRAIN] = strain0
@@ -1105,8 +1102,8 @@ class Runner:
         return None
 
 
-def _kernel_code(kernel, integrator, n):
-    """``ip[IP_KERNEL]`` for ``IntegratorSettings.kernel``, the integrator and ``n`` bubbles: 0 vector, 1 scalar."""
+def _kernel_code(kernel, integrator):
+    """``ip[IP_KERNEL]`` for ``IntegratorSettings.kernel`` and the integrator: 0 vector, 1 scalar."""
     if kernel == "auto":
         return 0 if integrator in VECTOR_INTEGRATORS else 1
     return 0 if kernel == "vector" else 1

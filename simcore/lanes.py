@@ -113,3 +113,12 @@ def deinterleave(builder, ptr2, b):
                       align=8)
     return (shuffle(builder, p0, p1, [0, 2, 4, 6, 8, 10, 12, 14]),
             shuffle(builder, p0, p1, [1, 3, 5, 7, 9, 11, 13, 15]))
+
+
+def interleave(builder, ptr2, b, x, y):
+    """Store the x and y lanes of bubbles ``8b..8b+7`` into a C-contiguous (n, 2) float64 array (the inverse
+    of :func:`deinterleave`)."""
+    o2 = builder.mul(b, ir.Constant(I64, 2))
+    builder.store(shuffle(builder, x, y, [0, 8, 1, 9, 2, 10, 3, 11]), vptr(builder, ptr2, o2), align=8)
+    builder.store(shuffle(builder, x, y, [4, 12, 5, 13, 6, 14, 7, 15]),
+                  vptr(builder, ptr2, builder.add(o2, ir.Constant(I64, 1))), align=8)

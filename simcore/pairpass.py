@@ -62,7 +62,7 @@ from numba.extending import intrinsic
 
 from .cells import comoving_u2, min_image
 from .config import jit
-from .lanes import (D, I32, I64, V2, V4, V8, broadcast, deinterleave, gather, require, segment_sum, shuffle,
+from .lanes import (D, I32, I64, V2, V4, V8, broadcast, deinterleave, gather, interleave, require, segment_sum,
                     shuffle4, splat, transpose8, vptr)
 
 #: blow-up bound: an overlap beyond this fraction of R_i + R_j is not a foam any more
@@ -436,11 +436,7 @@ class MoveLanes:
 
     def store(self, outa, b, x1, y1):
         """Bubbles ``8b..8b+7`` of the (n, 2) array ``outa``, from their x and y lanes."""
-        builder = self.builder
-        o2 = builder.mul(b, ir.Constant(I64, 2))
-        builder.store(shuffle(builder, x1, y1, [0, 8, 1, 9, 2, 10, 3, 11]), vptr(builder, outa.data, o2), align=8)
-        builder.store(shuffle(builder, x1, y1, [4, 12, 5, 13, 6, 14, 7, 15]),
-                      vptr(builder, outa.data, builder.add(o2, ir.Constant(I64, 1))), align=8)
+        interleave(self.builder, outa.data, b, x1, y1)
 
 
 def lane_count(builder, v):
