@@ -70,7 +70,7 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from .config import jit
-from .lanes import I32, I64, V8, broadcast, deinterleave, gather, interleave, require, splat, transpose8, vptr
+from .lanes import I32, I64, V8, broadcast, gather, require, scatter, splat, transpose8, vptr
 from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes,
                        _step_move_scalar, block_solve, lane_count, lane_total, row_terms, step_move,
                        step_move_reference)
@@ -79,57 +79,78 @@ from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, Move
 SUMS_ONLY = -1
 
 
-@jit
-def neighbour_groups(pi, pj, radius, n):
-    """The per-rebuild tables ``off, nbr, S, iS`` of the pass (module docstring) from the half list ``pi < pj``.
+#: the lanes of a group are bubbles of similar neighbour counts, sorted within windows of this many
+#: (in index order, bulk and walls apart): it cuts the groups' padding from 1.28 to 1.05 slots per
+#: neighbour at w = 0.75 while keeping a group's bubbles, and so the rows they read, close together
+GROUP_WINDOW = 64
 
-    ``off`` has ``ng + 2`` entries for ``ng = ceil(n / 8)`` groups: the slot offsets, then ``n`` itself, which
-    every call checks against the positions it is given.
+
+@jit
+def neighbour_groups(pi, pj, radius, n, nb):
+    """The per-rebuild tables ``off, nbr, S, iS, perm`` of the pass (module docstring) from the half list
+    ``pi < pj`` of ``n`` bubbles, the first ``nb`` of them the bulk.
+
+    ``perm[p]`` is the bubble in lane ``p % 8`` of group ``p // 8``: the bulk first, then the walls, each
+    in windows of ``GROUP_WINDOW`` bubbles sorted by neighbour count (stable).  ``off`` has ``ng + 2``
+    entries for ``ng = ceil(n / 8)`` groups: the slot offsets, then ``n`` itself, which every call checks
+    against the positions it is given.
     """
     if n >= 2 ** 31:
         raise ValueError("neighbour_groups: the neighbour table holds int32 indices (under 2^31 bubbles)")
+    if nb < 0 or nb > n:
+        raise ValueError("neighbour_groups: 0 <= nb <= n")
     m = pi.size
     deg = np.zeros(n, np.int64)
     for q in range(m):
         deg[pi[q]] += 1
         deg[pj[q]] += 1
+    perm = np.empty(n, np.int32)
+    for lo, hi in ((0, nb), (nb, n)):
+        for w in range(lo, hi, GROUP_WINDOW):
+            e = min(w + GROUP_WINDOW, hi)
+            order = np.argsort(deg[w:e], kind="mergesort")
+            for k in range(e - w):
+                perm[w + k] = w + order[k]
     ng = (n + 7) // 8
     off = np.zeros(ng + 2, np.int64)
     for g in range(ng):
         c = 0
-        for i in range(8 * g, min(8 * g + 8, n)):
-            c = max(c, deg[i])
+        for p in range(8 * g, min(8 * g + 8, n)):
+            c = max(c, deg[perm[p]])
         off[g + 1] = off[g] + c
     off[ng + 1] = n  # what the tables were built for (checked at each call)
     slots = off[ng] * 8
     nbr = np.empty(slots, np.int32)
     S = np.zeros(slots)
     iS = np.zeros(slots)
+    at0 = np.empty(n, np.int64)  # bubble i's first slot
     for g in range(ng):
-        for k in range(off[g], off[g + 1]):
-            for lane in range(8):
-                i = 8 * g + lane
-                nbr[k * 8 + lane] = i if i < n else 0
+        for lane in range(8):
+            p = 8 * g + lane
+            if p < n:
+                at0[perm[p]] = off[g] * 8 + lane
+            for k in range(off[g], off[g + 1]):
+                nbr[k * 8 + lane] = perm[p] if p < n else 0
     fill = np.zeros(n, np.int64)
     for side in range(2):  # first the pairs where the bubble is second, then those where it is first
         for q in range(m):
             i = pj[q] if side == 0 else pi[q]
             j = pi[q] if side == 0 else pj[q]
-            at = (off[i // 8] + fill[i]) * 8 + i % 8
+            at = at0[i] + 8 * fill[i]
             fill[i] += 1
             s = radius[pi[q]] + radius[pj[q]]
             nbr[at] = j
             S[at] = s
             iS[at] = 1.0 / s
-    return off, nbr, S, iS
+    return off, nbr, S, iS, perm
 
 
 class _GroupCode:
     """IR of one group's sums (set up once per call: broadcasts, accumulators)."""
 
-    def __init__(self, builder, posa, nbra, sa, isa, offa, L, hr):
+    def __init__(self, builder, posa, nbra, sa, isa, offa, perma, L, hr):
         self.builder = builder
-        self.posa, self.nbra, self.sa, self.isa, self.offa = posa, nbra, sa, isa, offa
+        self.posa, self.nbra, self.sa, self.isa, self.offa, self.perma = posa, nbra, sa, isa, offa, perma
         self.lanes = PairLanes(builder, L, hr)
         self.base = builder.ptrtoint(posa.data, I64)
         self.vi64 = ir.VectorType(I64, 8)
@@ -138,23 +159,23 @@ class _GroupCode:
         self.sums = [cgutils.alloca_once(builder, V8) for _ in range(8)]
 
     def sums_of(self, g, full=True, kout=None):
-        """The eight sums of group ``g`` (quantity-major, a lane per bubble) and the group's x and y lanes.
+        """The eight sums of group ``g`` (quantity-major, a lane per bubble), its bubbles' x and y, and their
+        indices (``<8 x i64>``, from ``perm``).
 
         ``full=False`` (the explicit step): only the force and the energy; the other sums are zeros.
         ``kout``: an array for every slot's pair block (kxx, kxy, kyy at vectors ``3k, 3k+1, 3k+2``), the
         Jacobi sweeps' matrix.
         """
         builder, vi64 = self.builder, self.vi64
-        xi, yi = deinterleave(builder, self.posa.data, g)
-        ii = builder.add(broadcast_i64(builder, builder.mul(g, ir.Constant(I64, 8))),
-                         ir.Constant(vi64, list(range(8))))
+        ii = load_i32x8(builder, self.perma, g)
+        xi, yi = gather(builder, self.base, ii, 0), gather(builder, self.base, ii, 8)
         for a in self.sums:
             builder.store(ir.Constant(V8, [0.0] * 8), a)
         lo = builder.load(builder.gep(self.offa.data, [g]))
         hi = builder.load(builder.gep(self.offa.data, [builder.add(g, ir.Constant(I64, 1))]))
         with cgutils.for_range(builder, builder.sub(hi, lo)) as loop:
             k = builder.add(lo, loop.index)
-            vj = load_nbr(builder, self.nbra, k)
+            vj = load_i32x8(builder, self.nbra, k)
             s = builder.load(vptr(builder, self.sa.data, k), align=8)
             invs = builder.load(vptr(builder, self.isa.data, k), align=8)
             dx = builder.fsub(xi, gather(builder, self.base, vj, 0))
@@ -173,27 +194,24 @@ class _GroupCode:
             for acc, term in zip(self.sums, q):
                 if term is not None:
                     builder.store(builder.fadd(builder.load(acc), term), acc)
-        return [builder.load(a) for a in self.sums], xi, yi
+        return [builder.load(a) for a in self.sums], xi, yi, ii
 
-    def store_sums(self, acca, g, c):
-        """Rows ``8g .. 8g+7`` of the (n, 8) sums: the transpose of ``c``."""
+    def store_sums(self, acca, ii, c):
+        """The rows ``ii`` (the group's bubbles) of the (n, 8) sums: the transpose of ``c``."""
         builder = self.builder
-        row0 = builder.mul(g, ir.Constant(I64, 8))
         for k, row in enumerate(transpose8(builder, c)):
-            builder.store(row, vptr(builder, acca.data, builder.add(row0, ir.Constant(I64, k))), align=8)
+            builder.store(row, vptr(builder, acca.data, builder.extract_element(ii, ir.Constant(I32, k))), align=8)
 
 
-def load_nbr(builder, nbra, k):
-    """The eight neighbour indices of slot ``k`` (int32 in memory: half the bytes of the table), as ``<8 x i64>``."""
-    v = builder.load(builder.bitcast(builder.gep(nbra.data, [builder.mul(k, ir.Constant(I64, 8))]),
+def load_i32x8(builder, arr, k):
+    """Elements ``8k .. 8k+7`` of an int32 array (``nbr``, ``perm``: half the bytes of int64), as ``<8 x i64>``."""
+    v = builder.load(builder.bitcast(builder.gep(arr.data, [builder.mul(k, ir.Constant(I64, 8))]),
                                      ir.VectorType(I32, 8).as_pointer()), align=4)
     return builder.sext(v, ir.VectorType(I64, 8))
 
 
-def bulk_lanes(builder, g, nb):
-    """``<8 x i1>``: which lanes of group ``g`` hold bulk bubbles (``8g + l < nb``)."""
-    ii = builder.add(broadcast_i64(builder, builder.mul(g, ir.Constant(I64, 8))),
-                     ir.Constant(ir.VectorType(I64, 8), list(range(8))))
+def bulk_lanes(builder, ii, nb):
+    """``<8 x i1>``: which of the bubbles ``ii`` are bulk bubbles (``i < nb``)."""
     return builder.icmp_signed("<", ii, broadcast_i64(builder, nb))
 
 
@@ -206,18 +224,19 @@ def _group_codegen(kind):
     def codegen(context, builder, sig, args):
         arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
                 for ty, v in zip(sig.args, args)]
-        posa, nbra, sa, isa, offa, _, _, acca, ela, refa, outa, _, _, _, _, _, _, _, cnta = arrs
+        posa, nbra, sa, isa, offa, _, _, acca, ela, refa, outa, _, _, _, _, _, _, _, cnta, perma = arrs
         ngv, gmove = args[11], args[12]
-        code = _GroupCode(builder, posa, nbra, sa, isa, offa, args[5], args[6])
+        code = _GroupCode(builder, posa, nbra, sa, isa, offa, perma, args[5], args[6])
+        rbase, obase = builder.ptrtoint(refa.data, I64), builder.ptrtoint(outa.data, I64)
         vi64 = ir.VectorType(I64, 8)
         bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
         far = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
         mv = MoveLanes(builder, kind, *args[13:18]) if kind != SUMS_ONLY else None
         with cgutils.for_range(builder, ngv) as loop:
             g = loop.index
-            c, x, y = code.sums_of(g, kind != STEP_EULER)
+            c, x, y, ii = code.sums_of(g, kind != STEP_EULER)
             if mv is None:
-                code.store_sums(acca, g, c)
+                code.store_sums(acca, ii, c)
             else:
                 with builder.if_else(builder.icmp_signed("<", g, gmove)) as (move, keep):
                     with move:  # a group of bulk bubbles: the step, from the sums in registers
@@ -225,12 +244,13 @@ def _group_codegen(kind):
                         builder.store(builder.add(builder.load(bad), builder.zext(mv.bad(d0, d1), vi64)), bad)
                         x1 = builder.fadd(x, d0)
                         y1 = builder.fadd(y, d1)
-                        mv.store(outa, g, x1, y1)
-                        rx, ry = deinterleave(builder, refa.data, g)
+                        scatter(builder, x1, obase, ii, 0)
+                        scatter(builder, y1, obase, ii, 8)
+                        rx, ry = gather(builder, rbase, ii, 0), gather(builder, rbase, ii, 8)
                         builder.store(builder.add(builder.load(far), builder.zext(mv.far(x1, y1, rx, ry), vi64)),
                                       far)
                     with keep:  # walls, and the bulk bubbles of a group that holds walls: sums for later
-                        code.store_sums(acca, g, c)
+                        code.store_sums(acca, ii, c)
         builder.store(builder.load(code.elanes), builder.bitcast(ela.data, V8.as_pointer()), align=8)
         for slot, val in enumerate((builder.load(code.deep), builder.load(bad), builder.load(far))):
             builder.store(lane_count(builder, val), builder.gep(cnta.data, [ir.Constant(I64, slot)]))
@@ -241,15 +261,16 @@ def _group_codegen(kind):
 
 def _group_intrinsic(kind):
     def typer(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, ref, out, ngv, gmove, h, rate, halfH, dgamma,
-              thr2, counts):
+              thr2, counts, perm):
         for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"),
                                 (S, 1, types.float64, "S"), (iS, 1, types.float64, "iS"),
                                 (off, 1, types.int64, "off"), (acc, 2, types.float64, "acc"),
                                 (elanes, 1, types.float64, "elanes"), (ref, 2, types.float64, "ref"),
-                                (out, 2, types.float64, "out"), (counts, 1, types.int64, "counts")):
+                                (out, 2, types.float64, "out"), (counts, 1, types.int64, "counts"),
+                                (perm, 1, types.int32, "perm")):
             require(a, nd, dt, name)
         sig = types.void(pos, nbr, S, iS, off, L, hr, acc, elanes, ref, out, ngv, gmove, h, rate, halfH, dgamma,
-                         thr2, counts)
+                         thr2, counts, perm)
         return sig, _group_codegen(kind)
 
     typer.__name__ = f"_group_pass8_{kind}"
@@ -262,17 +283,18 @@ _group_block8 = _group_intrinsic(STEP_BLOCK)
 
 
 @jit
-def _check(pos, off, nbr, S, iS, acc):
+def _check(pos, off, nbr, S, iS, perm, acc):
     n = pos.shape[0]
     ng = (n + 7) // 8
     if pos.shape[1] != 2 or off.size != ng + 2 or off[ng + 1] != n or nbr.size != off[ng] * 8 \
-            or S.size != nbr.size or iS.size != nbr.size or acc.shape[0] != n or acc.shape[1] != 8:
+            or S.size != nbr.size or iS.size != nbr.size or perm.size != n or acc.shape[0] != n or acc.shape[1] != 8:
         raise ValueError("bubblepass: use the tables of neighbour_groups for these (n, 2) positions and (n, 8) sums")
 
 
 @jit
-def _sums_scalar(pos, off, nbr, S, iS, L, hr, lo, hi, acc, elanes, full, kout):
-    """Bubbles ``lo .. hi-1`` in scalar, lane by lane: the operations of one lane of the vector pass.
+def _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, lo, hi, acc, elanes, full, kout):
+    """The bubbles of lanes ``lo .. hi-1`` (``perm[lo..hi-1]``) in scalar: the operations of one lane of the
+    vector pass.
 
     ``full=False``: the sums of the explicit step, the force and the energy only (zeros in columns 2-6).
     A non-empty ``kout`` receives each slot's pair block, as :meth:`_GroupCode.sums_of` stores it.
@@ -280,9 +302,10 @@ def _sums_scalar(pos, off, nbr, S, iS, L, hr, lo, hi, acc, elanes, full, kout):
     row = np.empty(8)
     v = np.empty(8)
     deep = 0
-    for i in range(lo, hi):
-        g = i // 8
-        lane = i % 8
+    for p in range(lo, hi):
+        i = perm[p]
+        g = p // 8
+        lane = p % 8
         v[:] = 0.0
         for k in range(off[g], off[g + 1]):
             at = k * 8 + lane
@@ -306,38 +329,38 @@ def _sums_scalar(pos, off, nbr, S, iS, L, hr, lo, hi, acc, elanes, full, kout):
 
 
 @jit
-def bubble_sums(pos, off, nbr, S, iS, L, hr, acc, eout):
+def bubble_sums(pos, off, nbr, S, iS, perm, L, hr, acc, eout):
     """The sums ``acc[i] = (F, dF_i/dr_i, c_i, e_i)`` of every bubble (rows as :func:`pairpass.pull_rows`' but
     ``e_i`` the energy of the pairs where ``i`` is first), ``eout[0]`` the energy; returns the deep-overlap count.
 
     Full groups in vector lanes, the last partial group by the scalar twin's code.
     """
-    _check(pos, off, nbr, S, iS, acc)
+    _check(pos, off, nbr, S, iS, perm, acc)
     n = pos.shape[0]
     ngv = n // 8
     elanes = np.zeros(8)
     counts = np.zeros(3, np.int64)
     _group_sums8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, pos, pos, ngv, np.int64(0),
-                 0.0, 0.0, 0.0, 0.0, 0.0, counts)
-    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, L, hr, 8 * ngv, n, acc, elanes, True, np.empty(0))
+                 0.0, 0.0, 0.0, 0.0, 0.0, counts, perm)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 8 * ngv, n, acc, elanes, True, np.empty(0))
     eout[0] = lane_total(elanes)
     return deep
 
 
 @jit
-def bubble_sums_reference(pos, off, nbr, S, iS, L, hr, acc, eout, full=True):
+def bubble_sums_reference(pos, off, nbr, S, iS, perm, L, hr, acc, eout, full=True):
     """Scalar twin of :func:`bubble_sums`, every bubble (the tests' bitwise reference); ``full=False``: only
     the force and the energy, as the explicit step computes them."""
-    _check(pos, off, nbr, S, iS, acc)
+    _check(pos, off, nbr, S, iS, perm, acc)
     elanes = np.zeros(8)
-    deep = _sums_scalar(pos, off, nbr, S, iS, L, hr, 0, pos.shape[0], acc, elanes, full, np.empty(0))
+    deep = _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 0, pos.shape[0], acc, elanes, full, np.empty(0))
     eout[0] = lane_total(elanes)
     return deep
 
 
 @jit
-def bubble_step(kind, pos, off, nbr, S, iS, L, hr, acc, eout, ref, out, nb, nw, h, rate, H, wall_dx, dgamma, thr2,
-                elanes, counts):
+def bubble_step(kind, pos, off, nbr, S, iS, perm, L, hr, acc, eout, ref, out, nb, nw, h, rate, H, wall_dx, dgamma,
+                thr2, elanes, counts):
     """One explicit (``pairpass.STEP_EULER``) or block-trapezoid (``STEP_BLOCK``) step in one pass.
 
     The sums of :func:`bubble_sums` and then :func:`pairpass.step_move` on
@@ -353,7 +376,7 @@ def bubble_step(kind, pos, off, nbr, S, iS, L, hr, acc, eout, ref, out, nb, nw, 
     ``elanes`` (8,) float64 and ``counts`` (3,) int64 are work arrays.  The
     same bits as :func:`bubble_step_reference`.
     """
-    _check(pos, off, nbr, S, iS, acc)
+    _check(pos, off, nbr, S, iS, perm, acc)
     n = pos.shape[0]
     if kind != STEP_EULER and kind != STEP_BLOCK:
         raise ValueError("bubble_step: kind must be STEP_EULER or STEP_BLOCK")
@@ -366,22 +389,23 @@ def bubble_step(kind, pos, off, nbr, S, iS, L, hr, acc, eout, ref, out, nb, nw, 
     elanes[:] = 0.0
     if kind == STEP_EULER:
         _group_euler8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, ref, out, ngv, gmove, h, rate,
-                      0.5 * H, dgamma, thr2, counts)
+                      0.5 * H, dgamma, thr2, counts, perm)
     else:
         _group_block8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, ref, out, ngv, gmove, h, rate,
-                      0.5 * H, dgamma, thr2, counts)
-    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, L, hr, 8 * ngv, n, acc, elanes, kind != STEP_EULER,
+                      0.5 * H, dgamma, thr2, counts, perm)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 8 * ngv, n, acc, elanes, kind != STEP_EULER,
                                     np.empty(0))
     eout[0] = lane_total(elanes)
-    bad, far = _step_move_scalar(kind, acc, acc, pos, ref, out, 8 * gmove, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
+    bad, far = _step_move_scalar(kind, acc, acc, pos, ref, out, 8 * gmove, nb, nw, h, rate, H, wall_dx, dgamma, thr2,
+                                 perm)
     return deep, counts[1] + bad, counts[2] + far
 
 
 @jit
-def bubble_step_reference(kind, pos, off, nbr, S, iS, L, hr, acc, eout, ref, out, nb, nw, h, rate, H, wall_dx,
+def bubble_step_reference(kind, pos, off, nbr, S, iS, perm, L, hr, acc, eout, ref, out, nb, nw, h, rate, H, wall_dx,
                           dgamma, thr2):
     """Scalar twin of :func:`bubble_step`: :func:`bubble_sums_reference`, then :func:`pairpass.step_move_reference`."""
-    deep = bubble_sums_reference(pos, off, nbr, S, iS, L, hr, acc, eout, kind != STEP_EULER)
+    deep = bubble_sums_reference(pos, off, nbr, S, iS, perm, L, hr, acc, eout, kind != STEP_EULER)
     bad, far = step_move_reference(kind, acc, acc, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
     return deep, bad, far
 
@@ -399,25 +423,25 @@ def jacobi_tables(off):
 
 def _jstart_group(builder, code, mv, acca, ka, gqa, dua, nb, gmove, g):
     """IR of the Jacobi start of group ``g``: sums and pair blocks, block solve into ``gq`` and ``du``."""
-    c, x, y = code.sums_of(g, True, ka)
+    c, _, _, ii = code.sums_of(g, True, ka)
     sol = mv.solve(c)
     g6 = builder.mul(g, ir.Constant(I64, 6))
     for m in range(6):
         builder.store(sol[m], vptr(builder, gqa.data, builder.add(g6, ir.Constant(I64, m))), align=8)
-    bulk = bulk_lanes(builder, g, nb)
-    du0 = builder.select(bulk, sol[6], splat(0.0))  # walls: no iterate (they move rigidly)
-    du1 = builder.select(bulk, sol[7], splat(0.0))
-    mv.store(dua, g, du0, du1)
+    bulk = bulk_lanes(builder, ii, nb)  # walls: no iterate (they move rigidly)
+    dbase = builder.ptrtoint(dua.data, I64)
+    scatter(builder, builder.select(bulk, sol[6], splat(0.0)), dbase, ii, 0)
+    scatter(builder, builder.select(bulk, sol[7], splat(0.0)), dbase, ii, 8)
     with builder.if_then(builder.icmp_signed(">=", g, gmove)):  # a group with walls: its sums, for sigma and P
-        code.store_sums(acca, g, c)
+        code.store_sums(acca, ii, c)
 
 
 def _jstart_codegen(context, builder, sig, args):
     arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
             for ty, v in zip(sig.args, args)]
-    posa, nbra, sa, isa, offa, _, _, acca, ela, ka, gqa, dua, _, _, _, _, cnta = arrs
+    posa, nbra, sa, isa, offa, _, _, acca, ela, ka, gqa, dua, _, _, _, _, cnta, perma = arrs
     ngv, nb = args[12], args[13]
-    code = _GroupCode(builder, posa, nbra, sa, isa, offa, args[5], args[6])
+    code = _GroupCode(builder, posa, nbra, sa, isa, offa, perma, args[5], args[6])
     mv = MoveLanes(builder, STEP_BLOCK, args[14], args[15], args[14], args[14], args[14])  # h, rate (others unused)
     gmove = builder.sdiv(nb, ir.Constant(I64, 8))
     with cgutils.for_range(builder, ngv) as loop:
@@ -428,22 +452,23 @@ def _jstart_codegen(context, builder, sig, args):
 
 
 @intrinsic
-def _jacobi_start8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, ngv, nb, h, rate, counts):
+def _jacobi_start8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, ngv, nb, h, rate, counts, perm):
     for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"), (S, 1, types.float64, "S"),
                             (iS, 1, types.float64, "iS"), (off, 1, types.int64, "off"),
                             (acc, 2, types.float64, "acc"), (elanes, 1, types.float64, "elanes"),
                             (K, 1, types.float64, "K"), (gq, 1, types.float64, "gq"), (du, 2, types.float64, "du"),
-                            (counts, 1, types.int64, "counts")):
+                            (counts, 1, types.int64, "counts"), (perm, 1, types.int32, "perm")):
         require(a, nd, dt, name)
-    return (types.void(pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, ngv, nb, h, rate, counts),
+    return (types.void(pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, ngv, nb, h, rate, counts, perm),
             _jstart_codegen)
 
 
 class _SweepCode:
     """IR of one Jacobi sweep, group by group (set up once per call)."""
 
-    def __init__(self, builder, nbra, offa, ka, gqa, nb, h):
+    def __init__(self, builder, nbra, offa, ka, gqa, perma, nb, h):
         self.builder, self.nbra, self.offa, self.ka, self.gqa, self.nb = builder, nbra, offa, ka, gqa, nb
+        self.perma = perma
         self.hh = builder.fmul(splat(0.5), broadcast(builder, h))
         self.sx = cgutils.alloca_once(builder, V8)
         self.sy = cgutils.alloca_once(builder, V8)
@@ -458,7 +483,7 @@ class _SweepCode:
         hi = builder.load(builder.gep(self.offa.data, [builder.add(g, ir.Constant(I64, 1))]))
         with cgutils.for_range(builder, builder.sub(hi, lo)) as inner:
             k = builder.add(lo, inner.index)
-            vj = load_nbr(builder, self.nbra, k)
+            vj = load_i32x8(builder, self.nbra, k)
             k3 = builder.mul(k, ir.Constant(I64, 3))
             kxx, kxy, kyy = [builder.load(vptr(builder, self.ka.data, builder.add(k3, ir.Constant(I64, m))), align=8)
                              for m in range(3)]
@@ -474,26 +499,30 @@ class _SweepCode:
         r1 = builder.fsub(b1, builder.fmul(self.hh, builder.load(sy)))
         u0 = builder.fadd(builder.fmul(a00, r0), builder.fmul(a01, r1))
         u1 = builder.fadd(builder.fmul(a10, r0), builder.fmul(a11, r1))
-        bulk = bulk_lanes(builder, g, self.nb)  # walls: no iterate
-        interleave(builder, dout, g, builder.select(bulk, u0, splat(0.0)), builder.select(bulk, u1, splat(0.0)))
+        ii = load_i32x8(builder, self.perma, g)
+        bulk = bulk_lanes(builder, ii, self.nb)  # walls: no iterate
+        obase = builder.ptrtoint(dout, I64)
+        scatter(builder, builder.select(bulk, u0, splat(0.0)), obase, ii, 0)
+        scatter(builder, builder.select(bulk, u1, splat(0.0)), obase, ii, 8)
 
 
 def _jsweep_codegen(context, builder, sig, args):
     nbra, offa, ka, gqa, dia, doa = [context.make_array(ty)(context, builder, v)
                                      for ty, v in zip(sig.args[:6], args[:6])]
-    code = _SweepCode(builder, nbra, offa, ka, gqa, args[7], args[8])
+    perma = context.make_array(sig.args[9])(context, builder, args[9])
+    code = _SweepCode(builder, nbra, offa, ka, gqa, perma, args[7], args[8])
     with cgutils.for_range(builder, args[6]) as loop:
         code.group(loop.index, dia.data, doa.data)
     return context.get_dummy_value()
 
 
 @intrinsic
-def _jacobi_sweep8(typingctx, nbr, off, K, gq, du, out, ngb, nb, h):
+def _jacobi_sweep8(typingctx, nbr, off, K, gq, du, out, ngb, nb, h, perm):
     for a, nd, dt, name in ((nbr, 1, types.int32, "nbr"), (off, 1, types.int64, "off"), (K, 1, types.float64, "K"),
                             (gq, 1, types.float64, "gq"), (du, 2, types.float64, "du"),
-                            (out, 2, types.float64, "out")):
+                            (out, 2, types.float64, "out"), (perm, 1, types.int32, "perm")):
         require(a, nd, dt, name)
-    return types.void(nbr, off, K, gq, du, out, ngb, nb, h), _jsweep_codegen
+    return types.void(nbr, off, K, gq, du, out, ngb, nb, h, perm), _jsweep_codegen
 
 
 @jit
@@ -505,11 +534,13 @@ def _check_jacobi(pos, off, K, gq, du, nb):
 
 
 @jit
-def _jstart_scalar(acc, gq, du, lo, hi, nb, h, rate):
-    """Block solve of bubbles ``lo .. hi-1`` (their sums in ``acc``) into ``gq`` and ``du``, in scalar."""
+def _jstart_scalar(acc, gq, du, perm, lo, hi, nb, h, rate):
+    """Block solve of the bubbles of lanes ``lo .. hi-1`` (their sums in ``acc``) into ``gq`` and ``du``, in
+    scalar."""
     hh = 0.5 * h
-    for i in range(lo, hi):
-        g, lane = i // 8, i % 8
+    for p in range(lo, hi):
+        i = perm[p]
+        g, lane = p // 8, p % 8
         a00, a01, a10, a11, u0, u1 = block_solve(acc, i, h, hh, rate)
         vals = (a00, a01, a10, a11, h * acc[i, 0] + hh * acc[i, 5], h * acc[i, 1] + hh * acc[i, 6])
         for m in range(6):
@@ -519,7 +550,7 @@ def _jstart_scalar(acc, gq, du, lo, hi, nb, h, rate):
 
 
 @jit
-def jacobi_start(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, nb, h, rate, elanes, counts):
+def jacobi_start(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, nb, h, rate, elanes, counts):
     """The force pass of ``trapezoid-jacobi`` in group form, and the start of its sweeps.
 
     The sums of :func:`bubble_sums` (stored in ``acc`` only for the groups that
@@ -529,26 +560,28 @@ def jacobi_start(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, nb, h, rate,
     displacement into ``du`` (zero for the walls).  ``eout[0]``: the energy;
     returns the deep-overlap count.  ``elanes`` (8,), ``counts`` (3,): work arrays.
     """
-    _check(pos, off, nbr, S, iS, acc)
+    _check(pos, off, nbr, S, iS, perm, acc)
     _check_jacobi(pos, off, K, gq, du, nb)
     n = pos.shape[0]
     ngv = n // 8
     elanes[:] = 0.0
     h, rate = np.float64(h), np.float64(rate)
     _jacobi_start8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, K, gq, du, ngv, np.int64(nb),
-                   h, rate, counts)
-    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, L, hr, 8 * ngv, n, acc, elanes, True, K)
-    _jstart_scalar(acc, gq, du, 8 * ngv, n, nb, h, rate)
+                   h, rate, counts, perm)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 8 * ngv, n, acc, elanes, True, K)
+    _jstart_scalar(acc, gq, du, perm, 8 * ngv, n, nb, h, rate)
     eout[0] = lane_total(elanes)
     return deep
 
 
 @jit
-def _jsweep_scalar(off, nbr, K, gq, du, out, lo, hi, h):
-    """Jacobi sweep of bulk bubbles ``lo .. hi-1`` in scalar: the operations of one lane of the vector sweep."""
+def _jsweep_scalar(off, nbr, perm, K, gq, du, out, lo, hi, h):
+    """Jacobi sweep of the bulk bubbles of lanes ``lo .. hi-1`` in scalar: the operations of one lane of the
+    vector sweep."""
     hh = 0.5 * h
-    for i in range(lo, hi):
-        g, lane = i // 8, i % 8
+    for p in range(lo, hi):
+        i = perm[p]
+        g, lane = p // 8, p % 8
         sx = 0.0
         sy = 0.0
         for k in range(off[g], off[g + 1]):
@@ -564,7 +597,7 @@ def _jsweep_scalar(off, nbr, K, gq, du, out, lo, hi, h):
 
 
 @jit
-def jacobi_sweep(off, nbr, K, gq, du, out, nb, h):
+def jacobi_sweep(off, nbr, perm, K, gq, du, out, nb, h):
     """One block-Jacobi sweep towards the full trapezoid system, in group form (:func:`pairpass.jacobi_rows`).
 
     ``out_i = A_i (b_i - h/2 sum_j K_ij du_j)`` for the bulk bubbles, with
@@ -576,46 +609,50 @@ def jacobi_sweep(off, nbr, K, gq, du, out, nb, h):
     n = du.shape[0]
     ng = off.size - 2
     if off[ng + 1] != n or nbr.size != off[ng] * 8 or K.size != off[ng] * 24 or gq.size != ng * 48 \
-            or du.shape[1] != 2 or out.shape[0] != n or out.shape[1] != 2 or nb < 0 or nb > n:
+            or perm.size != n or du.shape[1] != 2 or out.shape[0] != n or out.shape[1] != 2 or nb < 0 or nb > n:
         raise ValueError("jacobi_sweep: use the tables of neighbour_groups and jacobi_start, (n, 2) iterates")
     ngv = n // 8
     ngb = min(ngv, (nb + 7) // 8)
-    _jacobi_sweep8(nbr, off, K, gq, du, out, ngb, np.int64(nb), np.float64(h))
-    _jsweep_scalar(off, nbr, K, gq, du, out, 8 * ngb, nb, h)
+    _jacobi_sweep8(nbr, off, K, gq, du, out, ngb, np.int64(nb), np.float64(h), perm)
+    _jsweep_scalar(off, nbr, perm, K, gq, du, out, 8 * ngb, nb, h)
 
 
 @jit
-def jacobi_start_reference(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, nb, h, rate):
+def jacobi_start_reference(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, nb, h, rate):
     """Scalar twin of :func:`jacobi_start` (every bubble's sums are stored in ``acc``)."""
-    _check(pos, off, nbr, S, iS, acc)
+    _check(pos, off, nbr, S, iS, perm, acc)
     _check_jacobi(pos, off, K, gq, du, nb)
     elanes = np.zeros(8)
-    deep = _sums_scalar(pos, off, nbr, S, iS, L, hr, 0, pos.shape[0], acc, elanes, True, K)
-    _jstart_scalar(acc, gq, du, 0, pos.shape[0], nb, h, rate)
+    deep = _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 0, pos.shape[0], acc, elanes, True, K)
+    _jstart_scalar(acc, gq, du, perm, 0, pos.shape[0], nb, h, rate)
     eout[0] = lane_total(elanes)
     return deep
 
 
 @jit
-def jacobi_sweep_reference(off, nbr, K, gq, du, out, nb, h):
+def jacobi_sweep_reference(off, nbr, perm, K, gq, du, out, nb, h):
     """Scalar twin of :func:`jacobi_sweep`."""
-    _jsweep_scalar(off, nbr, K, gq, du, out, 0, nb, h)
+    _jsweep_scalar(off, nbr, perm, K, gq, du, out, 0, nb, h)
 
 
 # --- trapezoid-jacobi in one pipelined pass: start, sweeps and move, each a fixed number of groups behind
 
 @jit
-def group_lag(off, nbr, nb):
+def group_lag(off, nbr, perm, nb):
     """The largest distance, in groups, between two bulk bubbles that are neighbours (the pipeline's lag)."""
+    n = perm.size
+    where = np.empty(n, np.int64)  # the group of each bubble
+    for p in range(n):
+        where[perm[p]] = p // 8
     lag = 0
     ng = off.size - 2
     for g in range(ng):
         for k in range(off[g], off[g + 1]):
             for lane in range(8):
-                i = 8 * g + lane
+                p = 8 * g + lane
                 j = nbr[k * 8 + lane]
-                if i < nb and j < nb:
-                    lag = max(lag, abs(j // 8 - g))
+                if p < n and perm[p] < nb and j < nb:
+                    lag = max(lag, abs(where[j] - g))
     return lag
 
 
@@ -623,13 +660,14 @@ def _jpipe_codegen(context, builder, sig, args):
     arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
             for ty, v in zip(sig.args, args)]
     (posa, nbra, sa, isa, offa, _, _, acca, ela, ka, gqa, dua, du2a, refa, outa, _, _, _, _, _, _, _, _, _,
-     cnta) = arrs
+     cnta, perma) = arrs
     ngv, nb, h, rate, halfH, dgamma, thr2, sweeps, lag = args[15:24]
     one = ir.Constant(I64, 1)
-    code = _GroupCode(builder, posa, nbra, sa, isa, offa, args[5], args[6])
+    code = _GroupCode(builder, posa, nbra, sa, isa, offa, perma, args[5], args[6])
     solver = MoveLanes(builder, STEP_BLOCK, h, rate, h, h, h)
     mv = MoveLanes(builder, STEP_AFFINE, h, rate, halfH, dgamma, thr2)
-    sweep = _SweepCode(builder, nbra, offa, ka, gqa, nb, h)
+    sweep = _SweepCode(builder, nbra, offa, ka, gqa, perma, nb, h)
+    pbase, rbase, obase = [builder.ptrtoint(a.data, I64) for a in (posa, refa, outa)]
     gmove = builder.sdiv(nb, ir.Constant(I64, 8))
     ngb = builder.select(builder.icmp_signed("<", ngv, builder.sdiv(builder.add(nb, ir.Constant(I64, 7)),
                                                                      ir.Constant(I64, 8))),
@@ -656,13 +694,16 @@ def _jpipe_codegen(context, builder, sig, args):
                 sweep.group(g, builder.select(odd, dua.data, du2a.data), builder.select(odd, du2a.data, dua.data))
         g = builder.sub(t, builder.mul(sweeps, lag))
         with builder.if_then(in_range(g, gmove)):  # the move of a group of bulk bubbles, its iterate final
-            x, y = deinterleave(builder, posa.data, g)
-            d0, d1 = mv.displace(x, y, du=deinterleave(builder, final, g))
+            ii = load_i32x8(builder, perma, g)
+            x, y = gather(builder, pbase, ii, 0), gather(builder, pbase, ii, 8)
+            fbase = builder.ptrtoint(final, I64)
+            d0, d1 = mv.displace(x, y, du=(gather(builder, fbase, ii, 0), gather(builder, fbase, ii, 8)))
             builder.store(builder.add(builder.load(bad), builder.zext(mv.bad(d0, d1), vi64)), bad)
             x1 = builder.fadd(x, d0)
             y1 = builder.fadd(y, d1)
-            mv.store(outa, g, x1, y1)
-            rx, ry = deinterleave(builder, refa.data, g)
+            scatter(builder, x1, obase, ii, 0)
+            scatter(builder, y1, obase, ii, 8)
+            rx, ry = gather(builder, rbase, ii, 0), gather(builder, rbase, ii, 8)
             builder.store(builder.add(builder.load(far), builder.zext(mv.far(x1, y1, rx, ry), vi64)), far)
     builder.store(builder.load(code.elanes), builder.bitcast(ela.data, V8.as_pointer()), align=8)
     for slot, val in enumerate((builder.load(code.deep), builder.load(bad), builder.load(far))):
@@ -672,21 +713,22 @@ def _jpipe_codegen(context, builder, sig, args):
 
 @intrinsic
 def _jacobi_pipe8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, du2, ref, out, ngv, nb, h, rate,
-                  halfH, dgamma, thr2, sweeps, lag, counts):
+                  halfH, dgamma, thr2, sweeps, lag, counts, perm):
     for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"), (S, 1, types.float64, "S"),
                             (iS, 1, types.float64, "iS"), (off, 1, types.int64, "off"),
                             (acc, 2, types.float64, "acc"), (elanes, 1, types.float64, "elanes"),
                             (K, 1, types.float64, "K"), (gq, 1, types.float64, "gq"), (du, 2, types.float64, "du"),
                             (du2, 2, types.float64, "du2"), (ref, 2, types.float64, "ref"),
-                            (out, 2, types.float64, "out"), (counts, 1, types.int64, "counts")):
+                            (out, 2, types.float64, "out"), (counts, 1, types.int64, "counts"),
+                            (perm, 1, types.int32, "perm")):
         require(a, nd, dt, name)
     sig = types.void(pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, du2, ref, out, ngv, nb, h, rate, halfH,
-                     dgamma, thr2, sweeps, lag, counts)
+                     dgamma, thr2, sweeps, lag, counts, perm)
     return sig, _jpipe_codegen
 
 
 @jit
-def jacobi_step(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, du2, ref, out, nb, nw, h, rate, H, wall_dx,
+def jacobi_step(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, du2, ref, out, nb, nw, h, rate, H, wall_dx,
                 dgamma, thr2, sweeps, lag, elanes, counts):
     """One ``trapezoid-jacobi`` step in a single pass: :func:`jacobi_start`, ``sweeps`` times
     :func:`jacobi_sweep`, and :func:`pairpass.step_move` on the last iterate, pipelined.
@@ -703,7 +745,7 @@ def jacobi_step(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, du2, ref, out
     Where the last partial group holds bulk bubbles (tiny systems) the
     passes run one after the other.
     """
-    _check(pos, off, nbr, S, iS, acc)
+    _check(pos, off, nbr, S, iS, perm, acc)
     _check_jacobi(pos, off, K, gq, du, nb)
     n = pos.shape[0]
     if du2.shape[0] != n or du2.shape[1] != 2 or ref.shape[0] != n or out.shape[0] != n or nb + 2 * nw != n \
@@ -713,20 +755,20 @@ def jacobi_step(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, du2, ref, out
     h, rate, dgamma, thr2 = np.float64(h), np.float64(rate), np.float64(dgamma), np.float64(thr2)
     final = du2 if sweeps % 2 == 1 else du
     if 8 * ngv < nb:
-        deep = jacobi_start(pos, off, nbr, S, iS, L, hr, acc, eout, K, gq, du, nb, h, rate, elanes, counts)
+        deep = jacobi_start(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, nb, h, rate, elanes, counts)
         for k in range(sweeps):
             if k % 2 == 0:
-                jacobi_sweep(off, nbr, K, gq, du, du2, nb, h)
+                jacobi_sweep(off, nbr, perm, K, gq, du, du2, nb, h)
             else:
-                jacobi_sweep(off, nbr, K, gq, du2, du, nb, h)
+                jacobi_sweep(off, nbr, perm, K, gq, du2, du, nb, h)
         bad, far = step_move(STEP_AFFINE, acc, final, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
         return deep, bad, far
     elanes[:] = 0.0
     _jacobi_pipe8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, K, gq, du, du2, ref, out, ngv,
-                  np.int64(nb), h, rate, 0.5 * H, dgamma, thr2, np.int64(sweeps), np.int64(lag), counts)
-    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, L, hr, 8 * ngv, n, acc, elanes, True, K)  # walls
+                  np.int64(nb), h, rate, 0.5 * H, dgamma, thr2, np.int64(sweeps), np.int64(lag), counts, perm)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 8 * ngv, n, acc, elanes, True, K)  # walls
     eout[0] = lane_total(elanes)
     gmove = nb // 8
     bad, far = _step_move_scalar(STEP_AFFINE, acc, final, pos, ref, out, 8 * gmove, nb, nw, h, rate, H, wall_dx,
-                                 dgamma, thr2)
+                                 dgamma, thr2, perm)
     return deep, counts[1] + bad, counts[2] + far

@@ -521,9 +521,10 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     npull = pi.size if fast and not (grouped or jgrouped) else 0
     S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi[:npull], pj[:npull], radius, nf8)
     ngr = pi.size if grouped or jgrouped else 0
-    goff, gnbr, gS, giS = neighbour_groups(pi[:ngr], pj[:ngr], radius, n if grouped or jgrouped else 0)
+    ngn = n if grouped or jgrouped else 0
+    goff, gnbr, gS, giS, gperm = neighbour_groups(pi[:ngr], pj[:ngr], radius, ngn, min(nb, ngn))
     gK, gq = jacobi_tables(goff if jgrouped else goff[:2])
-    glag = group_lag(goff, gnbr, nb) if jgrouped else 0
+    glag = group_lag(goff, gnbr, gperm, nb) if jgrouped else 0
     elanes = np.zeros(8)
     gcounts = np.zeros(3, np.int64)
     acc = aligned_rows(nf8)
@@ -561,10 +562,10 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             ref[:] = pos
             istate[IS_REBUILDS] += 1
             if grouped or jgrouped:
-                goff, gnbr, gS, giS = neighbour_groups(pi, pj, radius, n)
+                goff, gnbr, gS, giS, gperm = neighbour_groups(pi, pj, radius, n, nb)
                 if jgrouped:
                     gK, gq = jacobi_tables(goff)
-                    glag = group_lag(goff, gnbr, nb)
+                    glag = group_lag(goff, gnbr, gperm, nb)
             elif fast:
                 S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi, pj, radius, n)
             else:
@@ -582,14 +583,14 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             dgam1 = strain + rate * h - fs[FS_SREF]
             thr2 = rebuild_threshold2(dgam1, skin, ycut)
         if grouped:  # forces, energy and the step itself, into posb (swapped in below, if all is well)
-            nbad, nfin, far = bubble_step(kind, pos, goff, gnbr, gS, giS, L, rate * h, acc, eout, ref, posb, nb, nw,
-                                          h, rate, H, vw_top * h, dgam1, thr2, elanes, gcounts)
+            nbad, nfin, far = bubble_step(kind, pos, goff, gnbr, gS, giS, gperm, L, rate * h, acc, eout, ref, posb, nb,
+                                          nw, h, rate, H, vw_top * h, dgam1, thr2, elanes, gcounts)
             e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
         elif jgrouped:  # the whole step, pipelined: forces, energy, block solve, sweeps, move into posb
-            nbad, nfin, far = jacobi_step(pos, goff, gnbr, gS, giS, L, rate * h, acc, eout, gK, gq, du, du2, ref,
-                                          posb, nb, nw, h, rate, H, vw_top * h, dgam1, thr2, sweeps, glag, elanes,
-                                          gcounts)
+            nbad, nfin, far = jacobi_step(pos, goff, gnbr, gS, giS, gperm, L, rate * h, acc, eout, gK, gq, du, du2,
+                                          ref, posb, nb, nw, h, rate, H, vw_top * h, dgam1, thr2, sweeps, glag,
+                                          elanes, gcounts)
             e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
         elif fast:

@@ -38,18 +38,32 @@ def shuffle(builder, a, b, mask):
     return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(I32, 8), mask))
 
 
-def gather(builder, base_int, index, offset):
-    """``<8 x double>`` loaded from ``base + 16 index + offset`` (rows of a (n, 2) float64 array)."""
+def _row_ptrs(builder, base_int, index, offset):
     vi64 = ir.VectorType(I64, 8)
     b = builder.insert_element(ir.Constant(vi64, ir.Undefined), base_int, ir.Constant(I32, 0))
     b = shuffle(builder, b, b, [0] * 8)
     addr = builder.add(builder.add(b, builder.mul(index, ir.Constant(vi64, [16] * 8))), ir.Constant(vi64, [offset] * 8))
-    ptrs = builder.inttoptr(addr, ir.VectorType(ir.PointerType(), 8))
+    return builder.inttoptr(addr, ir.VectorType(ir.PointerType(), 8))
+
+
+def gather(builder, base_int, index, offset):
+    """``<8 x double>`` loaded from ``base + 16 index + offset`` (rows of a (n, 2) float64 array)."""
+    ptrs = _row_ptrs(builder, base_int, index, offset)
     fn = cgutils.get_or_insert_function(
         builder.module, ir.FunctionType(V8, [ptrs.type, I32, ir.VectorType(ir.IntType(1), 8), V8]),
         "llvm.masked.gather.v8f64.v8p0")
     return builder.call(fn, [ptrs, ir.Constant(I32, 8), ir.Constant(ir.VectorType(ir.IntType(1), 8), [1] * 8),
                              ir.Constant(V8, ir.Undefined)])
+
+
+def scatter(builder, value, base_int, index, offset):
+    """Store the lanes of ``value`` at ``base + 16 index + offset`` (rows of a (n, 2) float64 array; lanes in
+    order, so a repeated index keeps the last lane's value)."""
+    ptrs = _row_ptrs(builder, base_int, index, offset)
+    fn = cgutils.get_or_insert_function(
+        builder.module, ir.FunctionType(ir.VoidType(), [V8, ptrs.type, I32, ir.VectorType(ir.IntType(1), 8)]),
+        "llvm.masked.scatter.v8f64.v8p0")
+    builder.call(fn, [value, ptrs, ir.Constant(I32, 8), ir.Constant(ir.VectorType(ir.IntType(1), 8), [1] * 8)])
 
 
 def segment_sum(builder, lo, hi, vtype, term, name):

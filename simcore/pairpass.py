@@ -366,6 +366,8 @@ def jacobi_rows_reference(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h
 
 #: displacement kinds of :func:`_move8`
 STEP_EULER, STEP_BLOCK, STEP_AFFINE = 0, 1, 2
+#: no permutation: :func:`_step_move_scalar` moves the bubbles in index order
+_NO_PERM = np.zeros(0, np.int32)
 
 
 class MoveLanes:
@@ -524,18 +526,21 @@ def step_move(kind, acc, du, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma,
         packed = _move8_block(acc, du, pos, ref, out, nblk, h, rate, halfH, dgamma, thr2)
     else:
         packed = _move8_affine(acc, du, pos, ref, out, nblk, h, rate, halfH, dgamma, thr2)
-    bad, far = _step_move_scalar(kind, acc, du, pos, ref, out, 8 * nblk, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
+    bad, far = _step_move_scalar(kind, acc, du, pos, ref, out, 8 * nblk, nb, nw, h, rate, H, wall_dx, dgamma, thr2,
+                                 _NO_PERM)
     return (packed & 0xFFFFFFFF) + bad, (packed >> 32) + far
 
 
 @jit
-def _step_move_scalar(kind, acc, du, pos, ref, out, lo, nb, nw, h, rate, H, wall_dx, dgamma, thr2):
-    """Bulk bubbles ``lo..nb-1`` and then the walls, in scalar: the body of :func:`step_move_reference`."""
+def _step_move_scalar(kind, acc, du, pos, ref, out, lo, nb, nw, h, rate, H, wall_dx, dgamma, thr2, perm):
+    """Bulk bubbles ``lo..nb-1`` (or ``perm[lo..nb-1]``, when ``perm`` is not empty) and then the walls, in
+    scalar: the body of :func:`step_move_reference`."""
     hh = 0.5 * h
     hr = h * rate
     bad = 0
     far = 0
-    for i in range(lo, nb):
+    for q in range(lo, nb):
+        i = perm[q] if perm.size > 0 else q
         if kind == STEP_EULER:
             d0 = h * (acc[i, 0] + rate * (pos[i, 1] - 0.5 * H))
             d1 = h * acc[i, 1]
@@ -559,7 +564,7 @@ def _step_move_scalar(kind, acc, du, pos, ref, out, lo, nb, nw, h, rate, H, wall
 @jit
 def step_move_reference(kind, acc, du, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma, thr2):
     """Scalar twin of :func:`step_move` (the tests' bitwise reference)."""
-    return _step_move_scalar(kind, acc, du, pos, ref, out, 0, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
+    return _step_move_scalar(kind, acc, du, pos, ref, out, 0, nb, nw, h, rate, H, wall_dx, dgamma, thr2, _NO_PERM)
 
 
 @jit

@@ -14,16 +14,16 @@ from packings import (CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_sy
                       random_system)
 
 
-def sums(pos, radius, pi, pj, L, hr, kernel="vector", full=True):
+def sums(pos, radius, pi, pj, L, hr, kernel="vector", full=True, nb=None):
     n = pos.shape[0]
-    off, nbr, S, iS = bp.neighbour_groups(pi, pj, radius, n)
+    off, nbr, S, iS, perm = bp.neighbour_groups(pi, pj, radius, n, n if nb is None else nb)
     acc = np.full((n, 8), np.nan)
     e = np.full(1, np.nan)
     if kernel == "vector":
-        deep = bp.bubble_sums(pos, off, nbr, S, iS, L, hr, acc, e)
+        deep = bp.bubble_sums(pos, off, nbr, S, iS, perm, L, hr, acc, e)
     else:
-        deep = bp.bubble_sums_reference(pos, off, nbr, S, iS, L, hr, acc, e, full)
-    return (off, nbr, S, iS), acc, float(e[0]), int(deep)
+        deep = bp.bubble_sums_reference(pos, off, nbr, S, iS, perm, L, hr, acc, e, full)
+    return (off, nbr, S, iS, perm), acc, float(e[0]), int(deep)
 
 
 # ----------------------------------------------------------------------------- tables
@@ -32,14 +32,22 @@ def sums(pos, radius, pi, pj, L, hr, kernel="vector", full=True):
 def test_neighbour_groups_tables(n_side, phi, w, seed):
     s, _ = random_system(n_side, phi, w, seed)
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
-    n = s.pos.shape[0]
-    off, nbr, S, iS = bp.neighbour_groups(pi, pj, s.radius, n)
+    n, nb = s.pos.shape[0], s.n_bulk
+    off, nbr, S, iS, perm = bp.neighbour_groups(pi, pj, s.radius, n, nb)
     ng = -(-n // 8)
     assert off.shape == (ng + 2,) and off[0] == 0 and np.all(np.diff(off[:-1]) >= 0) and off[-1] == n
     assert nbr.shape == S.shape == iS.shape == (off[ng] * 8,)
     deg = np.bincount(pi, minlength=n) + np.bincount(pj, minlength=n)
-    for i in range(n):
-        g, lane = divmod(i, 8)
+    # the lanes: a permutation, the bulk first, each window of GROUP_WINDOW bubbles sorted by degree (stable)
+    W = bp.GROUP_WINDOW
+    assert perm.dtype == np.int32 and np.array_equal(np.sort(perm), np.arange(n))
+    for lo, hi in ((0, nb), (nb, n)):
+        for w0 in range(lo, hi, W):
+            w1 = min(w0 + W, hi)
+            np.testing.assert_array_equal(perm[w0:w1], w0 + np.argsort(deg[w0:w1], kind="stable"))
+    for p in range(n):
+        i = perm[p]
+        g, lane = divmod(p, 8)
         assert off[g + 1] - off[g] >= deg[i]
         slots = (np.arange(off[g], off[g + 1]) * 8 + lane)
         real, pad = slots[:deg[i]], slots[deg[i]:]
@@ -51,40 +59,50 @@ def test_neighbour_groups_tables(n_side, phi, w, seed):
         assert np.all(nbr[pad] == i) and not S[pad].any() and not iS[pad].any()
     # a group loops as often as its busiest bubble, and no more
     for g in range(ng):
-        assert off[g + 1] - off[g] == deg[8 * g:8 * g + 8].max(initial=0)
+        assert off[g + 1] - off[g] == deg[perm[8 * g:8 * g + 8]].max(initial=0)
+
+
+def test_sorted_lanes_cut_the_padding():
+    s = equilibrated_system(24, 1.0, 0.75, 1)
+    pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
+    n = s.pos.shape[0]
+    off = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)[0]
+    assert off[-2] * 8 <= 1.12 * 2 * pi.size  # padding under 12 % (1.28 with the lanes in index order)
 
 
 def test_empty_list_and_no_bubbles():
     e0 = np.zeros(0, np.int64)
-    off, nbr, S, iS = bp.neighbour_groups(e0, e0, np.ones(11), 11)
-    assert off.tolist() == [0, 0, 0, 11] and nbr.size == 0
+    off, nbr, S, iS, perm = bp.neighbour_groups(e0, e0, np.ones(11), 11, 11)
+    assert off.tolist() == [0, 0, 0, 11] and nbr.size == 0 and np.array_equal(perm, np.arange(11))
     pos = np.random.default_rng(0).uniform(0, 5, (11, 2))
     acc, e = np.full((11, 8), np.nan), np.full(1, np.nan)
-    assert bp.bubble_sums(pos, off, nbr, S, iS, 10.0, 0.0, acc, e) == 0
+    assert bp.bubble_sums(pos, off, nbr, S, iS, perm, 10.0, 0.0, acc, e) == 0
     assert np.all(acc == 0.0) and e[0] == 0.0
-    off, nbr, S, iS = bp.neighbour_groups(e0, e0, np.ones(0), 0)
+    off, nbr, S, iS, perm = bp.neighbour_groups(e0, e0, np.ones(0), 0, 0)
     assert off.tolist() == [0, 0]
-    assert bp.bubble_sums(np.zeros((0, 2)), off, nbr, S, iS, 10.0, 0.0, np.zeros((0, 8)), e) == 0
+    assert bp.bubble_sums(np.zeros((0, 2)), off, nbr, S, iS, perm, 10.0, 0.0, np.zeros((0, 8)), e) == 0
+    with pytest.raises(ValueError):
+        bp.neighbour_groups(e0, e0, np.ones(5), 5, 6)
 
 
 def test_bad_tables_are_refused():
     s, pos = random_system(6, 1.0, 0.75, 1)
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     n = pos.shape[0]
-    off, nbr, S, iS = bp.neighbour_groups(pi, pj, s.radius, n)
+    off, nbr, S, iS, perm = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
     acc, e = np.zeros((n, 8)), np.zeros(1)
     with pytest.raises(ValueError):
-        bp.bubble_sums(pos[:-1], off, nbr, S, iS, s.L, 0.0, acc[:-1], e)  # tables of another system
+        bp.bubble_sums(pos[:-1], off, nbr, S, iS, perm[:-1], s.L, 0.0, acc[:-1], e)  # tables of another system
     with pytest.raises(ValueError):
-        bp.bubble_sums(pos, off, nbr[:-8], S[:-8], iS[:-8], s.L, 0.0, acc, e)
+        bp.bubble_sums(pos, off, nbr[:-8], S[:-8], iS[:-8], perm, s.L, 0.0, acc, e)
     with pytest.raises(ValueError):
-        bp.bubble_sums(pos, off, nbr, S, iS, s.L, 0.0, np.zeros((n, 7)), e)
+        bp.bubble_sums(pos, off, nbr, S, iS, perm, s.L, 0.0, np.zeros((n, 7)), e)
     out, ref = np.zeros_like(pos), pos.copy()
     args = (s.L, 0.0, acc, e, ref, out, s.n_bulk, s.n_wall, 0.1, 0.0, s.H, 0.0, 0.0, 1.0)
     with pytest.raises(ValueError):
-        bp.bubble_step(pp.STEP_AFFINE, pos, off, nbr, S, iS, *args, np.zeros(8), np.zeros(3, np.int64))
+        bp.bubble_step(pp.STEP_AFFINE, pos, off, nbr, S, iS, perm, *args, np.zeros(8), np.zeros(3, np.int64))
     with pytest.raises(ValueError):
-        bp.bubble_step(pp.STEP_EULER, pos, off, nbr, S, iS, *args, np.zeros(7), np.zeros(3, np.int64))
+        bp.bubble_step(pp.STEP_EULER, pos, off, nbr, S, iS, perm, *args, np.zeros(7), np.zeros(3, np.int64))
 
 
 # ----------------------------------------------------------------------------- bitwise twins
@@ -113,7 +131,7 @@ def test_step_equals_scalar_twin_bit_for_bit(n_side, kind, seed, thr2, dgamma, p
         pos[seed % s.n_bulk] = np.nan
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     n, nb, nw = pos.shape[0], s.n_bulk, s.n_wall
-    tables = bp.neighbour_groups(pi, pj, s.radius, n)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
     ref = pos + np.random.default_rng(seed).normal(0, 1e-3, pos.shape)
     h, rate, wall_dx = 0.1, 1e-3, 1e-4
     outs = []
@@ -128,7 +146,8 @@ def test_step_equals_scalar_twin_bit_for_bit(n_side, kind, seed, thr2, dgamma, p
     assert_bitwise(e1, e2, "energy")
     assert c1 == c2
     assert (c1[1] > 0) == poison
-    assert_bitwise(a1[8 * (nb // 8):], a2[8 * (nb // 8):], "stored sums (walls)")
+    kept = tables[4][8 * (nb // 8):]  # the bubbles whose sums the vector pass stores: the groups that hold walls
+    assert_bitwise(a1[kept], a2[kept], "stored sums (walls)")
     # and the twin is step_move on the sums of bubble_sums
     acc, e = np.zeros((n, 8)), np.zeros(1)
     bp.bubble_sums_reference(pos, *tables, s.L, rate * h, acc, e, kind != pp.STEP_EULER)
@@ -205,7 +224,7 @@ def test_step_moves_bulk_and_walls(kind):
     s = equilibrated_system(9, 1.0, 0.75, 2, noise=0.03)
     pos, n, nb, nw = s.pos, s.pos.shape[0], s.n_bulk, s.n_wall
     pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
-    tables = bp.neighbour_groups(pi, pj, s.radius, n)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
     out, acc, e = np.full_like(pos, np.nan), np.zeros((n, 8)), np.zeros(1)
     wall_dx = 1e-3
     deep, bad, far = bp.bubble_step(kind, pos, *tables, s.L, 1e-4, acc, e, pos, out, nb, nw, 0.1, 1e-3, s.H,
@@ -224,7 +243,7 @@ def test_step_moves_bulk_and_walls(kind):
 
 def jacobi_run(pos, s, pi, pj, h, rate, sweeps, kernel="vector"):
     n, nb = pos.shape[0], s.n_bulk
-    tables = bp.neighbour_groups(pi, pj, s.radius, n)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
     K, gq = bp.jacobi_tables(tables[0])
     acc, e = np.zeros((n, 8)), np.zeros(1)
     du, du2 = np.zeros((n, 2)), np.zeros((n, 2))
@@ -238,8 +257,8 @@ def jacobi_run(pos, s, pi, pj, h, rate, sweeps, kernel="vector"):
     starts = du.copy()
     for k in range(sweeps):
         a, b = (du, du2) if k % 2 == 0 else (du2, du)
-        sweep(tables[0], tables[1], K, gq, a, b, nb, h)
-    return dict(acc=acc, e=e[0], deep=deep, K=K, gq=gq, start=starts, du=du2 if sweeps % 2 else du)
+        sweep(tables[0], tables[1], tables[4], K, gq, a, b, nb, h)
+    return dict(acc=acc, e=e[0], deep=deep, K=K, gq=gq, start=starts, du=du2 if sweeps % 2 else du, perm=tables[4])
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
@@ -255,7 +274,7 @@ def test_jacobi_vector_lanes_equal_scalar_twin_bit_for_bit(n_side, phi, seed, sw
     assert_bitwise(v["e"], r["e"], "energy")
     assert v["deep"] == r["deep"]
     nb = s.n_bulk
-    rows = np.arange(pos.shape[0]) >= 8 * (nb // 8)  # the rows the vector start stores: groups that hold walls
+    rows = v["perm"][8 * (nb // 8):]  # the rows the vector start stores: the groups that hold walls
     assert_bitwise(v["acc"][rows], r["acc"][rows], "stored sums")
     assert np.all(v["du"][nb:] == 0.0) and np.all(v["start"][nb:] == 0.0)  # walls have no iterate
 
@@ -292,18 +311,18 @@ def test_jacobi_tables_are_checked():
     s, pos = random_system(6, 1.0, 0.75, 1)
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     n, nb = pos.shape[0], s.n_bulk
-    off, nbr, S, iS = bp.neighbour_groups(pi, pj, s.radius, n)
+    off, nbr, S, iS, perm = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
     K, gq = bp.jacobi_tables(off)
     acc, e, du = np.zeros((n, 8)), np.zeros(1), np.zeros((n, 2))
     w8, c3 = np.zeros(8), np.zeros(3, np.int64)
     with pytest.raises(ValueError):
-        bp.jacobi_start(pos, off, nbr, S, iS, s.L, 0.0, acc, e, K[:-1], gq, du, nb, 0.1, 0.0, w8, c3)
+        bp.jacobi_start(pos, off, nbr, S, iS, perm, s.L, 0.0, acc, e, K[:-1], gq, du, nb, 0.1, 0.0, w8, c3)
     with pytest.raises(ValueError):
-        bp.jacobi_start(pos, off, nbr, S, iS, s.L, 0.0, acc, e, K, gq, du[:-1], nb, 0.1, 0.0, w8, c3)
+        bp.jacobi_start(pos, off, nbr, S, iS, perm, s.L, 0.0, acc, e, K, gq, du[:-1], nb, 0.1, 0.0, w8, c3)
     with pytest.raises(ValueError):
-        bp.jacobi_sweep(off, nbr, K, gq[:-8], du, du.copy(), nb, 0.1)
+        bp.jacobi_sweep(off, nbr, perm, K, gq[:-8], du, du.copy(), nb, 0.1)
     with pytest.raises(ValueError):
-        bp.jacobi_sweep(off, nbr, K, gq, du, du.copy(), n + 1, 0.1)
+        bp.jacobi_sweep(off, nbr, perm, K, gq, du, du.copy(), n + 1, 0.1)
 
 
 @settings(max_examples=20, deadline=None, derandomize=True)
@@ -320,8 +339,8 @@ def test_pipelined_jacobi_step_is_the_passes_bit_for_bit(n_side, lattice, seed, 
         s, pos = random_system(n_side, 1.0, 0.75, seed)
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     n, nb, nw = pos.shape[0], s.n_bulk, s.n_wall
-    tables = bp.neighbour_groups(pi, pj, s.radius, n)
-    lag = bp.group_lag(tables[0], tables[1], nb)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
+    lag = bp.group_lag(tables[0], tables[1], tables[4], nb)
     h, rate, wall_dx = 0.1, 1e-3, 1e-4
     ref = pos + np.random.default_rng(seed).normal(0, 1e-3, pos.shape)
     # the passes
@@ -340,16 +359,19 @@ def test_pipelined_jacobi_step_is_the_passes_bit_for_bit(n_side, lattice, seed, 
     assert (deep, bad, far) == (want["deep"],) + tuple(int(c) for c in counts_ref)
     assert_bitwise(du2 if sweeps % 2 else du, want["du"], "last iterate")
     if lattice and n_side >= 12:
-        assert lag < n // 16  # the builder's row order keeps neighbours a few rows apart: a short pipeline
+        # the builder's row order keeps neighbours a few rows apart, and the sorted windows move a bubble by less
+        # than one window: a short pipeline
+        assert lag <= (bp.GROUP_WINDOW + 3 * n_side) // 8 + 1
 
 
 def test_group_lag():
     s = build_system(SystemParams(n=16, phi=1.0, w=0.75, seed=1))
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
-    off, nbr, _, _ = bp.neighbour_groups(pi, pj, s.radius, s.pos.shape[0])
     nb = s.n_bulk
-    gaps = [abs(int(j) // 8 - int(i) // 8) for i, j in zip(pi, pj) if j < nb]
-    assert bp.group_lag(off, nbr, nb) == max(gaps)
+    off, nbr, _, _, perm = bp.neighbour_groups(pi, pj, s.radius, s.pos.shape[0], nb)
+    where = np.argsort(perm) // 8  # each bubble's group
+    gaps = [abs(where[j] - where[i]) for i, j in zip(pi, pj) if j < nb]
+    assert bp.group_lag(off, nbr, perm, nb) == max(gaps)
 
 
 def test_pipeline_one_group_short_reads_stale_iterates():
@@ -359,8 +381,8 @@ def test_pipeline_one_group_short_reads_stale_iterates():
     s.pos[: s.n_bulk] += np.random.default_rng(3).normal(0, 0.05, size=(s.n_bulk, 2))
     pos, n, nb, nw = s.pos, s.pos.shape[0], s.n_bulk, s.n_wall
     pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
-    tables = bp.neighbour_groups(pi, pj, s.radius, n)
-    lag = bp.group_lag(tables[0], tables[1], nb)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
+    lag = bp.group_lag(tables[0], tables[1], tables[4], nb)
     outs = []
     for lg in (lag, lag - 1):
         K, gq = bp.jacobi_tables(tables[0])

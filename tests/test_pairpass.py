@@ -474,7 +474,7 @@ def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_
     wall_dx = 0.5 * rate * H * h
     js = sweeps if integrator == "trapezoid-jacobi" else 0
     if n >= GROUP_MIN_BUBBLES[integrator]:
-        tables = bp.neighbour_groups(pi, pj, s.radius, n)
+        tables = bp.neighbour_groups(pi, pj, s.radius, n, nb)
         e, acc = np.zeros(1), np.zeros((n, 8))
         if js:
             K, gq = bp.jacobi_tables(tables[0])
@@ -482,7 +482,7 @@ def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_
             assert bp.jacobi_start_reference(pos, *tables, s.L, rate * h, acc, e, K, gq, du, nb, h, rate) == 0
             for k in range(js):
                 a, b = (du, du2) if k % 2 == 0 else (du2, du)
-                bp.jacobi_sweep_reference(tables[0], tables[1], K, gq, a, b, nb, h)
+                bp.jacobi_sweep_reference(tables[0], tables[1], tables[4], K, gq, a, b, nb, h)
             du = du2 if js % 2 else du
             assert pp.step_move_reference(pp.STEP_AFFINE, acc, du, pos, pos, want, nb, nw, h, rate, H, wall_dx, 0.0,
                                           1e300)[0] == 0
