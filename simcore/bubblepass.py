@@ -6,8 +6,8 @@ sums the rows per bubble in a second pass (the pull).  Timed alone, the
 transpose and the row stores cost as much as the pair arithmetic, and the
 pull and the step's transpose back come on top.  This module does the
 opposite trade: **each pair is evaluated from both sides**, with the lanes of
-a vector holding eight consecutive bubbles ``i = 8g .. 8g+7`` (a *group*) and
-a loop over their neighbours, so that
+a vector holding eight bubbles (a *group*) and a loop over their
+neighbours, so that
 
 - the sums come out quantity-major, one vector per quantity with a lane per
   bubble, which is what the step needs: no transpose, no row buffer, no pull;
@@ -17,16 +17,21 @@ a loop over their neighbours, so that
   the list and the bubbles.
 
 The cost is twice the pair arithmetic, plus the padding of the groups (a
-group loops as many times as its bubble with the most neighbours; about
-1.3x the real pairs for the paper's w = 0.75 packings).
+group loops as many times as its bubble with the most neighbours).  To keep
+the padding small the lanes are not the bubbles in index order: ``perm``
+sorts them by neighbour count within windows of ``GROUP_WINDOW`` = 64
+bubbles (the bulk first, then the walls), which cuts the padding from 1.28
+to 1.05 slots per neighbour for the paper's w = 0.75 packings, at the price
+of gathering the group's own positions and scattering its new ones.
 
-Tables (:func:`neighbour_groups`, once per list rebuild): bubble ``i``
-(group ``g = i // 8``, lane ``l = i % 8``) has its ``k``-th neighbour in slot
-``(off[g] + k) * 8 + l`` of ``nbr`` (int32) with the contact distance ``S`` and its
-inverse ``iS``; its neighbours are those of the half list where it is the
-second partner, in list order, then those where it is the first, in list
-order; a slot past its last neighbour holds the bubble itself with
-``S = iS = 0``, which is never in contact and adds exact zeros.
+Tables (:func:`neighbour_groups`, once per list rebuild): the bubble
+``i = perm[p]`` of lane ``p`` (group ``g = p // 8``, lane ``l = p % 8``) has
+its ``k``-th neighbour in slot ``(off[g] + k) * 8 + l`` of ``nbr`` (int32)
+with the contact distance ``S`` and its inverse ``iS``; its neighbours are
+those of the half list where it is the second partner, in list order, then
+those where it is the first, in list order; a slot past its last neighbour
+holds the bubble itself with ``S = iS = 0``, which is never in contact and
+adds exact zeros.
 
 Every term is that of :func:`pairpass.row_terms` for the pair taken as
 ``(i, j)``: the separation ``r_i - r_j`` is exactly minus that of
@@ -36,7 +41,7 @@ result does not depend on the vector width, and the scalar twin
 :func:`bubble_sums_reference` does the same operations in the same order
 (tested bit for bit).  The energy and the deep-overlap count take each pair
 once, from the side of its first partner (``j > i``); the energy is summed per
-lane (lane ``l`` holds the bubbles ``i = l mod 8``, in order) and then over the lanes.
+lane (lane ``l`` holds the bubbles ``perm[p]``, ``p = l mod 8``, in order) and then over the lanes.
 
 The sums differ from :mod:`simcore.pairpass`'s only in the order of each
 bubble's additions (one chain here, two there), i.e. by round-off; they are
@@ -71,9 +76,8 @@ from numba.extending import intrinsic
 
 from .config import jit
 from .lanes import I32, I64, V8, broadcast, gather, require, scatter, splat, transpose8, vptr
-from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes,
-                       _step_move_scalar, block_solve, lane_count, lane_total, row_terms, step_move,
-                       step_move_reference)
+from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes, block_solve,
+                       lane_count, lane_total, row_terms, step_move, step_move_lanes, step_move_reference)
 
 #: the third kind of :func:`_group_pass8`: sums only, stored for every bubble
 SUMS_ONLY = -1
@@ -396,8 +400,8 @@ def bubble_step(kind, pos, off, nbr, S, iS, perm, L, hr, acc, eout, ref, out, nb
     deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 8 * ngv, n, acc, elanes, kind != STEP_EULER,
                                     np.empty(0))
     eout[0] = lane_total(elanes)
-    bad, far = _step_move_scalar(kind, acc, acc, pos, ref, out, 8 * gmove, nb, nw, h, rate, H, wall_dx, dgamma, thr2,
-                                 perm)
+    bad, far = step_move_lanes(kind, acc, acc, pos, ref, out, perm, 8 * gmove, nb, nw, h, rate, H, wall_dx, dgamma,
+                               thr2)
     return deep, counts[1] + bad, counts[2] + far
 
 
@@ -769,6 +773,6 @@ def jacobi_step(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, du2, re
     deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 8 * ngv, n, acc, elanes, True, K)  # walls
     eout[0] = lane_total(elanes)
     gmove = nb // 8
-    bad, far = _step_move_scalar(STEP_AFFINE, acc, final, pos, ref, out, 8 * gmove, nb, nw, h, rate, H, wall_dx,
-                                 dgamma, thr2, perm)
+    bad, far = step_move_lanes(STEP_AFFINE, acc, final, pos, ref, out, perm, 8 * gmove, nb, nw, h, rate, H, wall_dx,
+                               dgamma, thr2)
     return deep, counts[1] + bad, counts[2] + far

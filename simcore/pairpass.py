@@ -366,8 +366,6 @@ def jacobi_rows_reference(rowptr, jptr, jq, pi, pj, t, acc, minv, du, out, nb, h
 
 #: displacement kinds of :func:`_move8`
 STEP_EULER, STEP_BLOCK, STEP_AFFINE = 0, 1, 2
-#: no permutation: :func:`_step_move_scalar` moves the bubbles in index order
-_NO_PERM = np.zeros(0, np.int32)
 
 
 class MoveLanes:
@@ -526,45 +524,69 @@ def step_move(kind, acc, du, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma,
         packed = _move8_block(acc, du, pos, ref, out, nblk, h, rate, halfH, dgamma, thr2)
     else:
         packed = _move8_affine(acc, du, pos, ref, out, nblk, h, rate, halfH, dgamma, thr2)
-    bad, far = _step_move_scalar(kind, acc, du, pos, ref, out, 8 * nblk, nb, nw, h, rate, H, wall_dx, dgamma, thr2,
-                                 _NO_PERM)
+    bad, far = _step_move_scalar(kind, acc, du, pos, ref, out, 8 * nblk, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
     return (packed & 0xFFFFFFFF) + bad, (packed >> 32) + far
 
 
 @jit
-def _step_move_scalar(kind, acc, du, pos, ref, out, lo, nb, nw, h, rate, H, wall_dx, dgamma, thr2, perm):
-    """Bulk bubbles ``lo..nb-1`` (or ``perm[lo..nb-1]``, when ``perm`` is not empty) and then the walls, in
-    scalar: the body of :func:`step_move_reference`."""
+def _move_one(kind, acc, du, pos, ref, out, i, h, rate, H, dgamma, thr2):
+    """Bulk bubble ``i``'s displacement, move and rebuild test, in scalar; returns ``(bad, far)`` (0 or 1 each)."""
     hh = 0.5 * h
     hr = h * rate
-    bad = 0
+    if kind == STEP_EULER:
+        d0 = h * (acc[i, 0] + rate * (pos[i, 1] - 0.5 * H))
+        d1 = h * acc[i, 1]
+    elif kind == STEP_BLOCK:
+        _, _, _, _, u0, d1 = block_solve(acc, i, h, hh, rate)
+        d0 = u0 + hr * (pos[i, 1] - 0.5 * H)
+    else:
+        d0 = du[i, 0] + hr * (pos[i, 1] - 0.5 * H)
+        d1 = du[i, 1]
+    out[i, 0] = pos[i, 0] + d0
+    out[i, 1] = pos[i, 1] + d1
+    return nonfinite(d0, d1), 1 if comoving_u2(out, ref, i, dgamma, H) > thr2 else 0
+
+
+@jit
+def _move_walls(pos, ref, out, nb, nw, H, wall_dx, dgamma, thr2):
+    """The walls, rigidly (the bottom one, bubbles ``nb .. nb+nw-1``, to -x); returns the rebuild count."""
     far = 0
-    for q in range(lo, nb):
-        i = perm[q] if perm.size > 0 else q
-        if kind == STEP_EULER:
-            d0 = h * (acc[i, 0] + rate * (pos[i, 1] - 0.5 * H))
-            d1 = h * acc[i, 1]
-        elif kind == STEP_BLOCK:
-            _, _, _, _, u0, d1 = block_solve(acc, i, h, hh, rate)
-            d0 = u0 + hr * (pos[i, 1] - 0.5 * H)
-        else:
-            d0 = du[i, 0] + hr * (pos[i, 1] - 0.5 * H)
-            d1 = du[i, 1]
-        bad += nonfinite(d0, d1)
-        out[i, 0] = pos[i, 0] + d0
-        out[i, 1] = pos[i, 1] + d1
-        far += comoving_u2(out, ref, i, dgamma, H) > thr2
     for i in range(nb, pos.shape[0]):
         out[i, 0] = pos[i, 0] - wall_dx if i < nb + nw else pos[i, 0] + wall_dx
         out[i, 1] = pos[i, 1]
         far += comoving_u2(out, ref, i, dgamma, H) > thr2
-    return bad, far
+    return far
+
+
+@jit
+def _step_move_scalar(kind, acc, du, pos, ref, out, lo, nb, nw, h, rate, H, wall_dx, dgamma, thr2):
+    """Bulk bubbles ``lo..nb-1`` and then the walls, in scalar: the body of :func:`step_move_reference`."""
+    bad = 0
+    far = 0
+    for i in range(lo, nb):
+        b, f = _move_one(kind, acc, du, pos, ref, out, i, h, rate, H, dgamma, thr2)
+        bad += b
+        far += f
+    return bad, far + _move_walls(pos, ref, out, nb, nw, H, wall_dx, dgamma, thr2)
+
+
+@jit
+def step_move_lanes(kind, acc, du, pos, ref, out, perm, lo, nb, nw, h, rate, H, wall_dx, dgamma, thr2):
+    """:func:`_step_move_scalar` for the bulk bubbles ``perm[lo..nb-1]`` (the lanes of :mod:`simcore.bubblepass`
+    that its vector pass did not move), and then the walls."""
+    bad = 0
+    far = 0
+    for q in range(lo, nb):
+        b, f = _move_one(kind, acc, du, pos, ref, out, perm[q], h, rate, H, dgamma, thr2)
+        bad += b
+        far += f
+    return bad, far + _move_walls(pos, ref, out, nb, nw, H, wall_dx, dgamma, thr2)
 
 
 @jit
 def step_move_reference(kind, acc, du, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma, thr2):
     """Scalar twin of :func:`step_move` (the tests' bitwise reference)."""
-    return _step_move_scalar(kind, acc, du, pos, ref, out, 0, nb, nw, h, rate, H, wall_dx, dgamma, thr2, _NO_PERM)
+    return _step_move_scalar(kind, acc, du, pos, ref, out, 0, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
 
 
 @jit

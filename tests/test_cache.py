@@ -1,0 +1,39 @@
+"""The compiled kernels load from numba's on-disk cache (simcore/config.py) instead of being compiled again.
+
+A kernel that numba cannot cache (a global array it refers to, for one) is compiled anew in every process:
+30 s per worker and per CLI call, silently.  A fresh process runs one step of each vector integrator with the
+project's cache; a second one must find every ``run_chunk`` specialisation there and compile none.
+"""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+
+CODE = """
+import json
+from simcore.integrate import IntegratorSettings, Runner, run_chunk
+from simcore.system import SystemParams, build_system
+s = build_system(SystemParams(n=4, phi=1.0, seed=0))
+for integ in ("euler", "trapezoid-block", "trapezoid-jacobi"):
+    Runner(s, IntegratorSettings(integrator=integ), rate=1e-3, stride=1).advance(steps=2)
+st = run_chunk.stats
+print(json.dumps([sum(st.cache_hits.values()), sum(st.cache_misses.values())]))
+"""
+
+
+def _run():
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", CODE], env=env, capture_output=True, text=True, cwd=ROOT)
+    if out.returncode != 0:
+        pytest.fail(out.stderr[-2000:])
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_run_chunk_loads_from_the_cache():
+    _run()  # fills the cache if this test runs first (then it compiles, once)
+    hits, misses = _run()
+    assert misses == 0 and hits >= 1, f"run_chunk compiled again in a fresh process: {hits} hits, {misses} misses"
