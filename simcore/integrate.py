@@ -87,10 +87,11 @@ VECTOR_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
 #: The explicit step, which needs only the forces, is faster with it at every size (and its forces
 #: are added in the scalar pass's order: the same positions as kernel='scalar').  The block
 #: trapezoid is faster with the pair rows and pull of pairpass.py (half the pair arithmetic) below
-#: about 6400 bubbles.  trapezoid-jacobi is faster with the group kernels at N = 30 already (by
-#: about 13 %), but switches at 6400 too: the paper's sizes (N <= 30) then keep the bits of the
-#: recorded Table I runs (data/results).  Measured: docs/performance.md.
-GROUP_MIN_BUBBLES = {"euler": 0, "trapezoid-block": 6400, "trapezoid-jacobi": 6400}
+#: about 6400 bubbles (N = 80).  trapezoid-jacobi is faster with the group kernels at N = 30
+#: already (about 1.3x), but switches only just above the paper's largest system (N = 30, 900
+#: bubbles), so that the paper's sizes keep the bits of the recorded Table I runs (data/results);
+#: from N = 32 on it runs 1.3x (N = 40) to 1.9x (N = 70) faster.  Measured: docs/performance.md.
+GROUP_MIN_BUBBLES = {"euler": 0, "trapezoid-block": 6400, "trapezoid-jacobi": 1024}
 GROUP_MIN_EULER, GROUP_MIN_BLOCK, GROUP_MIN_JACOBI = (GROUP_MIN_BUBBLES["euler"], GROUP_MIN_BUBBLES["trapezoid-block"],
                                                       GROUP_MIN_BUBBLES["trapezoid-jacobi"])
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build

@@ -35,8 +35,9 @@ per step, three times what the scalar pass moves; past several thousand
 bubbles they no longer fit in L2, and the cost per bubble grows with N.
 There, and for the explicit step at every size, run_chunk takes the group
 kernels of :mod:`simcore.bubblepass` instead (``integrate.GROUP_MIN_BUBBLES``),
-which need no rows; this module's pass stays the faster one for the two
-trapezoids below about 6400 bubbles.
+which need no rows; this module's pass stays the faster one for the block
+trapezoid below about 6400 bubbles, and runs the Jacobi trapezoid up to the
+paper's largest system (N = 30), whose recorded runs keep their bits.
 
 Both are written as numba intrinsics in plain LLVM vector IR
 (``<8 x double>``, ``llvm.sqrt``, ``llvm.masked.gather``, ``shufflevector``): no target-specific
