@@ -224,6 +224,21 @@ def broadcast_i64(builder, x):
     return builder.shuffle_vector(v, v, ir.Constant(ir.VectorType(I32, 8), [0] * 8))
 
 
+def _move_lanes(builder, mv, ii, x, y, d, obase, rbase, bad, far):
+    """IR of the move of bubbles ``ii`` from ``(x, y)`` by ``d = (d0, d1)``: the new positions scattered to
+    ``out`` (at ``obase``), and the non-finite displacements and the bubbles past the rebuild threshold
+    (against ``ref`` at ``rbase``) counted into the lane counters ``bad`` and ``far``."""
+    vi64 = ir.VectorType(I64, 8)
+    d0, d1 = d
+    builder.store(builder.add(builder.load(bad), builder.zext(mv.bad(d0, d1), vi64)), bad)
+    x1 = builder.fadd(x, d0)
+    y1 = builder.fadd(y, d1)
+    scatter(builder, x1, obase, ii, 0)
+    scatter(builder, y1, obase, ii, 8)
+    rx, ry = gather(builder, rbase, ii, 0), gather(builder, rbase, ii, 8)
+    builder.store(builder.add(builder.load(far), builder.zext(mv.far(x1, y1, rx, ry), vi64)), far)
+
+
 def _group_codegen(kind):
     def codegen(context, builder, sig, args):
         arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
@@ -244,15 +259,7 @@ def _group_codegen(kind):
             else:
                 with builder.if_else(builder.icmp_signed("<", g, gmove)) as (move, keep):
                     with move:  # a group of bulk bubbles: the step, from the sums in registers
-                        d0, d1 = mv.displace(x, y, c=c)
-                        builder.store(builder.add(builder.load(bad), builder.zext(mv.bad(d0, d1), vi64)), bad)
-                        x1 = builder.fadd(x, d0)
-                        y1 = builder.fadd(y, d1)
-                        scatter(builder, x1, obase, ii, 0)
-                        scatter(builder, y1, obase, ii, 8)
-                        rx, ry = gather(builder, rbase, ii, 0), gather(builder, rbase, ii, 8)
-                        builder.store(builder.add(builder.load(far), builder.zext(mv.far(x1, y1, rx, ry), vi64)),
-                                      far)
+                        _move_lanes(builder, mv, ii, x, y, mv.displace(x, y, c=c), obase, rbase, bad, far)
                     with keep:  # walls, and the bulk bubbles of a group that holds walls: sums for later
                         code.store_sums(acca, ii, c)
         builder.store(builder.load(code.elanes), builder.bitcast(ela.data, V8.as_pointer()), align=8)
@@ -701,14 +708,8 @@ def _jpipe_codegen(context, builder, sig, args):
             ii = load_i32x8(builder, perma, g)
             x, y = gather(builder, pbase, ii, 0), gather(builder, pbase, ii, 8)
             fbase = builder.ptrtoint(final, I64)
-            d0, d1 = mv.displace(x, y, du=(gather(builder, fbase, ii, 0), gather(builder, fbase, ii, 8)))
-            builder.store(builder.add(builder.load(bad), builder.zext(mv.bad(d0, d1), vi64)), bad)
-            x1 = builder.fadd(x, d0)
-            y1 = builder.fadd(y, d1)
-            scatter(builder, x1, obase, ii, 0)
-            scatter(builder, y1, obase, ii, 8)
-            rx, ry = gather(builder, rbase, ii, 0), gather(builder, rbase, ii, 8)
-            builder.store(builder.add(builder.load(far), builder.zext(mv.far(x1, y1, rx, ry), vi64)), far)
+            d = mv.displace(x, y, du=(gather(builder, fbase, ii, 0), gather(builder, fbase, ii, 8)))
+            _move_lanes(builder, mv, ii, x, y, d, obase, rbase, bad, far)
     builder.store(builder.load(code.elanes), builder.bitcast(ela.data, V8.as_pointer()), align=8)
     for slot, val in enumerate((builder.load(code.deep), builder.load(bad), builder.load(far))):
         builder.store(lane_count(builder, val), builder.gep(cnta.data, [ir.Constant(I64, slot)]))
