@@ -381,7 +381,7 @@ def bubble_step(kind, pos, off, nbr, S, iS, perm, L, hr, acc, eout, ref, out, nb
     The groups of bulk bubbles are moved from their sums in registers, and
     only the sums of the rest (walls, and the bulk bubbles of a group that
     holds walls) are stored, in ``acc`` (the walls' give the wall stress and
-    pressure); the bulk rows of ``acc`` below ``8 (nb // 8)`` are not written,
+    pressure); the rows of the bubbles ``perm[:8 (nb // 8)]`` are not written,
     and the explicit step leaves columns 2-6 (the block and ``c``, which it
     does not use) at zero.
     ``elanes`` (8,) float64 and ``counts`` (3,) int64 are work arrays.  The
