@@ -514,15 +514,17 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     xs = np.zeros(d)
     blocks = np.zeros((nbs, d, d))
     sinv = inverse_contact_distance(radius, pi[:mp], pj[:mp])
-    # the vector pass's tables (pairpass.pull_structure); empty ones when the scalar pass runs
+    # the vector path's tables: those of the group kernels (bubblepass.neighbour_groups) where
+    # GROUP_MIN_BUBBLES puts the step there, else those of the split pass (pairpass.pull_structure);
+    # empty ones for the path not taken
     nf8 = n if fast else 0
-    # ... or the group kernel's (bubblepass.neighbour_groups), for the explicit and block steps of large systems
     grouped = fast and sweeps == 0 and n >= (GROUP_MIN_EULER if integ == EULER else GROUP_MIN_BLOCK)
     jgrouped = fast and sweeps > 0 and n >= GROUP_MIN_JACOBI
-    npull = pi.size if fast and not (grouped or jgrouped) else 0
+    groups = grouped or jgrouped
+    npull = pi.size if fast and not groups else 0
     S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi[:npull], pj[:npull], radius, nf8)
-    ngr = pi.size if grouped or jgrouped else 0
-    ngn = n if grouped or jgrouped else 0
+    ngr = pi.size if groups else 0
+    ngn = n if groups else 0
     goff, gnbr, gS, giS, gperm = neighbour_groups(pi[:ngr], pj[:ngr], radius, ngn, min(nb, ngn))
     gK, gq = jacobi_tables(goff if jgrouped else goff[:2])
     glag = group_lag(goff, gnbr, gperm, nb) if jgrouped else 0
@@ -537,7 +539,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     byy = np.zeros(nbs)
     cx = np.zeros(nbs)
     cy = np.zeros(nbs)
-    minv = np.zeros((nb if fast and not (grouped or jgrouped) else 0, 4))
+    minv = np.zeros((nb if fast and not groups else 0, 4))
     du2 = np.zeros((nf8, 2))
     # the vector path's second position buffer (swapped with pos at each step; see the end)
     posb = np.empty((nf8, d))
@@ -562,7 +564,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             pi, pj = build_pairs(pos, radius, L, skin, group)
             ref[:] = pos
             istate[IS_REBUILDS] += 1
-            if grouped or jgrouped:
+            if groups:
                 goff, gnbr, gS, giS, gperm = neighbour_groups(pi, pj, radius, n, nb)
                 if jgrouped:
                     gK, gq = jacobi_tables(goff)
@@ -667,7 +669,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             # displacement, move and rebuild test in one pass (pairpass.step_move; the group kernel did
             # them above) into the other position buffer, which becomes the current one only if every
             # displacement is finite
-            if not (grouped or jgrouped):
+            if not groups:
                 if sweeps > 0:
                     block_rows(acc, nb, h, rate, minv, du)
                     for sweep in range(sweeps):

@@ -435,10 +435,6 @@ class MoveLanes:
         u2 = builder.fadd(builder.fmul(w0, w0), builder.fmul(w1, w1))
         return builder.fcmp_ordered(">", u2, self.thr2)
 
-    def store(self, outa, b, x1, y1):
-        """Bubbles ``8b..8b+7`` of the (n, 2) array ``outa``, from their x and y lanes."""
-        interleave(self.builder, outa.data, b, x1, y1)
-
 
 def lane_count(builder, v):
     """Sum of the eight i64 lanes of ``v``."""
@@ -471,7 +467,7 @@ def _move8_codegen(kind):
             builder.store(builder.add(builder.load(bad), builder.zext(mv.bad(d0, d1), vi64)), bad)
             x1 = builder.fadd(x, d0)
             y1 = builder.fadd(y, d1)
-            mv.store(oa, b, x1, y1)
+            interleave(builder, oa.data, b, x1, y1)
             rx, ry = deinterleave(builder, ra.data, b)
             builder.store(builder.add(builder.load(far), builder.zext(mv.far(x1, y1, rx, ry), vi64)), far)
         tots = [lane_count(builder, builder.load(a)) for a in (bad, far)]
