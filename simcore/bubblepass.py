@@ -27,28 +27,38 @@ of gathering the group's own positions and scattering its new ones.
 Tables (:func:`neighbour_groups`, once per list rebuild): the bubble
 ``i = perm[p]`` of lane ``p`` (group ``g = p // 8``, lane ``l = p % 8``) has
 its ``k``-th neighbour in slot ``(off[g] + k) * 8 + l`` of ``nbr`` (int32)
-with the contact distance ``S`` and its inverse ``iS``; its neighbours are
-those of the half list where it is the second partner, in list order, then
-those where it is the first, in list order; a slot past its last neighbour
-holds the bubble itself with ``S = iS = 0``, which is never in contact and
-adds exact zeros.
+with the contact distance ``S``, its inverse ``iS`` and the periodic image
+``X`` of the pair (the shift that takes ``x_i - x_j`` to the nearest image
+when the tables were built: it holds until the next rebuild, see
+:func:`fixed_images_valid`); its neighbours are those of the half list where
+it is the second partner, in list order, then those where it is the first,
+in list order; a slot past its last neighbour holds the bubble itself with
+``S = iS = X = 0``, which is never in contact and adds exact zeros, and the
+tables end in one spare slot of zeros (each slot's loads are issued one
+slot ahead).
 
-Every term is that of :func:`pairpass.row_terms` for the pair taken as
-``(i, j)``: the separation ``r_i - r_j`` is exactly minus that of
-``(j, i)``, so bubble ``j`` gets exactly the opposite force (Newton's third
-law to the bit).  Each bubble's sum runs over its slots in order, so the
-result does not depend on the vector width, and the scalar twin
-:func:`bubble_sums_reference` does the same operations in the same order
-(tested bit for bit).  The energy and the deep-overlap count take each pair
-once, from the side of its first partner (``j > i``); the energy is summed per
-lane (lane ``l`` holds the bubbles ``perm[p]``, ``p = l mod 8``, in order) and then over the lanes.
+The pair arithmetic is :meth:`pairpass.PairLanes.group_terms`: the terms of
+:func:`pairpass.row_terms`, with the image from ``X`` instead of a test at
+every step and with each product that a sum takes fused into a multiply-add
+(``llvm.fma``, one rounding, the same bits on every target).  The group
+kernels evaluate each pair twice, so this arithmetic is their cost: the two
+changes took the block trapezoid's pass at N = 30 from 16.5 to 13.9 ns per
+bubble in a tight loop (docs/performance.md).  For the pair taken as
+``(i, j)`` the separation ``r_i - r_j`` is exactly minus that of ``(j, i)``
+and every operation is odd or even in it, so bubble ``j`` gets exactly the
+opposite force (Newton's third law to the bit).  Each bubble's sum runs over
+its slots in order, so the result does not depend on the vector width, and
+the scalar twin :func:`bubble_sums_reference` does the same operations in
+the same order (tested bit for bit).  The energy and the deep-overlap count
+take each pair once, from the side of its first partner (``j > i``); the
+energy is summed per lane (lane ``l`` holds the bubbles ``perm[p]``,
+``p = l mod 8``, in order) and then over the lanes.
 
-The sums differ from :mod:`simcore.pairpass`'s only in the order of each
-bubble's additions (one chain here, two there), i.e. by round-off; they are
-added in the order in which the scalar pass ``integrate.mf_pass_2d`` scatters
-them (a bubble's pairs as second partner come earlier in the list), so the
-forces, blocks and ``c`` terms are the scalar pass's, bit for bit, and the
-explicit step gives the scalar kernel's positions.
+Each bubble's terms are added in the order in which the scalar pass
+``integrate.mf_pass_2d`` scatters them (a bubble's pairs as second partner
+come earlier in the list), but that pass rounds each product on its own, so
+the two agree to round-off (about 1e-16 of the pair terms), as do this
+module's sums and :mod:`simcore.pairpass`'s.
 
 Entry points (``integrate.GROUP_MIN_BUBBLES`` says where run_chunk takes them):
 
@@ -75,9 +85,11 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from .config import jit
-from .lanes import I32, I64, V8, broadcast, gather, require, scatter, splat, transpose8, vptr
+from .cells import min_image
+from .lanes import I32, I64, V8, broadcast, gather, require, scatter, splat, transpose8, vfma, vptr
 from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes, block_solve,
-                       lane_count, lane_total, row_terms, step_move, step_move_lanes, step_move_reference)
+                       group_terms_reference, lane_count, lane_total, step_move, step_move_lanes,
+                       step_move_reference)
 
 #: the third kind of :func:`_group_pass8`: sums only, stored for every bubble
 SUMS_ONLY = -1
@@ -90,9 +102,16 @@ GROUP_WINDOW = 64
 
 
 @jit
-def neighbour_groups(pi, pj, radius, n, nb):
-    """The per-rebuild tables ``off, nbr, S, iS, perm`` of the pass (module docstring) from the half list
-    ``pi < pj`` of ``n`` bubbles, the first ``nb`` of them the bulk.
+def neighbour_groups(pi, pj, radius, n, nb, pos, L):
+    """The per-rebuild tables ``off, nbr, S, iS, X, perm`` of the pass (module docstring) from the half list
+    ``pi < pj`` of ``n`` bubbles, the first ``nb`` of them the bulk, at the (n, 2) positions ``pos`` in a
+    box periodic in x with period ``L``.
+
+    ``X`` holds each slot's periodic image, the shift (``-L``, 0 or ``L``) that takes ``x_i - x_j`` to the
+    nearest image at these positions (:func:`cells.min_image`).  The passes add it instead of testing
+    for the nearest image at every step, so the tables are valid while no listed pair's ``|x_i - x_j|``
+    reaches ``L / 2`` at its image: between list rebuilds a listed pair's separation changes by less than
+    the skin, so :func:`fixed_images_valid` says when a system may use them.
 
     ``perm[p]`` is the bubble in lane ``p % 8`` of group ``p // 8``: the bulk first, then the walls, each
     in windows of ``GROUP_WINDOW`` bubbles sorted by neighbour count (stable).  ``off`` has ``ng + 2``
@@ -123,10 +142,11 @@ def neighbour_groups(pi, pj, radius, n, nb):
             c = max(c, deg[perm[p]])
         off[g + 1] = off[g] + c
     off[ng + 1] = n  # what the tables were built for (checked at each call)
-    slots = off[ng] * 8
-    nbr = np.empty(slots, np.int32)
+    slots = (off[ng] + 1) * 8  # a spare slot at the end: the passes load slot k + 1 while they work on slot k
+    nbr = np.zeros(slots, np.int32)
     S = np.zeros(slots)
     iS = np.zeros(slots)
+    X = np.zeros(slots)
     at0 = np.empty(n, np.int64)  # bubble i's first slot
     for g in range(ng):
         for lane in range(8):
@@ -146,21 +166,46 @@ def neighbour_groups(pi, pj, radius, n, nb):
             nbr[at] = j
             S[at] = s
             iS[at] = 1.0 / s
-    return off, nbr, S, iS, perm
+            dx = pos[i, 0] - pos[j, 0]  # the image of cells.min_image: dx + X is its dx -+ L, to the bit
+            X[at] = -L if dx > 0.5 * L else (L if dx < -0.5 * L else 0.0)
+    return off, nbr, S, iS, X, perm
+
+
+@jit
+def fixed_images_valid(L, rmax, skin):
+    """Whether the group tables' fixed periodic images (:func:`neighbour_groups`) hold between list rebuilds.
+
+    A listed pair is closer than ``2 rmax + skin`` at the rebuild and its separation changes by less than
+    ``skin`` before the next (cells.py's rebuild rule), so its image stays the nearest one while
+    ``2 rmax + 2 skin < L / 2``.  Only tiny systems fail it (about 4 x 4 bubbles and below, w = 0.75);
+    they take the pair-row pass, which finds the image at every step.
+    """
+    return 2.0 * (2.0 * rmax + 2.0 * skin) < L
 
 
 class _GroupCode:
     """IR of one group's sums (set up once per call: broadcasts, accumulators)."""
 
-    def __init__(self, builder, posa, nbra, sa, isa, offa, perma, L, hr):
+    def __init__(self, builder, posa, nbra, sa, isa, offa, perma, L, hr, xa):
         self.builder = builder
-        self.posa, self.nbra, self.sa, self.isa, self.offa, self.perma = posa, nbra, sa, isa, offa, perma
+        self.posa, self.nbra, self.sa, self.isa, self.xa = posa, nbra, sa, isa, xa
+        self.offa, self.perma = offa, perma
         self.lanes = PairLanes(builder, L, hr)
         self.base = builder.ptrtoint(posa.data, I64)
         self.vi64 = ir.VectorType(I64, 8)
         self.deep = cgutils.alloca_once_value(builder, ir.Constant(self.vi64, [0] * 8))
         self.elanes = cgutils.alloca_once_value(builder, ir.Constant(V8, [0.0] * 8))
         self.sums = [cgutils.alloca_once(builder, V8) for _ in range(8)]
+        self.slot = None  # the loads of the next slot, carried across iterations (allocas, see sums_of)
+
+    def _fetch(self, k):
+        """Slot ``k``'s neighbours, contact distances, inverses, images and the neighbours' x and y."""
+        builder = self.builder
+        vj = load_i32x8(builder, self.nbra, k)
+        return [vj, builder.load(vptr(builder, self.sa.data, k), align=8),
+                builder.load(vptr(builder, self.isa.data, k), align=8),
+                builder.load(vptr(builder, self.xa.data, k), align=8),
+                gather(builder, self.base, vj, 0), gather(builder, self.base, vj, 8)]
 
     def sums_of(self, g, full=True, kout=None):
         """The eight sums of group ``g`` (quantity-major, a lane per bubble), its bubbles' x and y, and their
@@ -168,7 +213,9 @@ class _GroupCode:
 
         ``full=False`` (the explicit step): only the force and the energy; the other sums are zeros.
         ``kout``: an array for every slot's pair block (kxx, kxy, kyy at vectors ``3k, 3k+1, 3k+2``), the
-        Jacobi sweeps' matrix.
+        Jacobi sweeps' matrix.  The loads and gathers of slot ``k + 1`` are issued before the arithmetic of
+        slot ``k`` (the tables end in a spare slot, so the last one is in bounds), which takes their latency
+        off the chain of each slot.
         """
         builder, vi64 = self.builder, self.vi64
         ii = load_i32x8(builder, self.perma, g)
@@ -177,14 +224,19 @@ class _GroupCode:
             builder.store(ir.Constant(V8, [0.0] * 8), a)
         lo = builder.load(builder.gep(self.offa.data, [g]))
         hi = builder.load(builder.gep(self.offa.data, [builder.add(g, ir.Constant(I64, 1))]))
+        first = self._fetch(lo)
+        if self.slot is None:
+            self.slot = [cgutils.alloca_once(builder, v.type) for v in first]
+        for a, v in zip(self.slot, first):
+            builder.store(v, a)
         with cgutils.for_range(builder, builder.sub(hi, lo)) as loop:
             k = builder.add(lo, loop.index)
-            vj = load_i32x8(builder, self.nbra, k)
-            s = builder.load(vptr(builder, self.sa.data, k), align=8)
-            invs = builder.load(vptr(builder, self.isa.data, k), align=8)
-            dx = builder.fsub(xi, gather(builder, self.base, vj, 0))
-            dy = builder.fsub(yi, gather(builder, self.base, vj, 8))
-            q, deep = self.lanes.terms(dx, dy, s, invs, full)
+            vj, s, invs, X, xj, yj = [builder.load(a) for a in self.slot]
+            for a, v in zip(self.slot, self._fetch(builder.add(k, ir.Constant(I64, 1)))):
+                builder.store(v, a)
+            dx = builder.fadd(builder.fsub(xi, xj), X)
+            dy = builder.fsub(yi, yj)
+            q, deep = self.lanes.group_terms(dx, dy, s, invs, full)
             upper = builder.icmp_signed(">", vj, ii)  # the pair's own side: energy and count once per pair
             builder.store(builder.add(builder.load(self.deep), builder.zext(builder.and_(deep, upper), vi64)),
                           self.deep)
@@ -196,7 +248,9 @@ class _GroupCode:
                     builder.store(q[ROW_BXX + m], vptr(builder, kout.data, builder.add(k3, ir.Constant(I64, m))),
                                   align=8)
             for acc, term in zip(self.sums, q):
-                if term is not None:
+                if isinstance(term, tuple):
+                    builder.store(vfma(builder, term[0], term[1], builder.load(acc)), acc)
+                elif term is not None:
                     builder.store(builder.fadd(builder.load(acc), term), acc)
         return [builder.load(a) for a in self.sums], xi, yi, ii
 
@@ -243,9 +297,9 @@ def _group_codegen(kind):
     def codegen(context, builder, sig, args):
         arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
                 for ty, v in zip(sig.args, args)]
-        posa, nbra, sa, isa, offa, _, _, acca, ela, refa, outa, _, _, _, _, _, _, _, cnta, perma = arrs
+        posa, nbra, sa, isa, offa, _, _, acca, ela, refa, outa, _, _, _, _, _, _, _, cnta, perma, xa = arrs
         ngv, gmove = args[11], args[12]
-        code = _GroupCode(builder, posa, nbra, sa, isa, offa, perma, args[5], args[6])
+        code = _GroupCode(builder, posa, nbra, sa, isa, offa, perma, args[5], args[6], xa)
         rbase, obase = builder.ptrtoint(refa.data, I64), builder.ptrtoint(outa.data, I64)
         vi64 = ir.VectorType(I64, 8)
         bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
@@ -272,8 +326,8 @@ def _group_codegen(kind):
 
 def _group_intrinsic(kind):
     def typer(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, ref, out, ngv, gmove, h, rate, halfH, dgamma,
-              thr2, counts, perm):
-        for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"),
+              thr2, counts, perm, X):
+        for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"), (X, 1, types.float64, "X"),
                                 (S, 1, types.float64, "S"), (iS, 1, types.float64, "iS"),
                                 (off, 1, types.int64, "off"), (acc, 2, types.float64, "acc"),
                                 (elanes, 1, types.float64, "elanes"), (ref, 2, types.float64, "ref"),
@@ -281,7 +335,7 @@ def _group_intrinsic(kind):
                                 (perm, 1, types.int32, "perm")):
             require(a, nd, dt, name)
         sig = types.void(pos, nbr, S, iS, off, L, hr, acc, elanes, ref, out, ngv, gmove, h, rate, halfH, dgamma,
-                         thr2, counts, perm)
+                         thr2, counts, perm, X)
         return sig, _group_codegen(kind)
 
     typer.__name__ = f"_group_pass8_{kind}"
@@ -294,23 +348,23 @@ _group_block8 = _group_intrinsic(STEP_BLOCK)
 
 
 @jit
-def _check(pos, off, nbr, S, iS, perm, acc):
+def _check(pos, off, nbr, S, iS, X, perm, acc):
     n = pos.shape[0]
     ng = (n + 7) // 8
-    if pos.shape[1] != 2 or off.size != ng + 2 or off[ng + 1] != n or nbr.size != off[ng] * 8 \
-            or S.size != nbr.size or iS.size != nbr.size or perm.size != n or acc.shape[0] != n or acc.shape[1] != 8:
+    if pos.shape[1] != 2 or off.size != ng + 2 or off[ng + 1] != n or nbr.size != (off[ng] + 1) * 8 \
+            or S.size != nbr.size or iS.size != nbr.size or X.size != nbr.size or perm.size != n \
+            or acc.shape[0] != n or acc.shape[1] != 8:
         raise ValueError("bubblepass: use the tables of neighbour_groups for these (n, 2) positions and (n, 8) sums")
 
 
 @jit
-def _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, lo, hi, acc, elanes, full, kout):
+def _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, lo, hi, acc, elanes, full, kout):
     """The bubbles of lanes ``lo .. hi-1`` (``perm[lo..hi-1]``) in scalar: the operations of one lane of the
     vector pass.
 
     ``full=False``: the sums of the explicit step, the force and the energy only (zeros in columns 2-6).
     A non-empty ``kout`` receives each slot's pair block, as :meth:`_GroupCode.sums_of` stores it.
     """
-    row = np.empty(8)
     v = np.empty(8)
     deep = 0
     for p in range(lo, hi):
@@ -321,56 +375,56 @@ def _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, lo, hi, acc, elanes, full, k
         for k in range(off[g], off[g + 1]):
             at = k * 8 + lane
             j = nbr[at]
-            d = row_terms(pos, i, j, S[at], iS[at], L, hr, row)
+            dx = (pos[i, 0] - pos[j, 0]) + X[at]
+            e, d, kxx, kxy, kyy = group_terms_reference(dx, pos[i, 1] - pos[j, 1], S[at], iS[at], hr, v, full)
             if kout.size > 0:
-                for m in range(3):
-                    kout[(3 * k + m) * 8 + lane] = row[2 + m]
+                kout[(3 * k) * 8 + lane] = kxx
+                kout[(3 * k + 1) * 8 + lane] = kxy
+                kout[(3 * k + 2) * 8 + lane] = kyy
             upper = j > i
             if not upper:
-                row[7] = 0.0
+                e = 0.0
             elif d:
                 deep += 1
-            for a in range(8):
-                if full or a < 2 or a == 7:
-                    v[a] += row[a]
-            elanes[lane] += row[7]
+            v[7] += e
+            elanes[lane] += e
         for a in range(8):
             acc[i, a] = v[a]
     return deep
 
 
 @jit
-def bubble_sums(pos, off, nbr, S, iS, perm, L, hr, acc, eout):
+def bubble_sums(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout):
     """The sums ``acc[i] = (F, dF_i/dr_i, c_i, e_i)`` of every bubble (rows as :func:`pairpass.pull_rows`' but
     ``e_i`` the energy of the pairs where ``i`` is first), ``eout[0]`` the energy; returns the deep-overlap count.
 
     Full groups in vector lanes, the last partial group by the scalar twin's code.
     """
-    _check(pos, off, nbr, S, iS, perm, acc)
+    _check(pos, off, nbr, S, iS, X, perm, acc)
     n = pos.shape[0]
     ngv = n // 8
     elanes = np.zeros(8)
     counts = np.zeros(3, np.int64)
     _group_sums8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, pos, pos, ngv, np.int64(0),
-                 0.0, 0.0, 0.0, 0.0, 0.0, counts, perm)
-    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 8 * ngv, n, acc, elanes, True, np.empty(0))
+                 0.0, 0.0, 0.0, 0.0, 0.0, counts, perm, X)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, True, np.empty(0))
     eout[0] = lane_total(elanes)
     return deep
 
 
 @jit
-def bubble_sums_reference(pos, off, nbr, S, iS, perm, L, hr, acc, eout, full=True):
+def bubble_sums_reference(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, full=True):
     """Scalar twin of :func:`bubble_sums`, every bubble (the tests' bitwise reference); ``full=False``: only
     the force and the energy, as the explicit step computes them."""
-    _check(pos, off, nbr, S, iS, perm, acc)
+    _check(pos, off, nbr, S, iS, X, perm, acc)
     elanes = np.zeros(8)
-    deep = _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 0, pos.shape[0], acc, elanes, full, np.empty(0))
+    deep = _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 0, pos.shape[0], acc, elanes, full, np.empty(0))
     eout[0] = lane_total(elanes)
     return deep
 
 
 @jit
-def bubble_step(kind, pos, off, nbr, S, iS, perm, L, hr, acc, eout, ref, out, nb, nw, h, rate, H, wall_dx, dgamma,
+def bubble_step(kind, pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, ref, out, nb, nw, h, rate, H, wall_dx, dgamma,
                 thr2, elanes, counts):
     """One explicit (``pairpass.STEP_EULER``) or block-trapezoid (``STEP_BLOCK``) step in one pass.
 
@@ -387,7 +441,7 @@ def bubble_step(kind, pos, off, nbr, S, iS, perm, L, hr, acc, eout, ref, out, nb
     ``elanes`` (8,) float64 and ``counts`` (3,) int64 are work arrays.  The
     same bits as :func:`bubble_step_reference`.
     """
-    _check(pos, off, nbr, S, iS, perm, acc)
+    _check(pos, off, nbr, S, iS, X, perm, acc)
     n = pos.shape[0]
     if kind != STEP_EULER and kind != STEP_BLOCK:
         raise ValueError("bubble_step: kind must be STEP_EULER or STEP_BLOCK")
@@ -400,11 +454,11 @@ def bubble_step(kind, pos, off, nbr, S, iS, perm, L, hr, acc, eout, ref, out, nb
     elanes[:] = 0.0
     if kind == STEP_EULER:
         _group_euler8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, ref, out, ngv, gmove, h, rate,
-                      0.5 * H, dgamma, thr2, counts, perm)
+                      0.5 * H, dgamma, thr2, counts, perm, X)
     else:
         _group_block8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, ref, out, ngv, gmove, h, rate,
-                      0.5 * H, dgamma, thr2, counts, perm)
-    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 8 * ngv, n, acc, elanes, kind != STEP_EULER,
+                      0.5 * H, dgamma, thr2, counts, perm, X)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, kind != STEP_EULER,
                                     np.empty(0))
     eout[0] = lane_total(elanes)
     bad, far = step_move_lanes(kind, acc, acc, pos, ref, out, perm, 8 * gmove, nb, nw, h, rate, H, wall_dx, dgamma,
@@ -413,10 +467,10 @@ def bubble_step(kind, pos, off, nbr, S, iS, perm, L, hr, acc, eout, ref, out, nb
 
 
 @jit
-def bubble_step_reference(kind, pos, off, nbr, S, iS, perm, L, hr, acc, eout, ref, out, nb, nw, h, rate, H, wall_dx,
+def bubble_step_reference(kind, pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, ref, out, nb, nw, h, rate, H, wall_dx,
                           dgamma, thr2):
     """Scalar twin of :func:`bubble_step`: :func:`bubble_sums_reference`, then :func:`pairpass.step_move_reference`."""
-    deep = bubble_sums_reference(pos, off, nbr, S, iS, perm, L, hr, acc, eout, kind != STEP_EULER)
+    deep = bubble_sums_reference(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, kind != STEP_EULER)
     bad, far = step_move_reference(kind, acc, acc, pos, ref, out, nb, nw, h, rate, H, wall_dx, dgamma, thr2)
     return deep, bad, far
 
@@ -450,9 +504,9 @@ def _jstart_group(builder, code, mv, acca, ka, gqa, dua, nb, gmove, g):
 def _jstart_codegen(context, builder, sig, args):
     arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
             for ty, v in zip(sig.args, args)]
-    posa, nbra, sa, isa, offa, _, _, acca, ela, ka, gqa, dua, _, _, _, _, cnta, perma = arrs
+    posa, nbra, sa, isa, offa, _, _, acca, ela, ka, gqa, dua, _, _, _, _, cnta, perma, xa = arrs
     ngv, nb = args[12], args[13]
-    code = _GroupCode(builder, posa, nbra, sa, isa, offa, perma, args[5], args[6])
+    code = _GroupCode(builder, posa, nbra, sa, isa, offa, perma, args[5], args[6], xa)
     mv = MoveLanes(builder, STEP_BLOCK, args[14], args[15], args[14], args[14], args[14])  # h, rate (others unused)
     gmove = builder.sdiv(nb, ir.Constant(I64, 8))
     with cgutils.for_range(builder, ngv) as loop:
@@ -463,14 +517,16 @@ def _jstart_codegen(context, builder, sig, args):
 
 
 @intrinsic
-def _jacobi_start8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, ngv, nb, h, rate, counts, perm):
+def _jacobi_start8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, ngv, nb, h, rate, counts, perm,
+                   X):
     for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"), (S, 1, types.float64, "S"),
+                            (X, 1, types.float64, "X"),
                             (iS, 1, types.float64, "iS"), (off, 1, types.int64, "off"),
                             (acc, 2, types.float64, "acc"), (elanes, 1, types.float64, "elanes"),
                             (K, 1, types.float64, "K"), (gq, 1, types.float64, "gq"), (du, 2, types.float64, "du"),
                             (counts, 1, types.int64, "counts"), (perm, 1, types.int32, "perm")):
         require(a, nd, dt, name)
-    return (types.void(pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, ngv, nb, h, rate, counts, perm),
+    return (types.void(pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, ngv, nb, h, rate, counts, perm, X),
             _jstart_codegen)
 
 
@@ -561,7 +617,7 @@ def _jstart_scalar(acc, gq, du, perm, lo, hi, nb, h, rate):
 
 
 @jit
-def jacobi_start(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, nb, h, rate, elanes, counts):
+def jacobi_start(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, K, gq, du, nb, h, rate, elanes, counts):
     """The force pass of ``trapezoid-jacobi`` in group form, and the start of its sweeps.
 
     The sums of :func:`bubble_sums` (stored in ``acc`` only for the groups that
@@ -571,15 +627,15 @@ def jacobi_start(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, nb, h,
     displacement into ``du`` (zero for the walls).  ``eout[0]``: the energy;
     returns the deep-overlap count.  ``elanes`` (8,), ``counts`` (3,): work arrays.
     """
-    _check(pos, off, nbr, S, iS, perm, acc)
+    _check(pos, off, nbr, S, iS, X, perm, acc)
     _check_jacobi(pos, off, K, gq, du, nb)
     n = pos.shape[0]
     ngv = n // 8
     elanes[:] = 0.0
     h, rate = np.float64(h), np.float64(rate)
     _jacobi_start8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, K, gq, du, ngv, np.int64(nb),
-                   h, rate, counts, perm)
-    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 8 * ngv, n, acc, elanes, True, K)
+                   h, rate, counts, perm, X)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, True, K)
     _jstart_scalar(acc, gq, du, perm, 8 * ngv, n, nb, h, rate)
     eout[0] = lane_total(elanes)
     return deep
@@ -619,7 +675,7 @@ def jacobi_sweep(off, nbr, perm, K, gq, du, out, nb, h):
     """
     n = du.shape[0]
     ng = off.size - 2
-    if off[ng + 1] != n or nbr.size != off[ng] * 8 or K.size != off[ng] * 24 or gq.size != ng * 48 \
+    if off[ng + 1] != n or nbr.size != (off[ng] + 1) * 8 or K.size != off[ng] * 24 or gq.size != ng * 48 \
             or perm.size != n or du.shape[1] != 2 or out.shape[0] != n or out.shape[1] != 2 or nb < 0 or nb > n:
         raise ValueError("jacobi_sweep: use the tables of neighbour_groups and jacobi_start, (n, 2) iterates")
     ngv = n // 8
@@ -629,12 +685,12 @@ def jacobi_sweep(off, nbr, perm, K, gq, du, out, nb, h):
 
 
 @jit
-def jacobi_start_reference(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, nb, h, rate):
+def jacobi_start_reference(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, K, gq, du, nb, h, rate):
     """Scalar twin of :func:`jacobi_start` (every bubble's sums are stored in ``acc``)."""
-    _check(pos, off, nbr, S, iS, perm, acc)
+    _check(pos, off, nbr, S, iS, X, perm, acc)
     _check_jacobi(pos, off, K, gq, du, nb)
     elanes = np.zeros(8)
-    deep = _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 0, pos.shape[0], acc, elanes, True, K)
+    deep = _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 0, pos.shape[0], acc, elanes, True, K)
     _jstart_scalar(acc, gq, du, perm, 0, pos.shape[0], nb, h, rate)
     eout[0] = lane_total(elanes)
     return deep
@@ -671,10 +727,10 @@ def _jpipe_codegen(context, builder, sig, args):
     arrs = [context.make_array(ty)(context, builder, v) if isinstance(ty, types.Array) else None
             for ty, v in zip(sig.args, args)]
     (posa, nbra, sa, isa, offa, _, _, acca, ela, ka, gqa, dua, du2a, refa, outa, _, _, _, _, _, _, _, _, _,
-     cnta, perma) = arrs
+     cnta, perma, xa) = arrs
     ngv, nb, h, rate, halfH, dgamma, thr2, sweeps, lag = args[15:24]
     one = ir.Constant(I64, 1)
-    code = _GroupCode(builder, posa, nbra, sa, isa, offa, perma, args[5], args[6])
+    code = _GroupCode(builder, posa, nbra, sa, isa, offa, perma, args[5], args[6], xa)
     solver = MoveLanes(builder, STEP_BLOCK, h, rate, h, h, h)
     mv = MoveLanes(builder, STEP_AFFINE, h, rate, halfH, dgamma, thr2)
     sweep = _SweepCode(builder, nbra, offa, ka, gqa, perma, nb, h)
@@ -718,8 +774,9 @@ def _jpipe_codegen(context, builder, sig, args):
 
 @intrinsic
 def _jacobi_pipe8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, du2, ref, out, ngv, nb, h, rate,
-                  halfH, dgamma, thr2, sweeps, lag, counts, perm):
+                  halfH, dgamma, thr2, sweeps, lag, counts, perm, X):
     for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"), (S, 1, types.float64, "S"),
+                            (X, 1, types.float64, "X"),
                             (iS, 1, types.float64, "iS"), (off, 1, types.int64, "off"),
                             (acc, 2, types.float64, "acc"), (elanes, 1, types.float64, "elanes"),
                             (K, 1, types.float64, "K"), (gq, 1, types.float64, "gq"), (du, 2, types.float64, "du"),
@@ -728,12 +785,12 @@ def _jacobi_pipe8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du
                             (perm, 1, types.int32, "perm")):
         require(a, nd, dt, name)
     sig = types.void(pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du, du2, ref, out, ngv, nb, h, rate, halfH,
-                     dgamma, thr2, sweeps, lag, counts, perm)
+                     dgamma, thr2, sweeps, lag, counts, perm, X)
     return sig, _jpipe_codegen
 
 
 @jit
-def jacobi_step(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, du2, ref, out, nb, nw, h, rate, H, wall_dx,
+def jacobi_step(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, K, gq, du, du2, ref, out, nb, nw, h, rate, H, wall_dx,
                 dgamma, thr2, sweeps, lag, elanes, counts):
     """One ``trapezoid-jacobi`` step in a single pass: :func:`jacobi_start`, ``sweeps`` times
     :func:`jacobi_sweep`, and :func:`pairpass.step_move` on the last iterate, pipelined.
@@ -750,7 +807,7 @@ def jacobi_step(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, du2, re
     Where the last partial group holds bulk bubbles (tiny systems) the
     passes run one after the other.
     """
-    _check(pos, off, nbr, S, iS, perm, acc)
+    _check(pos, off, nbr, S, iS, X, perm, acc)
     _check_jacobi(pos, off, K, gq, du, nb)
     n = pos.shape[0]
     if du2.shape[0] != n or du2.shape[1] != 2 or ref.shape[0] != n or out.shape[0] != n or nb + 2 * nw != n \
@@ -760,7 +817,7 @@ def jacobi_step(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, du2, re
     h, rate, dgamma, thr2 = np.float64(h), np.float64(rate), np.float64(dgamma), np.float64(thr2)
     final = du2 if sweeps % 2 == 1 else du
     if 8 * ngv < nb:
-        deep = jacobi_start(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, nb, h, rate, elanes, counts)
+        deep = jacobi_start(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, K, gq, du, nb, h, rate, elanes, counts)
         for k in range(sweeps):
             if k % 2 == 0:
                 jacobi_sweep(off, nbr, perm, K, gq, du, du2, nb, h)
@@ -770,8 +827,8 @@ def jacobi_step(pos, off, nbr, S, iS, perm, L, hr, acc, eout, K, gq, du, du2, re
         return deep, bad, far
     elanes[:] = 0.0
     _jacobi_pipe8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, K, gq, du, du2, ref, out, ngv,
-                  np.int64(nb), h, rate, 0.5 * H, dgamma, thr2, np.int64(sweeps), np.int64(lag), counts, perm)
-    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, perm, L, hr, 8 * ngv, n, acc, elanes, True, K)  # walls
+                  np.int64(nb), h, rate, 0.5 * H, dgamma, thr2, np.int64(sweeps), np.int64(lag), counts, perm, X)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, True, K)  # walls
     eout[0] = lane_total(elanes)
     gmove = nb // 8
     bad, far = step_move_lanes(STEP_AFFINE, acc, final, pos, ref, out, perm, 8 * gmove, nb, nw, h, rate, H, wall_dx,

@@ -52,7 +52,7 @@ import numpy as np
 from .cells import build_pairs, min_image, rebuild_due, rebuild_threshold2, wrap
 from .config import jit
 from .forces import forces_and_stiffness
-from .bubblepass import bubble_step, group_lag, jacobi_step, jacobi_tables, neighbour_groups
+from .bubblepass import bubble_step, fixed_images_valid, group_lag, jacobi_step, jacobi_tables, neighbour_groups
 from .pairpass import (MAX_RELATIVE_OVERLAP, STEP_AFFINE, STEP_BLOCK, STEP_EULER, aligned_rows, block_rows,
                        jacobi_rows, pair_rows, pull_rows, pull_structure, step_move)
 
@@ -518,14 +518,16 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     # GROUP_MIN_BUBBLES puts the step there, else those of the split pass (pairpass.pull_structure);
     # empty ones for the path not taken
     nf8 = n if fast else 0
-    grouped = fast and sweeps == 0 and n >= (GROUP_MIN_EULER if integ == EULER else GROUP_MIN_BLOCK)
-    jgrouped = fast and sweeps > 0 and n >= GROUP_MIN_JACOBI
+    # (their fixed periodic images need a box wider than about four list cutoffs: not the tiniest systems)
+    images = fixed_images_valid(L, rmax, skin)
+    grouped = fast and images and sweeps == 0 and n >= (GROUP_MIN_EULER if integ == EULER else GROUP_MIN_BLOCK)
+    jgrouped = fast and images and sweeps > 0 and n >= GROUP_MIN_JACOBI
     groups = grouped or jgrouped
     npull = pi.size if fast and not groups else 0
     S, iS, pi8, pj8, rowptr, jptr, jq, trows = pull_structure(pi[:npull], pj[:npull], radius, nf8)
     ngr = pi.size if groups else 0
     ngn = n if groups else 0
-    goff, gnbr, gS, giS, gperm = neighbour_groups(pi[:ngr], pj[:ngr], radius, ngn, min(nb, ngn))
+    goff, gnbr, gS, giS, gX, gperm = neighbour_groups(pi[:ngr], pj[:ngr], radius, ngn, min(nb, ngn), pos, L)
     gK, gq = jacobi_tables(goff if jgrouped else goff[:2])
     glag = group_lag(goff, gnbr, gperm, nb) if jgrouped else 0
     elanes = np.zeros(8)
@@ -565,7 +567,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             ref[:] = pos
             istate[IS_REBUILDS] += 1
             if groups:
-                goff, gnbr, gS, giS, gperm = neighbour_groups(pi, pj, radius, n, nb)
+                goff, gnbr, gS, giS, gX, gperm = neighbour_groups(pi, pj, radius, n, nb, pos, L)
                 if jgrouped:
                     gK, gq = jacobi_tables(goff)
                     glag = group_lag(goff, gnbr, gperm, nb)
@@ -586,12 +588,12 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             dgam1 = strain + rate * h - fs[FS_SREF]
             thr2 = rebuild_threshold2(dgam1, skin, ycut)
         if grouped:  # forces, energy and the step itself, into posb (swapped in below, if all is well)
-            nbad, nfin, far = bubble_step(kind, pos, goff, gnbr, gS, giS, gperm, L, rate * h, acc, eout, ref, posb, nb,
+            nbad, nfin, far = bubble_step(kind, pos, goff, gnbr, gS, giS, gX, gperm, L, rate * h, acc, eout, ref, posb, nb,
                                           nw, h, rate, H, vw_top * h, dgam1, thr2, elanes, gcounts)
             e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
         elif jgrouped:  # the whole step, pipelined: forces, energy, block solve, sweeps, move into posb
-            nbad, nfin, far = jacobi_step(pos, goff, gnbr, gS, giS, gperm, L, rate * h, acc, eout, gK, gq, du, du2,
+            nbad, nfin, far = jacobi_step(pos, goff, gnbr, gS, giS, gX, gperm, L, rate * h, acc, eout, gK, gq, du, du2,
                                           ref, posb, nb, nw, h, rate, H, vw_top * h, dgam1, thr2, sweeps, glag,
                                           elanes, gcounts)
             e = eout[0]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from llvmlite import ir
 from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 D = ir.DoubleType()
 V8 = ir.VectorType(D, 8)
@@ -86,6 +87,29 @@ def segment_sum(builder, lo, hi, vtype, term, name):
     builder.branch(hdr)
     builder.position_at_end(done)
     return acc
+
+
+def vfma(builder, a, b, c):
+    """``a * b + c`` in each lane with one rounding (``llvm.fma.v8f64``): the IEEE fused multiply-add, so the same
+    bits on any target (a machine without FMA units gets libm's exact software fma)."""
+    fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8, V8, V8]), "llvm.fma.v8f64")
+    return builder.call(fn, [a, b, c])
+
+
+@intrinsic
+def fma(typingctx, a, b, c):
+    """Scalar ``a * b + c`` with one rounding (``llvm.fma.f64``), for the scalar twins of code using :func:`vfma`."""
+    for x in (a, b, c):
+        if x != types.float64:
+            from numba.core.errors import TypingError
+
+            raise TypingError(f"fma: float64 arguments only, got {x}")
+
+    def codegen(context, builder, sig, args):
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(D, [D, D, D]), "llvm.fma.f64")
+        return builder.call(fn, list(args))
+
+    return types.float64(a, b, c), codegen
 
 
 def broadcast(builder, x):

@@ -63,8 +63,8 @@ from numba.extending import intrinsic
 
 from .cells import comoving_u2, min_image
 from .config import jit
-from .lanes import (D, I32, I64, V2, V4, V8, broadcast, deinterleave, gather, interleave, require, segment_sum,
-                    shuffle4, splat, transpose8, vptr)
+from .lanes import (D, I32, I64, V2, V4, V8, broadcast, deinterleave, fma, gather, interleave, require, segment_sum,
+                    shuffle4, splat, transpose8, vfma, vptr)
 
 #: blow-up bound: an overlap beyond this fraction of R_i + R_j is not a foam any more
 MAX_RELATIVE_OVERLAP = 0.5
@@ -121,6 +121,37 @@ class PairLanes:
             kyy = builder.fsub(g, builder.fmul(builder.fmul(c, dy), dy))
             a = builder.fmul(self.vhr, dy)
             q[2:7] = [kxx, kxy, kyy, builder.fmul(kxx, a), builder.fmul(kxy, a)]
+        return q, deep
+
+
+    def group_terms(self, dx, dy, s, invs, full=True):
+        """The pair terms of the group kernels (:mod:`simcore.bubblepass`): ``(q, deep)`` as :meth:`terms`, for
+        separations ``dx`` already at their periodic image, with every product that a sum takes fused into it.
+
+        Entries of ``q`` are a vector to add to the sum, or a pair ``(a, b)`` to add as ``fma(a, b, sum)``
+        (``pairpass.group_terms_reference`` spells out the operations).  Eight fewer vector operations per
+        slot than :meth:`terms`: the group kernels evaluate each pair twice, so their cost is this arithmetic.
+        """
+        builder = self.builder
+        r2 = vfma(builder, dx, dx, builder.fmul(dy, dy))
+        on = builder.fcmp_unordered("<", r2, builder.fmul(s, s))
+        deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(splat(DEEP), s), s))
+        r2s = builder.select(on, r2, splat(1.0))
+        ir_ = builder.fdiv(splat(1.0), builder.call(self.sqrt, [r2s]))
+        g = builder.select(on, builder.fsub(ir_, invs), splat(0.0))
+        xi = vfma(builder, builder.fsub(splat(-0.0), r2s), ir_, s)
+        e = builder.select(on, builder.fmul(builder.fmul(splat(0.5), xi), builder.fmul(xi, invs)), splat(0.0))
+        q = [(g, dx), (g, dy)] + [None] * 5 + [e]
+        if full:
+            mc = builder.select(on, builder.fsub(splat(-0.0), builder.fmul(builder.fmul(ir_, ir_), ir_)),
+                                splat(0.0))
+            mcdx = builder.fmul(mc, dx)
+            mcdy = builder.fmul(mc, dy)
+            kxx = vfma(builder, mcdx, dx, g)
+            kxy = builder.fmul(mcdx, dy)
+            kyy = vfma(builder, mcdy, dy, g)
+            a = builder.fmul(self.vhr, dy)
+            q[2:7] = [kxx, kxy, kyy, (kxx, a), (kxy, a)]
         return q, deep
 
 
@@ -749,6 +780,41 @@ def row_terms(pos, i, j, s, invs, L, hr, row):
     row[6] = kxy * a
     row[7] = (0.5 * xi) * (xi * invs) if on else 0.0
     return deep
+
+
+@jit
+def group_terms_reference(dx, dy, s, invs, hr, v, full):
+    """Scalar twin of :meth:`PairLanes.group_terms` (one lane): adds the pair's terms into the sums ``v[0:7]``
+    (``v[2:7]`` only if ``full``) and returns ``(e, deep, kxx, kxy, kyy)``: its energy, 1 if it overlaps by more
+    than S/2 (else 0), and its pair block (zeros unless ``full``).
+
+    ``dx`` is the separation at its periodic image (the group tables' shift added).
+    """
+    r2 = fma(dx, dx, dy * dy)
+    on = not (r2 >= s * s)  # NaN counts as a contact, as in the vector lanes
+    deep = 1 if r2 < DEEP * s * s else 0
+    r2s = r2 if on else 1.0
+    ir = 1.0 / np.sqrt(r2s)
+    g = ir - invs if on else 0.0
+    xi = fma(-r2s, ir, s)
+    e = (0.5 * xi) * (xi * invs) if on else 0.0
+    v[0] = fma(g, dx, v[0])
+    v[1] = fma(g, dy, v[1])
+    if full:
+        mc = -(ir * ir * ir) if on else 0.0
+        mcdx = mc * dx
+        mcdy = mc * dy
+        kxx = fma(mcdx, dx, g)
+        kxy = mcdx * dy
+        kyy = fma(mcdy, dy, g)
+        a = hr * dy
+        v[2] += kxx
+        v[3] += kxy
+        v[4] += kyy
+        v[5] = fma(kxx, a, v[5])
+        v[6] = fma(kxy, a, v[6])
+        return e, deep, kxx, kxy, kyy
+    return e, deep, 0.0, 0.0, 0.0
 
 
 @jit

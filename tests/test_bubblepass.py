@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 
 from simcore import bubblepass as bp
 from simcore import pairpass as pp
-from simcore.cells import build_pairs
+from simcore.cells import build_pairs, min_image
 from simcore.system import SystemParams, build_system
 
 from packings import (CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_system, fused_scalar_case, pair_scale,
@@ -16,14 +16,14 @@ from packings import (CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_sy
 
 def sums(pos, radius, pi, pj, L, hr, kernel="vector", full=True, nb=None):
     n = pos.shape[0]
-    off, nbr, S, iS, perm = bp.neighbour_groups(pi, pj, radius, n, n if nb is None else nb)
+    off, nbr, S, iS, X, perm = bp.neighbour_groups(pi, pj, radius, n, n if nb is None else nb, pos, L)
     acc = np.full((n, 8), np.nan)
     e = np.full(1, np.nan)
     if kernel == "vector":
-        deep = bp.bubble_sums(pos, off, nbr, S, iS, perm, L, hr, acc, e)
+        deep = bp.bubble_sums(pos, off, nbr, S, iS, X, perm, L, hr, acc, e)
     else:
-        deep = bp.bubble_sums_reference(pos, off, nbr, S, iS, perm, L, hr, acc, e, full)
-    return (off, nbr, S, iS, perm), acc, float(e[0]), int(deep)
+        deep = bp.bubble_sums_reference(pos, off, nbr, S, iS, X, perm, L, hr, acc, e, full)
+    return (off, nbr, S, iS, X, perm), acc, float(e[0]), int(deep)
 
 
 # ----------------------------------------------------------------------------- tables
@@ -33,10 +33,11 @@ def test_neighbour_groups_tables(n_side, phi, w, seed):
     s, _ = random_system(n_side, phi, w, seed)
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     n, nb = s.pos.shape[0], s.n_bulk
-    off, nbr, S, iS, perm = bp.neighbour_groups(pi, pj, s.radius, n, nb)
+    off, nbr, S, iS, X, perm = bp.neighbour_groups(pi, pj, s.radius, n, nb, s.pos, s.L)
     ng = -(-n // 8)
     assert off.shape == (ng + 2,) and off[0] == 0 and np.all(np.diff(off[:-1]) >= 0) and off[-1] == n
-    assert nbr.shape == S.shape == iS.shape == (off[ng] * 8,)
+    assert nbr.shape == S.shape == iS.shape == X.shape == ((off[ng] + 1) * 8,)  # and a spare slot, all zeros
+    assert not nbr[-8:].any() and not S[-8:].any() and not iS[-8:].any() and not X[-8:].any()
     deg = np.bincount(pi, minlength=n) + np.bincount(pj, minlength=n)
     # the lanes: a permutation, the bulk first, each window of GROUP_WINDOW bubbles sorted by degree (stable)
     W = bp.GROUP_WINDOW
@@ -56,7 +57,11 @@ def test_neighbour_groups_tables(n_side, phi, w, seed):
         np.testing.assert_array_equal(nbr[real], want)
         np.testing.assert_array_equal(S[real], s.radius[i] + s.radius[want])
         np.testing.assert_array_equal(iS[real], 1.0 / (s.radius[i] + s.radius[want]))
-        assert np.all(nbr[pad] == i) and not S[pad].any() and not iS[pad].any()
+        assert np.all(nbr[pad] == i) and not S[pad].any() and not iS[pad].any() and not X[pad].any()
+        # the image: x_i - x_j + X is the nearest one, to the bit
+        dx = s.pos[i, 0] - s.pos[want, 0]
+        assert set(np.unique(X[real])) <= {-s.L, 0.0, s.L}
+        np.testing.assert_array_equal(dx + X[real], [min_image(d, s.L) for d in dx])
     # a group loops as often as its busiest bubble, and no more
     for g in range(ng):
         assert off[g + 1] - off[g] == deg[perm[8 * g:8 * g + 8]].max(initial=0)
@@ -66,43 +71,43 @@ def test_sorted_lanes_cut_the_padding():
     s = equilibrated_system(24, 1.0, 0.75, 1)
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     n = s.pos.shape[0]
-    off = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)[0]
+    off = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk, s.pos, s.L)[0]
     assert off[-2] * 8 <= 1.12 * 2 * pi.size  # padding under 12 % (1.28 with the lanes in index order)
 
 
 def test_empty_list_and_no_bubbles():
     e0 = np.zeros(0, np.int64)
-    off, nbr, S, iS, perm = bp.neighbour_groups(e0, e0, np.ones(11), 11, 11)
-    assert off.tolist() == [0, 0, 0, 11] and nbr.size == 0 and np.array_equal(perm, np.arange(11))
+    off, nbr, S, iS, X, perm = bp.neighbour_groups(e0, e0, np.ones(11), 11, 11, np.zeros((11, 2)), 10.0)
+    assert off.tolist() == [0, 0, 0, 11] and nbr.size == 8 and np.array_equal(perm, np.arange(11))
     pos = np.random.default_rng(0).uniform(0, 5, (11, 2))
     acc, e = np.full((11, 8), np.nan), np.full(1, np.nan)
-    assert bp.bubble_sums(pos, off, nbr, S, iS, perm, 10.0, 0.0, acc, e) == 0
+    assert bp.bubble_sums(pos, off, nbr, S, iS, X, perm, 10.0, 0.0, acc, e) == 0
     assert np.all(acc == 0.0) and e[0] == 0.0
-    off, nbr, S, iS, perm = bp.neighbour_groups(e0, e0, np.ones(0), 0, 0)
+    off, nbr, S, iS, X, perm = bp.neighbour_groups(e0, e0, np.ones(0), 0, 0, np.zeros((0, 2)), 10.0)
     assert off.tolist() == [0, 0]
-    assert bp.bubble_sums(np.zeros((0, 2)), off, nbr, S, iS, perm, 10.0, 0.0, np.zeros((0, 8)), e) == 0
+    assert bp.bubble_sums(np.zeros((0, 2)), off, nbr, S, iS, X, perm, 10.0, 0.0, np.zeros((0, 8)), e) == 0
     with pytest.raises(ValueError):
-        bp.neighbour_groups(e0, e0, np.ones(5), 5, 6)
+        bp.neighbour_groups(e0, e0, np.ones(5), 5, 6, np.zeros((5, 2)), 10.0)
 
 
 def test_bad_tables_are_refused():
     s, pos = random_system(6, 1.0, 0.75, 1)
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     n = pos.shape[0]
-    off, nbr, S, iS, perm = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
+    off, nbr, S, iS, X, perm = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk, pos, s.L)
     acc, e = np.zeros((n, 8)), np.zeros(1)
     with pytest.raises(ValueError):
-        bp.bubble_sums(pos[:-1], off, nbr, S, iS, perm[:-1], s.L, 0.0, acc[:-1], e)  # tables of another system
+        bp.bubble_sums(pos[:-1], off, nbr, S, iS, X, perm[:-1], s.L, 0.0, acc[:-1], e)  # tables of another system
     with pytest.raises(ValueError):
-        bp.bubble_sums(pos, off, nbr[:-8], S[:-8], iS[:-8], perm, s.L, 0.0, acc, e)
+        bp.bubble_sums(pos, off, nbr[:-8], S[:-8], iS[:-8], X[:-8], perm, s.L, 0.0, acc, e)
     with pytest.raises(ValueError):
-        bp.bubble_sums(pos, off, nbr, S, iS, perm, s.L, 0.0, np.zeros((n, 7)), e)
+        bp.bubble_sums(pos, off, nbr, S, iS, X, perm, s.L, 0.0, np.zeros((n, 7)), e)
     out, ref = np.zeros_like(pos), pos.copy()
     args = (s.L, 0.0, acc, e, ref, out, s.n_bulk, s.n_wall, 0.1, 0.0, s.H, 0.0, 0.0, 1.0)
     with pytest.raises(ValueError):
-        bp.bubble_step(pp.STEP_AFFINE, pos, off, nbr, S, iS, perm, *args, np.zeros(8), np.zeros(3, np.int64))
+        bp.bubble_step(pp.STEP_AFFINE, pos, off, nbr, S, iS, X, perm, *args, np.zeros(8), np.zeros(3, np.int64))
     with pytest.raises(ValueError):
-        bp.bubble_step(pp.STEP_EULER, pos, off, nbr, S, iS, perm, *args, np.zeros(7), np.zeros(3, np.int64))
+        bp.bubble_step(pp.STEP_EULER, pos, off, nbr, S, iS, X, perm, *args, np.zeros(7), np.zeros(3, np.int64))
 
 
 # ----------------------------------------------------------------------------- bitwise twins
@@ -131,7 +136,7 @@ def test_step_equals_scalar_twin_bit_for_bit(n_side, kind, seed, thr2, dgamma, p
         pos[seed % s.n_bulk] = np.nan
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     n, nb, nw = pos.shape[0], s.n_bulk, s.n_wall
-    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk, pos, s.L)
     ref = pos + np.random.default_rng(seed).normal(0, 1e-3, pos.shape)
     h, rate, wall_dx = 0.1, 1e-3, 1e-4
     outs = []
@@ -146,7 +151,7 @@ def test_step_equals_scalar_twin_bit_for_bit(n_side, kind, seed, thr2, dgamma, p
     assert_bitwise(e1, e2, "energy")
     assert c1 == c2
     assert (c1[1] > 0) == poison
-    kept = tables[4][8 * (nb // 8):]  # the bubbles whose sums the vector pass stores: the groups that hold walls
+    kept = tables[5][8 * (nb // 8):]  # the bubbles whose sums the vector pass stores: the groups that hold walls
     assert_bitwise(a1[kept], a2[kept], "stored sums (walls)")
     # and the twin is step_move on the sums of bubble_sums
     acc, e = np.zeros((n, 8)), np.zeros(1)
@@ -181,15 +186,24 @@ def test_sums_match_naive_oracle(n_side, phi, w, seed):
 
 @pytest.mark.parametrize("which", ["random", "equilibrated"])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_sums_are_the_scalar_fused_pass_bit_for_bit(which, seed):
-    """Each bubble's terms are added in the order mf_pass_2d scatters them (the pairs where it is second come
-    first in the list), so the force, the blocks and the c terms are the scalar pass's, bit for bit."""
+def test_sums_are_the_scalar_fused_pass_to_round_off(which, seed):
+    """The scalar fused pass mf_pass_2d adds the same terms in the same order, but rounds every product on its
+    own where the group kernels fuse it into a multiply-add: round-off apart, relative to the pair terms
+    (the sums of an equilibrated packing cancel to ~1e-12 of them, so a relative test on the sums says nothing)."""
     hr = 1e-3
     s, pos, pi, pj, f, blocks, e2, worst, _ = fused_scalar_case(which, seed, hr)
     nb = s.n_bulk
     _, acc, e, deep = sums(pos, s.radius, pi, pj, s.L, hr)
-    assert_bitwise(acc[:, :2], f, "forces")
-    assert_bitwise(acc[:nb, 2:7], np.column_stack(blocks), "blocks and c terms")
+    d = pos[pi] - pos[pj]
+    d[:, 0] -= s.L * np.round(d[:, 0] / s.L)
+    r = np.hypot(d[:, 0], d[:, 1])
+    S = s.radius[pi] + s.radius[pj]
+    fpair = np.abs(1.0 - r / S).max()  # the largest pair force (per unit stiffness), and the block scale 1/S
+    assert np.max(np.abs(acc[:, :2] - f)) <= 1e-14 * fpair * 10
+    bl = np.column_stack(blocks)
+    for cols, scale in (([0, 1, 2], 1.0 / S.min()), ([3, 4], hr * s.H / S.min())):
+        assert np.max(np.abs(acc[:nb, 2:7][:, cols] - bl[:, cols])) <= 1e-13 * scale
+    assert np.max(np.abs(acc[:, :2] - f)) > 0.0 or which == "equilibrated"  # the fused arithmetic is another
     assert e == pytest.approx(e2, rel=1e-13)  # the energy in lanes: another order
     assert (deep > 0) == (worst > 0.5)
 
@@ -206,7 +220,8 @@ def test_sums_match_the_split_pass(n_side, phi, w, seed):
     pp.pull_rows(rowptr, jptr, jq, t, acc2)
     for cols in ([0, 1], [2, 3, 4], [5, 6]):
         assert np.max(np.abs(acc[:, cols] - acc2[:, cols])) <= 1e-13 * pair_scale(t, cols)
-    assert_bitwise(acc[:, 7], acc2[:, 7], "energy shares")  # the first bubble's pairs, in list order
+    # the first bubble's pairs, in list order (the group kernels fuse s - r^2 / r into a multiply-add)
+    assert np.max(np.abs(acc[:, 7] - acc2[:, 7])) <= 1e-13 * max(np.abs(acc2[:, 7]).max(), 1e-300)
     assert e == pytest.approx(e2[0], rel=1e-13) and deep == deep2
 
 
@@ -224,7 +239,7 @@ def test_step_moves_bulk_and_walls(kind):
     s = equilibrated_system(9, 1.0, 0.75, 2, noise=0.03)
     pos, n, nb, nw = s.pos, s.pos.shape[0], s.n_bulk, s.n_wall
     pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
-    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk, pos, s.L)
     out, acc, e = np.full_like(pos, np.nan), np.zeros((n, 8)), np.zeros(1)
     wall_dx = 1e-3
     deep, bad, far = bp.bubble_step(kind, pos, *tables, s.L, 1e-4, acc, e, pos, out, nb, nw, 0.1, 1e-3, s.H,
@@ -243,7 +258,7 @@ def test_step_moves_bulk_and_walls(kind):
 
 def jacobi_run(pos, s, pi, pj, h, rate, sweeps, kernel="vector"):
     n, nb = pos.shape[0], s.n_bulk
-    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk, pos, s.L)
     K, gq = bp.jacobi_tables(tables[0])
     acc, e = np.zeros((n, 8)), np.zeros(1)
     du, du2 = np.zeros((n, 2)), np.zeros((n, 2))
@@ -257,8 +272,8 @@ def jacobi_run(pos, s, pi, pj, h, rate, sweeps, kernel="vector"):
     starts = du.copy()
     for k in range(sweeps):
         a, b = (du, du2) if k % 2 == 0 else (du2, du)
-        sweep(tables[0], tables[1], tables[4], K, gq, a, b, nb, h)
-    return dict(acc=acc, e=e[0], deep=deep, K=K, gq=gq, start=starts, du=du2 if sweeps % 2 else du, perm=tables[4])
+        sweep(tables[0], tables[1], tables[5], K, gq, a, b, nb, h)
+    return dict(acc=acc, e=e[0], deep=deep, K=K, gq=gq, start=starts, du=du2 if sweeps % 2 else du, perm=tables[5])
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
@@ -311,14 +326,14 @@ def test_jacobi_tables_are_checked():
     s, pos = random_system(6, 1.0, 0.75, 1)
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     n, nb = pos.shape[0], s.n_bulk
-    off, nbr, S, iS, perm = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
+    off, nbr, S, iS, X, perm = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk, pos, s.L)
     K, gq = bp.jacobi_tables(off)
     acc, e, du = np.zeros((n, 8)), np.zeros(1), np.zeros((n, 2))
     w8, c3 = np.zeros(8), np.zeros(3, np.int64)
     with pytest.raises(ValueError):
-        bp.jacobi_start(pos, off, nbr, S, iS, perm, s.L, 0.0, acc, e, K[:-1], gq, du, nb, 0.1, 0.0, w8, c3)
+        bp.jacobi_start(pos, off, nbr, S, iS, X, perm, s.L, 0.0, acc, e, K[:-1], gq, du, nb, 0.1, 0.0, w8, c3)
     with pytest.raises(ValueError):
-        bp.jacobi_start(pos, off, nbr, S, iS, perm, s.L, 0.0, acc, e, K, gq, du[:-1], nb, 0.1, 0.0, w8, c3)
+        bp.jacobi_start(pos, off, nbr, S, iS, X, perm, s.L, 0.0, acc, e, K, gq, du[:-1], nb, 0.1, 0.0, w8, c3)
     with pytest.raises(ValueError):
         bp.jacobi_sweep(off, nbr, perm, K, gq[:-8], du, du.copy(), nb, 0.1)
     with pytest.raises(ValueError):
@@ -339,8 +354,8 @@ def test_pipelined_jacobi_step_is_the_passes_bit_for_bit(n_side, lattice, seed, 
         s, pos = random_system(n_side, 1.0, 0.75, seed)
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     n, nb, nw = pos.shape[0], s.n_bulk, s.n_wall
-    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
-    lag = bp.group_lag(tables[0], tables[1], tables[4], nb)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk, pos, s.L)
+    lag = bp.group_lag(tables[0], tables[1], tables[5], nb)
     h, rate, wall_dx = 0.1, 1e-3, 1e-4
     ref = pos + np.random.default_rng(seed).normal(0, 1e-3, pos.shape)
     # the passes
@@ -359,16 +374,20 @@ def test_pipelined_jacobi_step_is_the_passes_bit_for_bit(n_side, lattice, seed, 
     assert (deep, bad, far) == (want["deep"],) + tuple(int(c) for c in counts_ref)
     assert_bitwise(du2 if sweeps % 2 else du, want["du"], "last iterate")
     if lattice and n_side >= 12:
-        # the builder's row order keeps neighbours a few rows apart, and the sorted windows move a bubble by less
-        # than one window: a short pipeline
-        assert lag <= (bp.GROUP_WINDOW + 3 * n_side) // 8 + 1
+        # the builder's row order keeps neighbours a few rows apart, and the sorted windows keep a bubble in its
+        # own window (of GROUP_WINDOW, from a multiple of it): lane positions differ by less than the index
+        # distance plus two windows, a short pipeline
+        bulk = (pi < nb) & (pj < nb)
+        far_index = int(np.abs(pi[bulk] - pj[bulk]).max())
+        assert far_index <= 3 * n_side
+        assert lag <= (far_index + 2 * bp.GROUP_WINDOW - 2) // 8 + 1
 
 
 def test_group_lag():
     s = build_system(SystemParams(n=16, phi=1.0, w=0.75, seed=1))
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     nb = s.n_bulk
-    off, nbr, _, _, perm = bp.neighbour_groups(pi, pj, s.radius, s.pos.shape[0], nb)
+    off, nbr, _, _, _, perm = bp.neighbour_groups(pi, pj, s.radius, s.pos.shape[0], nb, s.pos, s.L)
     where = np.argsort(perm) // 8  # each bubble's group
     gaps = [abs(where[j] - where[i]) for i, j in zip(pi, pj) if j < nb]
     assert bp.group_lag(off, nbr, perm, nb) == max(gaps)
@@ -381,8 +400,8 @@ def test_pipeline_one_group_short_reads_stale_iterates():
     s.pos[: s.n_bulk] += np.random.default_rng(3).normal(0, 0.05, size=(s.n_bulk, 2))
     pos, n, nb, nw = s.pos, s.pos.shape[0], s.n_bulk, s.n_wall
     pi, pj = build_pairs(pos, s.radius, s.L, SKIN, s.role)
-    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk)
-    lag = bp.group_lag(tables[0], tables[1], tables[4], nb)
+    tables = bp.neighbour_groups(pi, pj, s.radius, n, s.n_bulk, pos, s.L)
+    lag = bp.group_lag(tables[0], tables[1], tables[5], nb)
     outs = []
     for lg in (lag, lag - 1):
         K, gq = bp.jacobi_tables(tables[0])

@@ -430,11 +430,9 @@ def test_run_chunk_fast_path_follows_the_scalar_path(sheared_system, integrator,
         assert fast.rebuilds > 1  # the list was rebuilt inside the run (pull_structure redone)
     pa, pb = fast.unwrapped(), slow.unwrapped()
     assert np.max(np.abs(pa - pb)) <= 1e-10
-    if integrator == "euler":
-        # the group kernel (bubblepass) adds each bubble's forces in the order the scalar pass scatters them
-        np.testing.assert_array_equal(pa, pb)
-    else:
-        assert not np.array_equal(pa, pb)  # the two runs really went through different kernels
+    # the two runs really went through different kernels (the group kernel's fused multiply-adds, or the split
+    # pass's order of additions)
+    assert not np.array_equal(pa, pb)
     moved = np.max(np.abs(pa - s.pos))
     assert moved > 1e-4
     np.testing.assert_allclose(a["energy"], b["energy"], rtol=1e-11)
@@ -474,7 +472,7 @@ def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_
     wall_dx = 0.5 * rate * H * h
     js = sweeps if integrator == "trapezoid-jacobi" else 0
     if n >= GROUP_MIN_BUBBLES[integrator]:
-        tables = bp.neighbour_groups(pi, pj, s.radius, n, nb)
+        tables = bp.neighbour_groups(pi, pj, s.radius, n, nb, pos, s.L)
         e, acc = np.zeros(1), np.zeros((n, 8))
         if js:
             K, gq = bp.jacobi_tables(tables[0])
@@ -482,7 +480,7 @@ def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_
             assert bp.jacobi_start_reference(pos, *tables, s.L, rate * h, acc, e, K, gq, du, nb, h, rate) == 0
             for k in range(js):
                 a, b = (du, du2) if k % 2 == 0 else (du2, du)
-                bp.jacobi_sweep_reference(tables[0], tables[1], tables[4], K, gq, a, b, nb, h)
+                bp.jacobi_sweep_reference(tables[0], tables[1], tables[5], K, gq, a, b, nb, h)
             du = du2 if js % 2 else du
             assert pp.step_move_reference(pp.STEP_AFFINE, acc, du, pos, pos, want, nb, nw, h, rate, H, wall_dx, 0.0,
                                           1e300)[0] == 0

@@ -38,13 +38,9 @@ def test_vector_and_scalar_trajectories_agree(foam, integrator):
     for col in (2, 3, 4):
         ref = np.abs(vs[:, col]).max()
         assert np.abs(vv[:, col] - vs[:, col]).max() <= 1e-11 * ref, col
-    if integrator == "euler":
-        # the group kernel (bubblepass) adds each bubble's forces in the scalar pass's order: the same positions
-        np.testing.assert_array_equal(pv, ps)
-        assert not np.array_equal(vv[:, 2], vs[:, 2])  # but its energy is summed in another order
-    else:
-        # they do differ somewhere: the two kernels really are two implementations
-        assert not np.array_equal(pv, ps)
+    # they do differ somewhere: the two kernels really are two implementations (the group kernels add each
+    # bubble's terms in the scalar pass's order, but with fused multiply-adds)
+    assert not np.array_equal(pv, ps)
 
 
 def test_vector_kernel_same_seed_same_bits(foam):
