@@ -85,7 +85,6 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from .config import jit
-from .cells import min_image
 from .lanes import I32, I64, V8, broadcast, gather, require, scatter, splat, transpose8, vfma, vptr
 from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes, block_solve,
                        group_terms_reference, lane_count, lane_total, step_move, step_move_lanes,
@@ -128,12 +127,21 @@ def neighbour_groups(pi, pj, radius, n, nb, pos, L):
         deg[pi[q]] += 1
         deg[pj[q]] += 1
     perm = np.empty(n, np.int32)
+    top = 0
+    for i in range(n):
+        top = max(top, deg[i])
+    count = np.zeros(top + 2, np.int64)
     for lo, hi in ((0, nb), (nb, n)):
-        for w in range(lo, hi, GROUP_WINDOW):
+        for w in range(lo, hi, GROUP_WINDOW):  # a stable counting sort of the window by degree
             e = min(w + GROUP_WINDOW, hi)
-            order = np.argsort(deg[w:e], kind="mergesort")
-            for k in range(e - w):
-                perm[w + k] = w + order[k]
+            count[:] = 0
+            for i in range(w, e):
+                count[deg[i] + 1] += 1
+            for d in range(1, top + 2):
+                count[d] += count[d - 1]
+            for i in range(w, e):
+                perm[w + count[deg[i]]] = i
+                count[deg[i]] += 1
     ng = (n + 7) // 8
     off = np.zeros(ng + 2, np.int64)
     for g in range(ng):
@@ -156,18 +164,24 @@ def neighbour_groups(pi, pj, radius, n, nb, pos, L):
             for k in range(off[g], off[g + 1]):
                 nbr[k * 8 + lane] = perm[p] if p < n else 0
     fill = np.zeros(n, np.int64)
+    sq = np.empty(m)
+    isq = np.empty(m)
+    xq = np.empty(m)  # the image of x_pi - x_pj, as cells.min_image takes it: dx + X is its dx -+ L, to the bit
+    for q in range(m):
+        sq[q] = radius[pi[q]] + radius[pj[q]]
+        isq[q] = 1.0 / sq[q]
+        dx = pos[pi[q], 0] - pos[pj[q], 0]
+        xq[q] = -L if dx > 0.5 * L else (L if dx < -0.5 * L else 0.0)
     for side in range(2):  # first the pairs where the bubble is second, then those where it is first
         for q in range(m):
             i = pj[q] if side == 0 else pi[q]
             j = pi[q] if side == 0 else pj[q]
             at = at0[i] + 8 * fill[i]
             fill[i] += 1
-            s = radius[pi[q]] + radius[pj[q]]
             nbr[at] = j
-            S[at] = s
-            iS[at] = 1.0 / s
-            dx = pos[i, 0] - pos[j, 0]  # the image of cells.min_image: dx + X is its dx -+ L, to the bit
-            X[at] = -L if dx > 0.5 * L else (L if dx < -0.5 * L else 0.0)
+            S[at] = sq[q]
+            iS[at] = isq[q]
+            X[at] = xq[q] if side == 1 else -xq[q]  # min_image is odd in dx
     return off, nbr, S, iS, X, perm
 
 
@@ -236,12 +250,9 @@ class _GroupCode:
                 builder.store(v, a)
             dx = builder.fadd(builder.fsub(xi, xj), X)
             dy = builder.fsub(yi, yj)
-            q, deep = self.lanes.group_terms(dx, dy, s, invs, full)
-            upper = builder.icmp_signed(">", vj, ii)  # the pair's own side: energy and count once per pair
-            builder.store(builder.add(builder.load(self.deep), builder.zext(builder.and_(deep, upper), vi64)),
-                          self.deep)
-            q[ROW_E] = builder.select(upper, q[ROW_E], splat(0.0))
-            builder.store(builder.fadd(builder.load(self.elanes), q[ROW_E]), self.elanes)
+            upper = builder.icmp_signed(">", vj, ii)  # the pair's own side: its energy once
+            q, deep = self.lanes.group_terms(dx, dy, s, invs, upper, full)
+            builder.store(builder.add(builder.load(self.deep), builder.zext(deep, vi64)), self.deep)  # both sides
             if kout is not None:
                 k3 = builder.mul(k, ir.Constant(I64, 3))
                 for m in range(3):
@@ -252,7 +263,12 @@ class _GroupCode:
                     builder.store(vfma(builder, term[0], term[1], builder.load(acc)), acc)
                 elif term is not None:
                     builder.store(builder.fadd(builder.load(acc), term), acc)
-        return [builder.load(a) for a in self.sums], xi, yi, ii
+        c = [builder.load(a) for a in self.sums]
+        # the energy: twice each pair's, summed per bubble; into the lanes' totals once per group, and halved
+        # (exactly) in the sums
+        builder.store(builder.fadd(builder.load(self.elanes), c[ROW_E]), self.elanes)
+        c[ROW_E] = builder.fmul(c[ROW_E], splat(0.5))
+        return c, xi, yi, ii
 
     def store_sums(self, acca, ii, c):
         """The rows ``ii`` (the group's bubbles) of the (n, 8) sums: the transpose of ``c``."""
@@ -363,7 +379,9 @@ def _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, lo, hi, acc, elanes, full
     vector pass.
 
     ``full=False``: the sums of the explicit step, the force and the energy only (zeros in columns 2-6).
-    A non-empty ``kout`` receives each slot's pair block, as :meth:`_GroupCode.sums_of` stores it.
+    A non-empty ``kout`` receives each slot's pair block, as :meth:`_GroupCode.sums_of` stores it.  Adds
+    twice the energy of the bubbles' pairs (as first partner) to ``elanes`` and returns the deep-overlap count
+    over both sides of every pair (twice the pairs'); the callers halve both, exactly.
     """
     v = np.empty(8)
     deep = 0
@@ -376,18 +394,14 @@ def _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, lo, hi, acc, elanes, full
             at = k * 8 + lane
             j = nbr[at]
             dx = (pos[i, 0] - pos[j, 0]) + X[at]
-            e, d, kxx, kxy, kyy = group_terms_reference(dx, pos[i, 1] - pos[j, 1], S[at], iS[at], hr, v, full)
+            d, kxx, kxy, kyy = group_terms_reference(dx, pos[i, 1] - pos[j, 1], S[at], iS[at], hr, j > i, v, full)
             if kout.size > 0:
                 kout[(3 * k) * 8 + lane] = kxx
                 kout[(3 * k + 1) * 8 + lane] = kxy
                 kout[(3 * k + 2) * 8 + lane] = kyy
-            upper = j > i
-            if not upper:
-                e = 0.0
-            elif d:
-                deep += 1
-            v[7] += e
-            elanes[lane] += e
+            deep += d
+        elanes[lane] += v[7]
+        v[7] *= 0.5
         for a in range(8):
             acc[i, a] = v[a]
     return deep
@@ -408,7 +422,8 @@ def bubble_sums(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout):
     _group_sums8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, pos, pos, ngv, np.int64(0),
                  0.0, 0.0, 0.0, 0.0, 0.0, counts, perm, X)
     deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, True, np.empty(0))
-    eout[0] = lane_total(elanes)
+    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
+    deep //= 2
     return deep
 
 
@@ -419,7 +434,8 @@ def bubble_sums_reference(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, full=
     _check(pos, off, nbr, S, iS, X, perm, acc)
     elanes = np.zeros(8)
     deep = _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 0, pos.shape[0], acc, elanes, full, np.empty(0))
-    eout[0] = lane_total(elanes)
+    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
+    deep //= 2
     return deep
 
 
@@ -460,7 +476,8 @@ def bubble_step(kind, pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, ref, out,
                       0.5 * H, dgamma, thr2, counts, perm, X)
     deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, kind != STEP_EULER,
                                     np.empty(0))
-    eout[0] = lane_total(elanes)
+    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
+    deep //= 2
     bad, far = step_move_lanes(kind, acc, acc, pos, ref, out, perm, 8 * gmove, nb, nw, h, rate, H, wall_dx, dgamma,
                                thr2)
     return deep, counts[1] + bad, counts[2] + far
@@ -637,7 +654,8 @@ def jacobi_start(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, K, gq, du, nb,
                    h, rate, counts, perm, X)
     deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, True, K)
     _jstart_scalar(acc, gq, du, perm, 8 * ngv, n, nb, h, rate)
-    eout[0] = lane_total(elanes)
+    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
+    deep //= 2
     return deep
 
 
@@ -692,7 +710,8 @@ def jacobi_start_reference(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, K, g
     elanes = np.zeros(8)
     deep = _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 0, pos.shape[0], acc, elanes, True, K)
     _jstart_scalar(acc, gq, du, perm, 0, pos.shape[0], nb, h, rate)
-    eout[0] = lane_total(elanes)
+    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
+    deep //= 2
     return deep
 
 
@@ -829,7 +848,8 @@ def jacobi_step(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, K, gq, du, du2,
     _jacobi_pipe8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, K, gq, du, du2, ref, out, ngv,
                   np.int64(nb), h, rate, 0.5 * H, dgamma, thr2, np.int64(sweeps), np.int64(lag), counts, perm, X)
     deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, True, K)  # walls
-    eout[0] = lane_total(elanes)
+    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
+    deep //= 2
     gmove = nb // 8
     bad, far = step_move_lanes(STEP_AFFINE, acc, final, pos, ref, out, perm, 8 * gmove, nb, nw, h, rate, H, wall_dx,
                                dgamma, thr2)

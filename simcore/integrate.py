@@ -83,15 +83,12 @@ VECTOR_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
 #: from this many bubbles on, the vector path takes the group kernels of bubblepass.py (each pair
 #: evaluated from both sides, no row buffer, no pull), whose cost per bubble grows little with N:
 #: bubble_step for 'euler' and 'trapezoid-block', jacobi_step (start, sweeps and move, pipelined) for
-#: 'trapezoid-jacobi'.
-#: The explicit step, which needs only the forces, is faster with it at every size (and its forces
-#: are added in the scalar pass's order: the same positions as kernel='scalar').  The block
-#: trapezoid is faster with the pair rows and pull of pairpass.py (half the pair arithmetic) below
-#: about 6400 bubbles (N = 80).  trapezoid-jacobi is faster with the group kernels at N = 30
-#: already (about 1.3x), but switches only just above the paper's largest system (N = 30, 900
-#: bubbles), so that the paper's sizes keep the bits of the recorded Table I runs (data/results);
-#: from N = 32 on it runs 1.3x (N = 40) to 1.9x (N = 70) faster.  Measured: docs/performance.md.
-GROUP_MIN_BUBBLES = {"euler": 0, "trapezoid-block": 6400, "trapezoid-jacobi": 1024}
+#: 'trapezoid-jacobi'.  With their fused multiply-adds and per-list periodic images they are faster than
+#: the pair rows and pull of pairpass.py at every size for all three steps (N = 30, whole steps: the
+#: block trapezoid 16 against 18 ns per bubble-step, the Jacobi one 25-30 against 35; docs/performance.md),
+#: so every threshold is 0; pairpass.py's pass remains for the systems too narrow for fixed images
+#: (bubblepass.fixed_images_valid: about 4 x 4 bubbles and below) and as the tests' second implementation.
+GROUP_MIN_BUBBLES = {"euler": 0, "trapezoid-block": 0, "trapezoid-jacobi": 0}
 GROUP_MIN_EULER, GROUP_MIN_BLOCK, GROUP_MIN_JACOBI = (GROUP_MIN_BUBBLES["euler"], GROUP_MIN_BUBBLES["trapezoid-block"],
                                                       GROUP_MIN_BUBBLES["trapezoid-jacobi"])
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build

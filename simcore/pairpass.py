@@ -124,24 +124,29 @@ class PairLanes:
         return q, deep
 
 
-    def group_terms(self, dx, dy, s, invs, full=True):
-        """The pair terms of the group kernels (:mod:`simcore.bubblepass`): ``(q, deep)`` as :meth:`terms`, for
-        separations ``dx`` already at their periodic image, with every product that a sum takes fused into it.
+    def group_terms(self, dx, dy, s, invs, upper, full=True):
+        """The pair terms of the group kernels (:mod:`simcore.bubblepass`): ``(q, deep)`` much as :meth:`terms`,
+        for separations ``dx`` already at their periodic image, with every product that a sum takes fused
+        into it.
 
         Entries of ``q`` are a vector to add to the sum, or a pair ``(a, b)`` to add as ``fma(a, b, sum)``
-        (``pairpass.group_terms_reference`` spells out the operations).  Eight fewer vector operations per
-        slot than :meth:`terms`: the group kernels evaluate each pair twice, so their cost is this arithmetic.
+        (:func:`group_terms_reference` spells out the operations).  ``q[7]`` is **twice** the pair's energy,
+        and only where ``upper`` (``<8 x i1>``, the pair's first partner) holds: the passes halve the sums,
+        exactly.  ``deep`` is tested on both sides of each pair, so the passes halve that count too.  Thirteen
+        fewer vector operations per slot than :meth:`terms`: the group kernels evaluate each pair twice, so
+        their cost is this arithmetic.  Out of contact every term is an exact zero (the selects take the
+        place of :meth:`terms`' guarded ``r2``: nothing computed from an ``r2`` out of contact is kept).
         """
         builder = self.builder
         r2 = vfma(builder, dx, dx, builder.fmul(dy, dy))
-        on = builder.fcmp_unordered("<", r2, builder.fmul(s, s))
-        deep = builder.fcmp_ordered("<", r2, builder.fmul(builder.fmul(splat(DEEP), s), s))
-        r2s = builder.select(on, r2, splat(1.0))
-        ir_ = builder.fdiv(splat(1.0), builder.call(self.sqrt, [r2s]))
+        s2 = builder.fmul(s, s)
+        on = builder.fcmp_unordered("<", r2, s2)  # NaN counts as a contact, so NaN reaches the energy
+        deep = builder.fcmp_ordered("<", r2, builder.fmul(s2, splat(DEEP)))
+        ir_ = builder.fdiv(splat(1.0), builder.call(self.sqrt, [r2]))
         g = builder.select(on, builder.fsub(ir_, invs), splat(0.0))
-        xi = vfma(builder, builder.fsub(splat(-0.0), r2s), ir_, s)
-        e = builder.select(on, builder.fmul(builder.fmul(splat(0.5), xi), builder.fmul(xi, invs)), splat(0.0))
-        q = [(g, dx), (g, dy)] + [None] * 5 + [e]
+        xi = vfma(builder, builder.fsub(splat(-0.0), r2), ir_, s)
+        e2 = builder.select(builder.and_(on, upper), builder.fmul(xi, builder.fmul(xi, invs)), splat(0.0))
+        q = [(g, dx), (g, dy)] + [None] * 5 + [e2]
         if full:
             mc = builder.select(on, builder.fsub(splat(-0.0), builder.fmul(builder.fmul(ir_, ir_), ir_)),
                                 splat(0.0))
@@ -783,21 +788,21 @@ def row_terms(pos, i, j, s, invs, L, hr, row):
 
 
 @jit
-def group_terms_reference(dx, dy, s, invs, hr, v, full):
-    """Scalar twin of :meth:`PairLanes.group_terms` (one lane): adds the pair's terms into the sums ``v[0:7]``
-    (``v[2:7]`` only if ``full``) and returns ``(e, deep, kxx, kxy, kyy)``: its energy, 1 if it overlaps by more
-    than S/2 (else 0), and its pair block (zeros unless ``full``).
+def group_terms_reference(dx, dy, s, invs, hr, upper, v, full):
+    """Scalar twin of :meth:`PairLanes.group_terms` (one lane): adds the pair's terms into the sums ``v[0:8]``
+    (``v[2:7]`` only if ``full``; ``v[7]``: twice the energy, if ``upper``) and returns ``(deep, kxx, kxy, kyy)``:
+    1 if the pair overlaps by more than S/2 (else 0), and its pair block (zeros unless ``full``).
 
     ``dx`` is the separation at its periodic image (the group tables' shift added).
     """
     r2 = fma(dx, dx, dy * dy)
-    on = not (r2 >= s * s)  # NaN counts as a contact, as in the vector lanes
-    deep = 1 if r2 < DEEP * s * s else 0
-    r2s = r2 if on else 1.0
-    ir = 1.0 / np.sqrt(r2s)
+    s2 = s * s
+    on = not (r2 >= s2)  # NaN counts as a contact, as in the vector lanes
+    deep = 1 if r2 < s2 * DEEP else 0
+    ir = 1.0 / np.sqrt(r2)
     g = ir - invs if on else 0.0
-    xi = fma(-r2s, ir, s)
-    e = (0.5 * xi) * (xi * invs) if on else 0.0
+    xi = fma(-r2, ir, s)
+    v[7] += xi * (xi * invs) if on and upper else 0.0
     v[0] = fma(g, dx, v[0])
     v[1] = fma(g, dy, v[1])
     if full:
@@ -813,8 +818,8 @@ def group_terms_reference(dx, dy, s, invs, hr, v, full):
         v[4] += kyy
         v[5] = fma(kxx, a, v[5])
         v[6] = fma(kxy, a, v[6])
-        return e, deep, kxx, kxy, kyy
-    return e, deep, 0.0, 0.0, 0.0
+        return deep, kxx, kxy, kyy
+    return deep, 0.0, 0.0, 0.0
 
 
 @jit
