@@ -85,7 +85,7 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from .config import jit
-from .lanes import I32, I64, V8, broadcast, gather, require, scatter, splat, transpose8, vfma, vptr
+from .lanes import I32, I64, V8, broadcast, gather, gather_rows, require, scatter, splat, transpose8, vfma, vptr
 from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes, block_solve,
                        group_terms_reference, lane_count, lane_total, step_move, step_move_lanes,
                        step_move_reference)
@@ -213,13 +213,14 @@ class _GroupCode:
         self.slot = None  # the loads of the next slot, carried across iterations (allocas, see sums_of)
 
     def _fetch(self, k):
-        """Slot ``k``'s neighbours, contact distances, inverses, images and the neighbours' x and y."""
+        """Slot ``k``'s neighbours (``<8 x i32>``), contact distances, inverses, images and the neighbours' x and y."""
         builder = self.builder
-        vj = load_i32x8(builder, self.nbra, k)
+        vj = builder.load(builder.bitcast(builder.gep(self.nbra.data, [builder.mul(k, ir.Constant(I64, 8))]),
+                                          ir.VectorType(I32, 8).as_pointer()), align=4)
         return [vj, builder.load(vptr(builder, self.sa.data, k), align=8),
                 builder.load(vptr(builder, self.isa.data, k), align=8),
                 builder.load(vptr(builder, self.xa.data, k), align=8),
-                gather(builder, self.base, vj, 0), gather(builder, self.base, vj, 8)]
+                gather_rows(builder, self.base, vj, 0), gather_rows(builder, self.base, vj, 1)]
 
     def sums_of(self, g, full=True, kout=None):
         """The eight sums of group ``g`` (quantity-major, a lane per bubble), its bubbles' x and y, and their
@@ -233,6 +234,7 @@ class _GroupCode:
         """
         builder, vi64 = self.builder, self.vi64
         ii = load_i32x8(builder, self.perma, g)
+        ii32 = builder.trunc(ii, ir.VectorType(I32, 8))
         xi, yi = gather(builder, self.base, ii, 0), gather(builder, self.base, ii, 8)
         for a in self.sums:
             builder.store(ir.Constant(V8, [0.0] * 8), a)
@@ -250,7 +252,7 @@ class _GroupCode:
                 builder.store(v, a)
             dx = builder.fadd(builder.fsub(xi, xj), X)
             dy = builder.fsub(yi, yj)
-            upper = builder.icmp_signed(">", vj, ii)  # the pair's own side: its energy once
+            upper = builder.icmp_signed(">", vj, ii32)  # the pair's own side: its energy once
             q, deep = self.lanes.group_terms(dx, dy, s, invs, upper, full)
             builder.store(builder.add(builder.load(self.deep), builder.zext(deep, vi64)), self.deep)  # both sides
             if kout is not None:

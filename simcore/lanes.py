@@ -14,6 +14,7 @@ from numba.extending import intrinsic
 
 D = ir.DoubleType()
 V8 = ir.VectorType(D, 8)
+F8 = ir.VectorType(ir.FloatType(), 8)
 I64 = ir.IntType(64)
 I32 = ir.IntType(32)
 
@@ -50,6 +51,33 @@ def _row_ptrs(builder, base_int, index, offset):
 def gather(builder, base_int, index, offset):
     """``<8 x double>`` loaded from ``base + 16 index + offset`` (rows of a (n, 2) float64 array)."""
     ptrs = _row_ptrs(builder, base_int, index, offset)
+    fn = cgutils.get_or_insert_function(
+        builder.module, ir.FunctionType(V8, [ptrs.type, I32, ir.VectorType(ir.IntType(1), 8), V8]),
+        "llvm.masked.gather.v8f64.v8p0")
+    return builder.call(fn, [ptrs, ir.Constant(I32, 8), ir.Constant(ir.VectorType(ir.IntType(1), 8), [1] * 8),
+                             ir.Constant(V8, ir.Undefined)])
+
+
+def _vgep(builder, base_int, index32, column):
+    """``<8 x ptr>`` to ``base + 8 (2 index + column)`` for ``<8 x i32>`` indices: a vector getelementptr, which
+    x86 lowers into the gather's own addressing (32-bit indices, scale 8), with no vector integer arithmetic
+    but the doubling of the index (llvmlite's builder has no vector GEP, so the instruction is made here)."""
+    from llvmlite.ir import instructions
+
+    base = builder.inttoptr(builder.add(base_int, ir.Constant(I64, 8 * column)), ir.PointerType())
+    idx = builder.shl(index32, ir.Constant(ir.VectorType(I32, 8), [1] * 8), flags=("nsw",))
+    gep = instructions.GEPInstr.__new__(instructions.GEPInstr)
+    instructions.Instruction.__init__(gep, builder.block, ir.VectorType(ir.PointerType(), 8), "getelementptr",
+                                      [base, idx], name="")
+    gep.pointer, gep.indices, gep.inbounds, gep.source_etype = base, [idx], True, D
+    builder._insert(gep)
+    return gep
+
+
+def gather_rows(builder, base_int, index32, column):
+    """``<8 x double>`` of column ``column`` of the rows ``index32`` (``<8 x i32>``) of a C-contiguous (n, 2)
+    float64 array at ``base_int``: :func:`gather` with the addressing left to the gather instruction."""
+    ptrs = _vgep(builder, base_int, index32, column)
     fn = cgutils.get_or_insert_function(
         builder.module, ir.FunctionType(V8, [ptrs.type, I32, ir.VectorType(ir.IntType(1), 8), V8]),
         "llvm.masked.gather.v8f64.v8p0")

@@ -63,7 +63,7 @@ from numba.extending import intrinsic
 
 from .cells import comoving_u2, min_image
 from .config import jit
-from .lanes import (D, I32, I64, V2, V4, V8, broadcast, deinterleave, fma, gather, interleave, require, segment_sum,
+from .lanes import (D, F8, I32, I64, V2, V4, V8, broadcast, deinterleave, fma, gather, interleave, require, segment_sum,
                     shuffle4, splat, transpose8, vfma, vptr)
 
 #: blow-up bound: an overlap beyond this fraction of R_i + R_j is not a foam any more
@@ -91,6 +91,7 @@ class PairLanes:
         self.vmhalf = builder.fsub(splat(0.0), self.vhalf)
         self.vhr = broadcast(builder, hr)
         self.sqrt = cgutils.get_or_insert_function(builder.module, ir.FunctionType(V8, [V8]), "llvm.sqrt.v8f64")
+        self.sqrt32 = cgutils.get_or_insert_function(builder.module, ir.FunctionType(F8, [F8]), "llvm.sqrt.v8f32")
 
     def terms(self, dx, dy, s, invs, full=True):
         """``(q, deep)`` for the separations ``dx`` (before the minimum image), ``dy``.
@@ -124,6 +125,22 @@ class PairLanes:
         return q, deep
 
 
+    def rsqrt(self, x):
+        """``1 / sqrt(x)`` to about 2 ulp without the double-precision divider: a float32 seed (IEEE square root
+        and division, correctly rounded, so the same bits everywhere: relative error under 2e-7) and two Newton
+        steps ``y <- y (3/2 - (x/2) y^2)`` in float64 (errors 4e-14, then round-off).  The divider's two
+        zmm operations per slot bound the group kernels once their other arithmetic was cut: 13.2 -> 12.0 ns
+        per bubble at N = 30.  For ``1e-37 < x < 1e38`` (float32's range; listed pairs have ``x`` of order
+        one in the model's units); 0 gives NaN, which only the out-of-contact lanes (``x = 0`` is a padding
+        slot) meet, and they are selected away.  Scalar twin: :func:`rsqrt_reference`."""
+        builder = self.builder
+        y = builder.fpext(builder.fdiv(ir.Constant(F8, [1.0] * 8), builder.call(self.sqrt32, [builder.fptrunc(x, F8)])),
+                          V8)
+        hx = builder.fmul(splat(0.5), x)
+        for _ in range(2):
+            y = builder.fmul(y, vfma(builder, builder.fsub(splat(-0.0), builder.fmul(hx, y)), y, splat(1.5)))
+        return y
+
     def group_terms(self, dx, dy, s, invs, upper, full=True):
         """The pair terms of the group kernels (:mod:`simcore.bubblepass`): ``(q, deep)`` much as :meth:`terms`,
         for separations ``dx`` already at their periodic image, with every product that a sum takes fused
@@ -142,19 +159,20 @@ class PairLanes:
         s2 = builder.fmul(s, s)
         on = builder.fcmp_unordered("<", r2, s2)  # NaN counts as a contact, so NaN reaches the energy
         deep = builder.fcmp_ordered("<", r2, builder.fmul(s2, splat(DEEP)))
-        ir_ = builder.fdiv(splat(1.0), builder.call(self.sqrt, [r2]))
+        ir_ = self.rsqrt(r2)
         g = builder.select(on, builder.fsub(ir_, invs), splat(0.0))
         xi = vfma(builder, builder.fsub(splat(-0.0), r2), ir_, s)
         e2 = builder.select(builder.and_(on, upper), builder.fmul(xi, builder.fmul(xi, invs)), splat(0.0))
         q = [(g, dx), (g, dy)] + [None] * 5 + [e2]
         if full:
-            mc = builder.select(on, builder.fsub(splat(-0.0), builder.fmul(builder.fmul(ir_, ir_), ir_)),
-                                splat(0.0))
-            mcdx = builder.fmul(mc, dx)
-            mcdy = builder.fmul(mc, dy)
-            kxx = vfma(builder, mcdx, dx, g)
-            kxy = builder.fmul(mcdx, dy)
-            kyy = vfma(builder, mcdy, dy, g)
+            # with c = 1/r^3: kxx = g - c dx dx, kxy = -c dx dy, kyy = g - c dy dy; the negations written on
+            # the products (exact), where LLVM folds them into the multiply-adds and adds that take them
+            c = builder.select(on, builder.fmul(builder.fmul(ir_, ir_), ir_), splat(0.0))
+            cdx = builder.fmul(c, dx)
+            cdy = builder.fmul(c, dy)
+            kxx = vfma(builder, builder.fsub(splat(-0.0), cdx), dx, g)
+            kxy = builder.fsub(splat(-0.0), builder.fmul(cdx, dy))
+            kyy = vfma(builder, builder.fsub(splat(-0.0), cdy), dy, g)
             a = builder.fmul(self.vhr, dy)
             q[2:7] = [kxx, kxy, kyy, (kxx, a), (kxy, a)]
         return q, deep
@@ -788,6 +806,16 @@ def row_terms(pos, i, j, s, invs, L, hr, row):
 
 
 @jit
+def rsqrt_reference(x):
+    """Scalar twin of :meth:`PairLanes.rsqrt`: the same float32 seed and float64 Newton steps, to the bit."""
+    y = np.float64(np.float32(1.0) / np.sqrt(np.float32(x)))
+    hx = 0.5 * x
+    for _ in range(2):
+        y = y * fma(-(hx * y), y, 1.5)
+    return y
+
+
+@jit
 def group_terms_reference(dx, dy, s, invs, hr, upper, v, full):
     """Scalar twin of :meth:`PairLanes.group_terms` (one lane): adds the pair's terms into the sums ``v[0:8]``
     (``v[2:7]`` only if ``full``; ``v[7]``: twice the energy, if ``upper``) and returns ``(deep, kxx, kxy, kyy)``:
@@ -799,19 +827,19 @@ def group_terms_reference(dx, dy, s, invs, hr, upper, v, full):
     s2 = s * s
     on = not (r2 >= s2)  # NaN counts as a contact, as in the vector lanes
     deep = 1 if r2 < s2 * DEEP else 0
-    ir = 1.0 / np.sqrt(r2)
+    ir = rsqrt_reference(r2)
     g = ir - invs if on else 0.0
     xi = fma(-r2, ir, s)
     v[7] += xi * (xi * invs) if on and upper else 0.0
     v[0] = fma(g, dx, v[0])
     v[1] = fma(g, dy, v[1])
     if full:
-        mc = -(ir * ir * ir) if on else 0.0
-        mcdx = mc * dx
-        mcdy = mc * dy
-        kxx = fma(mcdx, dx, g)
-        kxy = mcdx * dy
-        kyy = fma(mcdy, dy, g)
+        c = ir * ir * ir if on else 0.0
+        cdx = c * dx
+        cdy = c * dy
+        kxx = fma(-cdx, dx, g)
+        kxy = -(cdx * dy)
+        kyy = fma(-cdy, dy, g)
         a = hr * dy
         v[2] += kxx
         v[3] += kxy

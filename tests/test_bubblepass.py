@@ -1,6 +1,7 @@
 """The one-pass group kernel (simcore.bubblepass): vector lanes against their scalar twin (bit for bit), its
 tables, against the O(N^2) oracle, the scalar fused pass (the same order of additions, so the same bits) and the
 split pass of pairpass (round-off), and its step against step_move."""
+import numba
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -8,6 +9,7 @@ from hypothesis import given, settings, strategies as st
 from simcore import bubblepass as bp
 from simcore import pairpass as pp
 from simcore.cells import build_pairs, min_image
+from simcore.lanes import fma
 from simcore.system import SystemParams, build_system
 
 from packings import (CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_system, fused_scalar_case, pair_scale,
@@ -410,3 +412,61 @@ def test_pipeline_one_group_short_reads_stale_iterates():
                        1e-3, s.H, 1e-4, 0.0, 1.0, 2, lg, np.zeros(8), np.zeros(3, np.int64))
         outs.append(out)
     assert lag > 0 and not np.array_equal(outs[0], outs[1])
+
+
+# ----------------------------------------------------------------------------- the arithmetic of the group kernels
+
+@numba.njit
+def _fma(a, b, c):
+    return fma(a, b, c)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(a=st.floats(-1e6, 1e6), b=st.floats(-1e6, 1e6), c=st.floats(-1e12, 1e12))
+def test_scalar_fma_rounds_once(a, b, c):
+    """lanes.fma is the IEEE fused multiply-add: the exact a b + c, rounded once (oracle: rational arithmetic)."""
+    from fractions import Fraction
+
+    exact = Fraction(a) * Fraction(b) + Fraction(c)
+    assert _fma(a, b, c) == float(exact)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(x=st.floats(1e-30, 1e30))
+def test_rsqrt_is_float64_accurate(x):
+    """The float32-seeded Newton reciprocal square root of the group kernels: within 2 ulp of 1/sqrt(x)
+    (the correctly rounded value, from 80-bit long double arithmetic)."""
+    want = float(np.longdouble(1) / np.sqrt(np.longdouble(x)))
+    got = pp.rsqrt_reference(x)
+    assert abs(got - want) <= 2 * np.spacing(want)
+
+
+def test_rsqrt_twin_in_the_lanes():
+    """The vector rsqrt against its scalar twin, bit for bit, through the energy of a two-bubble pair at many
+    separations (the energy is (S - r)^2 / (2 S) with r = r^2 / sqrt(r^2))."""
+    radius = np.ones(16)
+    pos = np.zeros((16, 2))
+    pos[::2, 0] = np.arange(8) * 10.0
+    pos[1::2, 0] = pos[::2, 0] + np.linspace(0.3, 1.99, 8)
+    pi, pj = np.arange(0, 16, 2), np.arange(1, 16, 2)
+    L = 1000.0
+    (tables, acc, e, _), (_, acc2, e2, _) = [sums(pos, radius, pi, pj, L, 0.0, kernel=k) for k in ("vector", "scalar")]
+    assert_bitwise(acc, acc2, "sums")
+    assert e == e2 and e == pytest.approx(sum((2.0 - d) ** 2 / 4.0 for d in np.linspace(0.3, 1.99, 8)), rel=1e-14)
+
+
+def test_fixed_images_need_a_wide_box():
+    """The tables' images hold while 2 (2 rmax + 2 skin) < L; a tiny system takes the pair-row pass instead, and
+    agrees with the scalar kernel along a sheared run whose walls cross the periodic seam."""
+    from simcore.integrate import IntegratorSettings, Runner
+
+    assert bp.fixed_images_valid(6.01, 1.0, 0.5) and not bp.fixed_images_valid(6.0, 1.0, 0.5)
+    s = build_system(SystemParams(n=3, phi=1.0, w=0.75, seed=5))
+    assert not bp.fixed_images_valid(s.L, s.radius.max(), 0.3)
+    runs = []
+    for kernel in ("vector", "scalar"):
+        r = Runner(s, IntegratorSettings(integrator="trapezoid-block", dt=0.1, kernel=kernel), rate=5e-2, stride=1)
+        runs.append((r.advance(steps=400), r.unwrapped()))
+    (a, pa), (b, pb) = runs
+    assert np.max(np.abs(pa - pb)) <= 1e-10 and np.max(np.abs(pa - s.pos)) > 1.0
+    np.testing.assert_allclose(a["energy"], b["energy"], rtol=1e-10, atol=1e-14)

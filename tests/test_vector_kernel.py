@@ -1,8 +1,9 @@
 """The vector passes (simcore.pairpass, simcore.bubblepass) against the scalar pass along whole trajectories.
 
 They evaluate the same forces, blocks and energy with sums in different
-orders (the explicit step's group kernel: the scalar pass's order for the
-forces, so the same positions), so trajectories agree to round-off over a few hundred steps (the
+orders or with fused multiply-adds (the group kernels add in the scalar
+pass's order but fuse products into the sums, and seed their 1/r in float32
+before two float64 Newton steps), so trajectories agree to round-off over a few hundred steps (the
 dynamics are dissipative: differences do not grow at these strains), and the
 recorded series, extrema included, agree to the same precision.
 """
