@@ -345,7 +345,8 @@ def _group_codegen(kind):
 def _group_intrinsic(kind):
     def typer(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, ref, out, ngv, gmove, h, rate, halfH, dgamma,
               thr2, counts, perm, X):
-        for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"), (X, 1, types.float64, "X"),
+        for a, nd, dt, name in ((pos, 2, types.float64, "pos"), (nbr, 1, types.int32, "nbr"),
+                                (X, 1, types.float64, "X"),
                                 (S, 1, types.float64, "S"), (iS, 1, types.float64, "iS"),
                                 (off, 1, types.int64, "off"), (acc, 2, types.float64, "acc"),
                                 (elanes, 1, types.float64, "elanes"), (ref, 2, types.float64, "ref"),

@@ -512,7 +512,7 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
     blocks = np.zeros((nbs, d, d))
     sinv = inverse_contact_distance(radius, pi[:mp], pj[:mp])
     # the vector path's tables: those of the group kernels (bubblepass.neighbour_groups) where
-    # GROUP_MIN_BUBBLES puts the step there, else those of the split pass (pairpass.pull_structure);
+    # GROUP_MIN_BUBBLES and the box allow, else those of the split pass (pairpass.pull_structure);
     # empty ones for the path not taken
     nf8 = n if fast else 0
     # (their fixed periodic images need a box wider than about four list cutoffs: not the tiniest systems)
@@ -585,8 +585,8 @@ def run_chunk(pos, image, ref, radius, group, pi, pj, vel, drprev, fp, ip, fs, i
             dgam1 = strain + rate * h - fs[FS_SREF]
             thr2 = rebuild_threshold2(dgam1, skin, ycut)
         if grouped:  # forces, energy and the step itself, into posb (swapped in below, if all is well)
-            nbad, nfin, far = bubble_step(kind, pos, goff, gnbr, gS, giS, gX, gperm, L, rate * h, acc, eout, ref, posb, nb,
-                                          nw, h, rate, H, vw_top * h, dgam1, thr2, elanes, gcounts)
+            nbad, nfin, far = bubble_step(kind, pos, goff, gnbr, gS, giS, gX, gperm, L, rate * h, acc, eout, ref,
+                                          posb, nb, nw, h, rate, H, vw_top * h, dgam1, thr2, elanes, gcounts)
             e = eout[0]
             worst = 1.0 if nbad > 0 else 0.0
         elif jgrouped:  # the whole step, pipelined: forces, energy, block solve, sweeps, move into posb
@@ -872,8 +872,8 @@ class IntegratorSettings:
     kernel : {'auto', 'vector', 'scalar'}
         How the forces are evaluated for 2-D, mean-field, harmonic (alpha = 2)
         runs with 'euler', 'trapezoid-block' or 'trapezoid-jacobi': 'vector'
-        uses the vector passes (``simcore.pairpass`` below ``GROUP_MIN_BUBBLES``,
-        ``simcore.bubblepass`` from there on); 'scalar' the one-sweep
+        uses the vector passes (``simcore.bubblepass``, or ``simcore.pairpass`` in boxes too narrow for
+        fixed periodic images); 'scalar' the one-sweep
         scalar pass ``mf_pass_2d`` (same physics, other summation order);
         'auto' (default) the vector pass, which measured faster at every size
         (``VECTOR_INTEGRATORS``).  Other scenes have one kernel and ignore this.
