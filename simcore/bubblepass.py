@@ -85,7 +85,8 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from .config import jit
-from .lanes import I32, I64, V8, broadcast, gather, gather_rows, require, scatter, splat, transpose8, vfma, vptr
+from .lanes import (I32, I64, V8, broadcast, fma, gather, gather_rows, require, scatter, splat, transpose8, vfma,
+                    vptr)
 from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes, block_solve,
                        group_terms_reference, lane_count, lane_total, step_move, step_move_lanes,
                        step_move_reference)
@@ -570,15 +571,15 @@ class _SweepCode:
         hi = builder.load(builder.gep(self.offa.data, [builder.add(g, ir.Constant(I64, 1))]))
         with cgutils.for_range(builder, builder.sub(hi, lo)) as inner:
             k = builder.add(lo, inner.index)
-            vj = load_i32x8(builder, self.nbra, k)
+            vj = builder.load(builder.bitcast(builder.gep(self.nbra.data, [builder.mul(k, ir.Constant(I64, 8))]),
+                                              ir.VectorType(I32, 8).as_pointer()), align=4)
             k3 = builder.mul(k, ir.Constant(I64, 3))
             kxx, kxy, kyy = [builder.load(vptr(builder, self.ka.data, builder.add(k3, ir.Constant(I64, m))), align=8)
                              for m in range(3)]
-            ux, uy = gather(builder, base, vj, 0), gather(builder, base, vj, 8)
-            builder.store(builder.fadd(builder.load(sx), builder.fadd(builder.fmul(kxx, ux), builder.fmul(kxy, uy))),
-                          sx)
-            builder.store(builder.fadd(builder.load(sy), builder.fadd(builder.fmul(kxy, ux), builder.fmul(kyy, uy))),
-                          sy)
+            ux, uy = gather_rows(builder, base, vj, 0), gather_rows(builder, base, vj, 1)
+            # s += K_ij du_j as two multiply-adds per component (the twin: fma(kxx, ux, fma(kxy, uy, sx)))
+            builder.store(vfma(builder, kxx, ux, vfma(builder, kxy, uy, builder.load(sx))), sx)
+            builder.store(vfma(builder, kxy, ux, vfma(builder, kyy, uy, builder.load(sy))), sy)
         g6 = builder.mul(g, ir.Constant(I64, 6))
         a00, a01, a10, a11, b0, b1 = [builder.load(vptr(builder, self.gqa.data, builder.add(g6, ir.Constant(I64, m))),
                                                    align=8) for m in range(6)]
@@ -675,8 +676,8 @@ def _jsweep_scalar(off, nbr, perm, K, gq, du, out, lo, hi, h):
         for k in range(off[g], off[g + 1]):
             j = nbr[k * 8 + lane]
             kxx, kxy, kyy = K[(3 * k) * 8 + lane], K[(3 * k + 1) * 8 + lane], K[(3 * k + 2) * 8 + lane]
-            sx = sx + (kxx * du[j, 0] + kxy * du[j, 1])
-            sy = sy + (kxy * du[j, 0] + kyy * du[j, 1])
+            sx = fma(kxx, du[j, 0], fma(kxy, du[j, 1], sx))
+            sy = fma(kxy, du[j, 0], fma(kyy, du[j, 1], sy))
         at = 48 * g + lane
         r0 = gq[at + 32] - hh * sx
         r1 = gq[at + 40] - hh * sy
