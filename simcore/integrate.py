@@ -86,9 +86,12 @@ VECTOR_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
 #: 'trapezoid-jacobi'.  With their fused multiply-adds and per-list periodic images they are faster than
 #: the pair rows and pull of pairpass.py at every size for all three steps (N = 30, whole steps: the
 #: block trapezoid 16 against 18 ns per bubble-step, the Jacobi one 25-30 against 35; docs/performance.md),
-#: so every threshold is 0; pairpass.py's pass remains for the systems too narrow for fixed images
-#: (bubblepass.fixed_images_valid: about 4 x 4 bubbles and below) and as the tests' second implementation.
-GROUP_MIN_BUBBLES = {"euler": 0, "trapezoid-block": 0, "trapezoid-jacobi": 0}
+#: from 64 bubbles (N = 8) on; below, a step's fixed costs (the group kernels' scalar remainder, the
+#: wall groups' stored sums) outweigh their arithmetic: at N = 6 the pair rows take 1.0 / 1.06 / 1.40 us
+#: per step against 1.28 / 1.40 / 1.70 (euler, block, Jacobi), at N = 8 the Jacobi step 2.43 against
+#: 2.04.  pairpass.py's pass also takes the systems too narrow for fixed images
+#: (bubblepass.fixed_images_valid: about 4 x 4 bubbles and below) and is the tests' second implementation.
+GROUP_MIN_BUBBLES = {"euler": 64, "trapezoid-block": 64, "trapezoid-jacobi": 64}
 GROUP_MIN_EULER, GROUP_MIN_BLOCK, GROUP_MIN_JACOBI = (GROUP_MIN_BUBBLES["euler"], GROUP_MIN_BUBBLES["trapezoid-block"],
                                                       GROUP_MIN_BUBBLES["trapezoid-jacobi"])
 # float state vector: time, strain, step size, the previous sample (t, strain, E, sigma, P), strain at the last build
