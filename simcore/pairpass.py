@@ -33,12 +33,12 @@ blocks kept in the rows).  At N = 30 the whole block-trapezoid step costs
 about 0.4 of the scalar one (docs/performance.md).  The rows are 64 bytes per pair and
 per step, three times what the scalar pass moves; past several thousand
 bubbles they no longer fit in L2, and the cost per bubble grows with N.
-run_chunk takes the group kernels of :mod:`simcore.bubblepass` instead
-(``integrate.GROUP_MIN_BUBBLES``), which need no rows and, with their fused
-multiply-adds, fixed periodic images and float32-seeded reciprocal square
-roots, are faster at every size for all three steps; this module's pass runs
-the systems too narrow for fixed images (``bubblepass.fixed_images_valid``,
-about 4 x 4 bubbles and below) and is the tests' second implementation.
+run_chunk takes the group kernels of :mod:`simcore.bubblepass` instead from 64
+bubbles on (``integrate.GROUP_MIN_BUBBLES``), which need no rows and, with their
+fused multiply-adds, fixed periodic images and float32-seeded reciprocal square
+roots, are faster there for all three steps; this module's pass runs the
+smaller systems (and any too narrow for fixed images,
+``bubblepass.fixed_images_valid``) and is the tests' second implementation.
 
 Both are written as numba intrinsics in plain LLVM vector IR
 (``<8 x double>``, ``llvm.sqrt``, ``llvm.masked.gather``, ``shufflevector``): no target-specific
