@@ -49,10 +49,12 @@ and every operation is odd or even in it, so bubble ``j`` gets exactly the
 opposite force (Newton's third law to the bit).  Each bubble's sum runs over
 its slots in order, so the result does not depend on the vector width, and
 the scalar twin :func:`bubble_sums_reference` does the same operations in
-the same order (tested bit for bit).  The energy and the deep-overlap count
-take each pair once, from the side of its first partner (``j > i``); the
-energy is summed per lane (lane ``l`` holds the bubbles ``perm[p]``,
-``p = l mod 8``, in order) and then over the lanes.
+the same order (tested bit for bit).  The energy takes each pair once, from
+the side of its first partner (``j > i``), as twice the pair's energy, halved
+at the end (exact); it is summed per bubble, then per lane (lane ``l`` holds
+the bubbles ``perm[p]``, ``p = l mod 8``, in order) and then over the lanes.
+The deep-overlap count is taken on both sides of each pair (both see the same
+``r^2`` and ``S^2`` to the bit) and halved.
 
 Each bubble's terms are added in the order in which the scalar pass
 ``integrate.mf_pass_2d`` scatters them (a bubble's pairs as second partner
@@ -118,8 +120,8 @@ def neighbour_groups(pi, pj, radius, n, nb, pos, L):
     entries for ``ng = ceil(n / 8)`` groups: the slot offsets, then ``n`` itself, which every call checks
     against the positions it is given.
     """
-    if n >= 2 ** 31:
-        raise ValueError("neighbour_groups: the neighbour table holds int32 indices (under 2^31 bubbles)")
+    if n >= 2 ** 30:  # the gathers double the index in int32 (lanes.gather_rows)
+        raise ValueError("neighbour_groups: the neighbour table holds int32 indices (under 2^30 bubbles)")
     if nb < 0 or nb > n:
         raise ValueError("neighbour_groups: 0 <= nb <= n")
     m = pi.size

@@ -88,8 +88,9 @@ VECTOR_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
 #: block trapezoid 16 against 18 ns per bubble-step, the Jacobi one 25-30 against 35; docs/performance.md),
 #: from 64 bubbles (N = 8) on; below, a step's fixed costs (the group kernels' scalar remainder, the
 #: wall groups' stored sums) outweigh their arithmetic: at N = 6 the pair rows take 1.0 / 1.06 / 1.40 us
-#: per step against 1.28 / 1.40 / 1.70 (euler, block, Jacobi), at N = 8 the Jacobi step 2.43 against
-#: 2.04.  pairpass.py's pass also takes the systems too narrow for fixed images
+#: per step against 1.28 / 1.40 / 1.70 (euler, block, Jacobi); at N = 8-10 the two are within the
+#: machine's noise for euler and block and the group kernels 10-15 % faster for Jacobi; from N = 12 the
+#: group kernels are faster for all three.  pairpass.py's pass also takes the systems too narrow for fixed images
 #: (bubblepass.fixed_images_valid: about 4 x 4 bubbles and below) and is the tests' second implementation.
 GROUP_MIN_BUBBLES = {"euler": 64, "trapezoid-block": 64, "trapezoid-jacobi": 64}
 GROUP_MIN_EULER, GROUP_MIN_BLOCK, GROUP_MIN_JACOBI = (GROUP_MIN_BUBBLES["euler"], GROUP_MIN_BUBBLES["trapezoid-block"],
@@ -875,9 +876,9 @@ class IntegratorSettings:
     kernel : {'auto', 'vector', 'scalar'}
         How the forces are evaluated for 2-D, mean-field, harmonic (alpha = 2)
         runs with 'euler', 'trapezoid-block' or 'trapezoid-jacobi': 'vector'
-        uses the vector passes (``simcore.bubblepass``, or ``simcore.pairpass`` in boxes too narrow for
-        fixed periodic images); 'scalar' the one-sweep
-        scalar pass ``mf_pass_2d`` (same physics, other summation order);
+        uses the vector passes (``simcore.bubblepass`` from ``GROUP_MIN_BUBBLES``, ``simcore.pairpass``
+        below it and in boxes too narrow for fixed periodic images); 'scalar' the one-sweep
+        scalar pass ``mf_pass_2d`` (same physics; other summation order, no fused multiply-adds);
         'auto' (default) the vector pass, which measured faster at every size
         (``VECTOR_INTEGRATORS``).  Other scenes have one kernel and ignore this.
     """

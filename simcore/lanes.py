@@ -62,6 +62,8 @@ def _vgep(builder, base_int, index32, column):
     """``<8 x ptr>`` to ``base + 8 (2 index + column)`` for ``<8 x i32>`` indices: a vector getelementptr, which
     x86 lowers into the gather's own addressing (32-bit indices, scale 8), with no vector integer arithmetic
     but the doubling of the index (llvmlite's builder has no vector GEP, so the instruction is made here)."""
+    # llvmlite internals (GEPInstr made by hand, IRBuilder._insert), written against llvmlite 0.50: every
+    # group kernel compiles through here, so a change in them fails the test suite at its first compile
     from llvmlite.ir import instructions
 
     base = builder.inttoptr(builder.add(base_int, ir.Constant(I64, 8 * column)), ir.PointerType())

@@ -1,6 +1,7 @@
 """The one-pass group kernel (simcore.bubblepass): vector lanes against their scalar twin (bit for bit), its
-tables, against the O(N^2) oracle, the scalar fused pass (the same order of additions, so the same bits) and the
-split pass of pairpass (round-off), and its step against step_move."""
+tables, against the O(N^2) oracle, the scalar fused pass (the same order of additions but fused multiply-adds:
+round-off) and the split pass of pairpass (round-off), and its step against step_move; the fma and the
+float32-seeded reciprocal square root it is built on."""
 import numba
 import numpy as np
 import pytest
@@ -200,7 +201,7 @@ def test_sums_are_the_scalar_fused_pass_to_round_off(which, seed):
     d[:, 0] -= s.L * np.round(d[:, 0] / s.L)
     r = np.hypot(d[:, 0], d[:, 1])
     S = s.radius[pi] + s.radius[pj]
-    fpair = np.abs(1.0 - r / S).max()  # the largest pair force (per unit stiffness), and the block scale 1/S
+    fpair = np.abs(1.0 - r / S)[r < S].max()  # the largest contact force (per unit stiffness); blocks scale as 1/S
     assert np.max(np.abs(acc[:, :2] - f)) <= 1e-14 * fpair * 10
     bl = np.column_stack(blocks)
     for cols, scale in (([0, 1, 2], 1.0 / S.min()), ([3, 4], hr * s.H / S.min())):
@@ -456,8 +457,10 @@ def test_rsqrt_twin_in_the_lanes():
 
 
 def test_fixed_images_need_a_wide_box():
-    """The tables' images hold while 2 (2 rmax + 2 skin) < L; a tiny system takes the pair-row pass instead, and
-    agrees with the scalar kernel along a sheared run whose walls cross the periodic seam."""
+    """The tables' images hold while 2 (2 rmax + 2 skin) < L (the boundary; the 3 x 3 box fails it), and a 3 x 3
+    run (pair rows: below GROUP_MIN_BUBBLES too) agrees with the scalar kernel along a sheared run whose walls cross
+    the periodic seam.  That run_chunk takes the pair rows when the images fail, above GROUP_MIN_BUBBLES, is
+    tested bit for bit in test_pairpass.test_run_chunk_step_is_the_composition_of_the_kernels (skin = 3)."""
     from simcore.integrate import IntegratorSettings, Runner
 
     assert bp.fixed_images_valid(6.01, 1.0, 0.5) and not bp.fixed_images_valid(6.0, 1.0, 0.5)

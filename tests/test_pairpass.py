@@ -440,14 +440,18 @@ def test_run_chunk_fast_path_follows_the_scalar_path(sheared_system, integrator,
         assert np.max(np.abs(a[key] - b[key])) <= 1e-9 * np.max(np.abs(b[key]))
 
 
-@pytest.mark.parametrize("integrator,sweeps,n_side", [("euler", 2, 10), ("trapezoid-block", 2, 10),
-                                                      ("trapezoid-jacobi", 1, 10), ("trapezoid-jacobi", 2, 10),
-                                                      ("trapezoid-block", 2, 101), ("trapezoid-jacobi", 2, 101),
-                                                      ("euler", 2, 101)])
-def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_side):
+@pytest.mark.parametrize("integrator,sweeps,n_side,skin", [
+    ("euler", 2, 10, 0.3), ("trapezoid-block", 2, 10, 0.3), ("trapezoid-jacobi", 1, 10, 0.3),
+    ("trapezoid-jacobi", 2, 10, 0.3), ("trapezoid-block", 2, 101, 0.3), ("trapezoid-jacobi", 2, 101, 0.3),
+    ("euler", 2, 101, 0.3),
+    # below GROUP_MIN_BUBBLES: the pair rows (Table I's N = 6)
+    ("euler", 2, 6, 0.3), ("trapezoid-block", 2, 6, 0.3), ("trapezoid-jacobi", 1, 6, 0.3),
+    # above it, but a skin too wide for the group kernels' fixed images: the pair rows again
+    ("trapezoid-block", 2, 10, 3.0), ("trapezoid-jacobi", 1, 10, 3.0)])
+def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_side, skin):
     """Bit for bit: one step of the Runner equals the kernels of its path called here: the group kernel
-    (bubblepass.bubble_step_reference) where integrate.GROUP_MIN_BUBBLES puts it, else pair_rows -> pull_rows ->
-    euler/block (+ Jacobi).
+    (bubblepass.bubble_step_reference) where integrate.GROUP_MIN_BUBBLES and bubblepass.fixed_images_valid put
+    it, else pair_rows -> pull_rows -> euler/block (+ Jacobi).
 
     Besides the wiring (hr = rate h, which buffer the odd sweep leaves the result in, wall motion) this catches
     a stale numba cache: run_chunk's cached machine code has the kernels compiled in.
@@ -460,9 +464,11 @@ def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_
         s.pos[: s.n_bulk] += np.random.default_rng(3).normal(0, 0.05, size=(s.n_bulk, 2))
         assert s.pos.shape[0] >= max(GROUP_MIN_BUBBLES.values())
     else:
-        s = equilibrated_system(10, 1.0, 0.75, 3, noise=0.05)  # forces O(1e-2): a wrong dr shows in pos + dr
+        s = equilibrated_system(n_side, 1.0, 0.75, 3, noise=0.05)  # forces O(1e-2): a wrong dr shows in pos + dr
     h, rate = 0.1, 3e-3
-    r = Runner(s, IntegratorSettings(integrator=integrator, dt=h, sweeps=sweeps), rate=rate, stride=1)
+    groups = s.pos.shape[0] >= GROUP_MIN_BUBBLES[integrator] and bp.fixed_images_valid(s.L, s.radius.max(), skin)
+    assert groups == (n_side >= 10 and skin < 1.0)  # each case is on the path its comment says
+    r = Runner(s, IntegratorSettings(integrator=integrator, dt=h, sweeps=sweeps, skin=skin), rate=rate, stride=1)
     pos, pi, pj = r.pos.copy(), r.pi.copy(), r.pj.copy()
     out = r.advance(steps=1)
     assert r.rebuilds == 1  # no rebuild at step 0: the list is the one built by the constructor
@@ -471,7 +477,7 @@ def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_
     want = np.full_like(pos, np.nan)
     wall_dx = 0.5 * rate * H * h
     js = sweeps if integrator == "trapezoid-jacobi" else 0
-    if n >= GROUP_MIN_BUBBLES[integrator]:
+    if groups:
         tables = bp.neighbour_groups(pi, pj, s.radius, n, nb, pos, s.L)
         e, acc = np.zeros(1), np.zeros((n, 8))
         if js:
