@@ -48,14 +48,18 @@ def _row_ptrs(builder, base_int, index, offset):
     return builder.inttoptr(addr, ir.VectorType(ir.PointerType(), 8))
 
 
-def gather(builder, base_int, index, offset):
-    """``<8 x double>`` loaded from ``base + 16 index + offset`` (rows of a (n, 2) float64 array)."""
-    ptrs = _row_ptrs(builder, base_int, index, offset)
+def _gather_ptrs(builder, ptrs):
+    """``<8 x double>`` loaded from the ``<8 x ptr>`` ``ptrs`` (``llvm.masked.gather``, every lane on)."""
     fn = cgutils.get_or_insert_function(
         builder.module, ir.FunctionType(V8, [ptrs.type, I32, ir.VectorType(ir.IntType(1), 8), V8]),
         "llvm.masked.gather.v8f64.v8p0")
     return builder.call(fn, [ptrs, ir.Constant(I32, 8), ir.Constant(ir.VectorType(ir.IntType(1), 8), [1] * 8),
                              ir.Constant(V8, ir.Undefined)])
+
+
+def gather(builder, base_int, index, offset):
+    """``<8 x double>`` loaded from ``base + 16 index + offset`` (rows of a (n, 2) float64 array)."""
+    return _gather_ptrs(builder, _row_ptrs(builder, base_int, index, offset))
 
 
 def _vgep(builder, base_int, index32, column):
@@ -79,12 +83,7 @@ def _vgep(builder, base_int, index32, column):
 def gather_rows(builder, base_int, index32, column):
     """``<8 x double>`` of column ``column`` of the rows ``index32`` (``<8 x i32>``) of a C-contiguous (n, 2)
     float64 array at ``base_int``: :func:`gather` with the addressing left to the gather instruction."""
-    ptrs = _vgep(builder, base_int, index32, column)
-    fn = cgutils.get_or_insert_function(
-        builder.module, ir.FunctionType(V8, [ptrs.type, I32, ir.VectorType(ir.IntType(1), 8), V8]),
-        "llvm.masked.gather.v8f64.v8p0")
-    return builder.call(fn, [ptrs, ir.Constant(I32, 8), ir.Constant(ir.VectorType(ir.IntType(1), 8), [1] * 8),
-                             ir.Constant(V8, ir.Undefined)])
+    return _gather_ptrs(builder, _vgep(builder, base_int, index32, column))
 
 
 def scatter(builder, value, base_int, index, offset):

@@ -150,9 +150,10 @@ class PairLanes:
         Entries of ``q`` are a vector to add to the sum, or a pair ``(a, b)`` to add as ``fma(a, b, sum)``
         (:func:`group_terms_reference` spells out the operations).  ``q[7]`` is **twice** the pair's energy,
         and only where ``upper`` (``<8 x i1>``, the pair's first partner) holds: the passes halve the sums,
-        exactly.  ``deep`` is tested on both sides of each pair, so the passes halve that count too.  Thirteen
-        fewer vector operations per slot than :meth:`terms`: the group kernels evaluate each pair twice, so
-        their cost is this arithmetic.  Out of contact every term is an exact zero (the selects take the
+        exactly.  ``deep`` is tested on both sides of each pair, so the passes halve that count too.  The group
+        kernels evaluate each pair twice, so their cost is this arithmetic: with it (and the loads of
+        :meth:`bubblepass._GroupCode.sums_of`) the block step's inner loop has 47 instructions per slot
+        where it had 75 with :meth:`terms`.  Out of contact every term is an exact zero (the selects take the
         place of :meth:`terms`' guarded ``r2``: nothing computed from an ``r2`` out of contact is kept).
         """
         builder = self.builder
