@@ -218,8 +218,7 @@ class _GroupCode:
     def _fetch(self, k):
         """Slot ``k``'s neighbours (``<8 x i32>``), contact distances, inverses, images and the neighbours' x and y."""
         builder = self.builder
-        vj = builder.load(builder.bitcast(builder.gep(self.nbra.data, [builder.mul(k, ir.Constant(I64, 8))]),
-                                          ir.VectorType(I32, 8).as_pointer()), align=4)
+        vj = load_i32(builder, self.nbra, k)
         return [vj, builder.load(vptr(builder, self.sa.data, k), align=8),
                 builder.load(vptr(builder, self.isa.data, k), align=8),
                 builder.load(vptr(builder, self.xa.data, k), align=8),
@@ -236,8 +235,8 @@ class _GroupCode:
         off the chain of each slot.
         """
         builder, vi64 = self.builder, self.vi64
-        ii = load_i32x8(builder, self.perma, g)
-        ii32 = builder.trunc(ii, ir.VectorType(I32, 8))
+        ii32 = load_i32(builder, self.perma, g)
+        ii = builder.sext(ii32, ir.VectorType(I64, 8))
         xi, yi = gather(builder, self.base, ii, 0), gather(builder, self.base, ii, 8)
         for a in self.sums:
             builder.store(ir.Constant(V8, [0.0] * 8), a)
@@ -282,11 +281,15 @@ class _GroupCode:
             builder.store(row, vptr(builder, acca.data, builder.extract_element(ii, ir.Constant(I32, k))), align=8)
 
 
+def load_i32(builder, arr, k):
+    """Elements ``8k .. 8k+7`` of an int32 array (``nbr``, ``perm``: half the bytes of int64), as ``<8 x i32>``."""
+    return builder.load(builder.bitcast(builder.gep(arr.data, [builder.mul(k, ir.Constant(I64, 8))]),
+                                        ir.VectorType(I32, 8).as_pointer()), align=4)
+
+
 def load_i32x8(builder, arr, k):
-    """Elements ``8k .. 8k+7`` of an int32 array (``nbr``, ``perm``: half the bytes of int64), as ``<8 x i64>``."""
-    v = builder.load(builder.bitcast(builder.gep(arr.data, [builder.mul(k, ir.Constant(I64, 8))]),
-                                     ir.VectorType(I32, 8).as_pointer()), align=4)
-    return builder.sext(v, ir.VectorType(I64, 8))
+    """:func:`load_i32` widened to ``<8 x i64>``."""
+    return builder.sext(load_i32(builder, arr, k), ir.VectorType(I64, 8))
 
 
 def bulk_lanes(builder, ii, nb):
@@ -414,6 +417,15 @@ def _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, lo, hi, acc, elanes, full
 
 
 @jit
+def _halved_totals(elanes, eout, deep):
+    """The energy into ``eout[0]`` and the deep-overlap count returned, from the passes' lanes, which hold twice
+    the energy (each pair's from its first partner, doubled) and count each pair on both sides: both halved,
+    exactly."""
+    eout[0] = 0.5 * lane_total(elanes)
+    return deep // 2
+
+
+@jit
 def bubble_sums(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout):
     """The sums ``acc[i] = (F, dF_i/dr_i, c_i, e_i)`` of every bubble (rows as :func:`pairpass.pull_rows`' but
     ``e_i`` the energy of the pairs where ``i`` is first), ``eout[0]`` the energy; returns the deep-overlap count.
@@ -428,8 +440,7 @@ def bubble_sums(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout):
     _group_sums8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, pos, pos, ngv, np.int64(0),
                  0.0, 0.0, 0.0, 0.0, 0.0, counts, perm, X)
     deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, True, np.empty(0))
-    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
-    deep //= 2
+    deep = _halved_totals(elanes, eout, deep)
     return deep
 
 
@@ -440,8 +451,7 @@ def bubble_sums_reference(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, full=
     _check(pos, off, nbr, S, iS, X, perm, acc)
     elanes = np.zeros(8)
     deep = _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 0, pos.shape[0], acc, elanes, full, np.empty(0))
-    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
-    deep //= 2
+    deep = _halved_totals(elanes, eout, deep)
     return deep
 
 
@@ -482,8 +492,7 @@ def bubble_step(kind, pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, ref, out,
                       0.5 * H, dgamma, thr2, counts, perm, X)
     deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, kind != STEP_EULER,
                                     np.empty(0))
-    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
-    deep //= 2
+    deep = _halved_totals(elanes, eout, deep)
     bad, far = step_move_lanes(kind, acc, acc, pos, ref, out, perm, 8 * gmove, nb, nw, h, rate, H, wall_dx, dgamma,
                                thr2)
     return deep, counts[1] + bad, counts[2] + far
@@ -573,8 +582,7 @@ class _SweepCode:
         hi = builder.load(builder.gep(self.offa.data, [builder.add(g, ir.Constant(I64, 1))]))
         with cgutils.for_range(builder, builder.sub(hi, lo)) as inner:
             k = builder.add(lo, inner.index)
-            vj = builder.load(builder.bitcast(builder.gep(self.nbra.data, [builder.mul(k, ir.Constant(I64, 8))]),
-                                              ir.VectorType(I32, 8).as_pointer()), align=4)
+            vj = load_i32(builder, self.nbra, k)
             k3 = builder.mul(k, ir.Constant(I64, 3))
             kxx, kxy, kyy = [builder.load(vptr(builder, self.ka.data, builder.add(k3, ir.Constant(I64, m))), align=8)
                              for m in range(3)]
@@ -660,8 +668,7 @@ def jacobi_start(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, K, gq, du, nb,
                    h, rate, counts, perm, X)
     deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, True, K)
     _jstart_scalar(acc, gq, du, perm, 8 * ngv, n, nb, h, rate)
-    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
-    deep //= 2
+    deep = _halved_totals(elanes, eout, deep)
     return deep
 
 
@@ -716,8 +723,7 @@ def jacobi_start_reference(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, K, g
     elanes = np.zeros(8)
     deep = _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 0, pos.shape[0], acc, elanes, True, K)
     _jstart_scalar(acc, gq, du, perm, 0, pos.shape[0], nb, h, rate)
-    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
-    deep //= 2
+    deep = _halved_totals(elanes, eout, deep)
     return deep
 
 
@@ -854,8 +860,7 @@ def jacobi_step(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, K, gq, du, du2,
     _jacobi_pipe8(pos, nbr, S, iS, off, np.float64(L), np.float64(hr), acc, elanes, K, gq, du, du2, ref, out, ngv,
                   np.int64(nb), h, rate, 0.5 * H, dgamma, thr2, np.int64(sweeps), np.int64(lag), counts, perm, X)
     deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, True, K)  # walls
-    eout[0] = 0.5 * lane_total(elanes)  # the lanes hold twice the energy, and deep both sides of each pair
-    deep //= 2
+    deep = _halved_totals(elanes, eout, deep)
     gmove = nb // 8
     bad, far = step_move_lanes(STEP_AFFINE, acc, final, pos, ref, out, perm, 8 * gmove, nb, nw, h, rate, H, wall_dx,
                                dgamma, thr2)
