@@ -6,7 +6,7 @@ repulsive contacts not all in one half-space).  Removing one can drop a
 neighbour below the threshold, so removal is iterated to a fixed point (the
 usual "rattler pruning" of jamming studies).  Wall bubbles are never removed
 and count as contacts of the bulk bubbles they touch; wall-wall contacts do
-not enter Z, which is a mean over bulk bubbles (MODEL.md "Observables").
+not enter Z, which is a mean over bulk bubbles (docs/model.md "Observables").
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from simcore.config import jit
 
 from simcore.cells import contact_pairs
 
-from . import _pebble
+from . import _pebble, plotting
 from .network import _validate
 
 
@@ -173,17 +173,6 @@ class Coordination:
         return self._z
 
     def plot(self, ax=None, bins=None):
-        """Histogram of contacts per bulk bubble (rattlers hatched)."""
+        """Histogram of contacts per bulk bubble, rattlers hatched (``plotting.plot_contact_histogram``)."""
         self._need()
-        import matplotlib.pyplot as plt
-
-        if ax is None:
-            _, ax = plt.subplots()
-        bulk = self._bulk
-        bins = np.arange(-0.5, self._z.max() + 1.5) if bins is None else bins
-        ax.hist(self._z[bulk & ~self._rattler], bins=bins, label="non-rattlers", alpha=0.7)
-        ax.hist(self._z[bulk & self._rattler], bins=bins, label="rattlers", hatch="//", alpha=0.7)
-        ax.set_xlabel("contacts z")
-        ax.set_ylabel("bulk bubbles")
-        ax.legend()
-        return ax
+        return plotting.plot_contact_histogram(self._z, self._bulk, self._rattler, ax=ax, bins=bins)

@@ -17,6 +17,8 @@ from collections import deque
 
 import numpy as np
 
+from .network import periodic_separation
+
 
 def cluster_size_distribution(sizes: np.ndarray, normalise_by: float | None = None):
     """Histogram of cluster sizes.
@@ -63,8 +65,6 @@ def unwrap_cluster(pos: np.ndarray, pi: np.ndarray, pj: np.ndarray, L: float, ve
     xy : (k, d) float64
         Unwrapped positions (the first vertex keeps its coordinates).
     """
-    from .network import min_image
-
     pos = np.asarray(pos, float)
     pi = np.asarray(pi, np.int64)
     pj = np.asarray(pj, np.int64)
@@ -84,7 +84,7 @@ def unwrap_cluster(pos: np.ndarray, pi: np.ndarray, pj: np.ndarray, L: float, ve
             a = q.popleft()
             for b in adj[a]:
                 if b not in out:
-                    out[b] = out[a] + min_image(pos[b] - pos[a], L)
+                    out[b] = out[a] + periodic_separation(pos[b] - pos[a], L)
                     q.append(b)
     idx = np.array(sorted(out), np.int64)
     return idx, np.array([out[i] for i in idx.tolist()]).reshape(idx.size, pos.shape[1])

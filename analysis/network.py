@@ -1,19 +1,31 @@
-"""The contact (compressed-spring) network of a configuration, and wall stresses.
+"""The contact (compressed-spring) network of a configuration, wall stresses, periodic separations.
 
 Contacts come from :func:`simcore.cells.contact_pairs` (minimum image along
 every axis but axis 1).  For a contact of bubbles i, j with ``S = R_i + R_j``
-and overlap ``xi = S - |r_ij| > 0`` (MODEL.md "Interactions", paper Eq. 1-2):
+and overlap ``xi = S - |r_ij| > 0`` (docs/model.md "Interactions", paper
+Eq. 1-2), every pair quantity is evaluated by the kernels of
+:mod:`simcore.forces` (``separation``, ``pair_scalars``, ``stiffness_block``),
+the single definition the simulation uses:
 
 - spring constant ``k_ij = 1 / S`` (units ``F0 / <R>``),
 - force magnitude ``f_ij = (xi / S)**(alpha - 1)`` (``= k_ij xi`` for ``alpha = 2``), units ``F0``,
 - force on i, ``F_ij = f_ij r_ij / |r_ij|`` with ``r_ij = r_i - r_j`` (repulsive), on j ``-F_ij``,
-- pair energy ``E_ij = S / alpha (xi / S)**alpha`` (units ``F0 <R>``).
+- pair energy ``E_ij = S / alpha (xi / S)**alpha`` (units ``F0 <R>``),
+- normal stiffness ``df_ij/dxi = (alpha - 1) / S (xi / S)**(alpha - 2)``, read off
+  the stiffness block ``K_ij`` as ``-u^T K_ij u`` with ``u = r_ij / |r_ij|``.
+
+:func:`periodic_separation` is the array form of :func:`simcore.cells.min_image`.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from simcore.cells import contact_pairs
+from simcore.cells import build_pairs, contact_pairs, min_image, wrap
+from simcore.config import jit
+from simcore.forces import forces, pair_scalars, separation, stiffness_block
+from simcore.forces import wall_stress as _core_wall_stress
+
+from . import plotting
 
 
 def _validate(pos, radius, role=None):
@@ -31,17 +43,74 @@ def _validate(pos, radius, role=None):
     return pos, radius, role
 
 
-def min_image(d: np.ndarray, L: float) -> np.ndarray:
-    """Minimum image of separations ``d`` (..., dim) along every axis but axis 1 (a copy)."""
-    d = np.array(d, dtype=np.float64, copy=True)
-    for a in range(d.shape[-1]):
-        if a != 1:
-            d[..., a] -= L * np.rint(d[..., a] / L)
-    return d
+@jit
+def _periodic_rows(d, L, out):
+    """``out = d`` with :func:`simcore.cells.min_image` applied to every column but 1 (after ``fmod`` by L)."""
+    m, dim = d.shape
+    for k in range(m):
+        for a in range(dim):
+            u = d[k, a]
+            if a != 1:
+                u = min_image(np.fmod(u, L), L)
+            out[k, a] = u
+
+
+def periodic_separation(d: np.ndarray, L: float) -> np.ndarray:
+    """Nearest periodic images of separations ``d`` (..., dim) along every axis but axis 1 (a copy).
+
+    The array form of :func:`simcore.cells.min_image`: each periodic component
+    is first reduced by ``fmod(d, L)`` (exact, into ``(-L, L)``, so any
+    magnitude is allowed) and then passed to ``min_image``.  Results lie in
+    ``[-L/2, L/2]``; ``+-L/2`` stays as it is, as in ``min_image``.  For
+    ``|d| < 1.5 L`` (``min_image``'s domain) the result equals ``min_image(d, L)``
+    bit for bit.  Axis 1 (the wall-normal axis) is copied unchanged.
+    """
+    d = np.asarray(d, dtype=np.float64)
+    if d.ndim == 0:
+        raise ValueError("d must have a last axis of components (shape (..., dim))")
+    flat = np.ascontiguousarray(d.reshape(-1, d.shape[-1]))
+    out = np.empty_like(flat)
+    _periodic_rows(flat, float(L), out)
+    return out.reshape(d.shape)
+
+
+@jit
+def _pair_terms(pos, radius, pi, pj, L, alpha, rij, fvec, terms):
+    """Per pair, from simcore.forces: ``rij``, force on i ``fvec``, ``terms = (xi, f, df/dxi, E)`` (NaN if apart)."""
+    d = pos.shape[1]
+    K = np.empty((d, d))
+    for k in range(pi.size):
+        i, j = pi[k], pj[k]
+        S = radius[i] + radius[j]
+        r2 = separation(pos, i, j, L, rij[k])
+        if not r2 < S * S:
+            terms[k, :] = np.nan
+            continue
+        r, xi, p, e = pair_scalars(r2, S, alpha)
+        terms[k, 0] = xi
+        terms[k, 1] = p
+        terms[k, 3] = e
+        if r == 0.0:  # coincident centres: no direction
+            fvec[k, :] = 0.0
+            terms[k, 2] = np.nan
+            continue
+        g = p / r
+        for a in range(d):
+            fvec[k, a] = g * rij[k, a]
+        stiffness_block(rij[k], r, S, xi, p, alpha, K)
+        uku = 0.0
+        for a in range(d):
+            for b in range(d):
+                uku += rij[k, a] * K[a, b] * rij[k, b]
+        terms[k, 2] = -uku / r2
 
 
 def contact_forces(pos: np.ndarray, radius: np.ndarray, L: float, alpha: float = 2.0) -> dict:
     """Every contact with its overlap, spring constant, force and bond vector.
+
+    The contacts are those of :func:`simcore.cells.contact_pairs`; the pair
+    quantities come from :mod:`simcore.forces` on positions wrapped into one
+    period along the periodic axes (see the module docstring).
 
     Parameters
     ----------
@@ -61,32 +130,35 @@ def contact_forces(pos: np.ndarray, radius: np.ndarray, L: float, alpha: float =
         ``df/dxi = (alpha-1)/S (xi/S)**(alpha-2)``; ``energy`` (m,) ``E_ij``;
         ``rij`` (m, d) minimum-image ``r_i - r_j``; ``force_vector`` (m, d)
         force on ``pi`` from ``pj``; ``wrap`` (m,) bool, contact crosses the
-        periodic boundary.
+        periodic boundary.  A pair with coincident centres has no direction:
+        its ``force_vector`` is zero and its ``stiffness`` NaN.
     """
     pos, radius, _ = _validate(pos, radius)
-    pi, pj, xi = contact_pairs(pos, radius, float(L))
-    raw = pos[pi] - pos[pj]
-    rij = min_image(raw, L)
-    wrap = np.any(np.abs(raw - rij) > 0.5 * L, axis=1) if pi.size else np.zeros(0, bool)
-    S = radius[pi] + radius[pj]
-    x = xi / S
-    force = x ** (alpha - 1.0)
-    dist = np.linalg.norm(rij, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        unit = np.where(dist[:, None] > 0, rij / dist[:, None], 0.0)
-    return dict(pi=pi, pj=pj, overlap=xi, k=1.0 / S, force=force,
-                stiffness=(alpha - 1.0) / S * x ** (alpha - 2.0),
-                energy=S / alpha * x**alpha, rij=rij, force_vector=force[:, None] * unit, wrap=wrap)
+    L, alpha = float(L), float(alpha)
+    pw = pos.copy()
+    wrap(pw, np.zeros(pw.shape, np.int64), L)
+    pi, pj, _ = contact_pairs(pw, radius, L)
+    rij = np.zeros((pi.size, pos.shape[1]))
+    fvec = np.zeros_like(rij)
+    terms = np.zeros((pi.size, 4))
+    _pair_terms(pw, radius, pi, pj, L, alpha, rij, fvec, terms)
+    keep = np.isfinite(terms[:, 0])
+    pi, pj, rij, fvec, terms = pi[keep], pj[keep], rij[keep], fvec[keep], terms[keep]
+    wrapped = np.any(np.abs(pos[pi] - pos[pj] - rij) > 0.5 * L, axis=1)
+    return dict(pi=pi, pj=pj, overlap=terms[:, 0], k=1.0 / (radius[pi] + radius[pj]), force=terms[:, 1],
+                stiffness=terms[:, 2], energy=terms[:, 3], rij=rij, force_vector=fvec, wrap=wrapped)
 
 
 def wall_stress(pos: np.ndarray, radius: np.ndarray, role: np.ndarray, L: float, alpha: float = 2.0):
-    """Shear stress and pressure on the walls, per wall bubble (MODEL.md "Observables").
+    """Shear stress and pressure on the walls, per wall bubble (docs/model.md "Observables").
 
     ``sigma = (-F_x^top + F_x^bottom) / (2 n_wall)`` and
     ``P = (F_y^top - F_y^bottom) / (2 n_wall)``, where ``F^top`` is the total
     force the bulk exerts on the top wall's bubbles (wall-wall springs are
     internal to a rigid wall and left out).  Positive sigma resists a positive
-    strain (top wall moving +x); positive P pushes the walls apart.
+    strain (top wall moving +x); positive P pushes the walls apart.  The forces
+    are those of :func:`simcore.forces.forces` over ``build_pairs(..., role)``
+    and the sums those of :func:`simcore.forces.wall_stress`.
 
     Returns
     -------
@@ -94,9 +166,6 @@ def wall_stress(pos: np.ndarray, radius: np.ndarray, role: np.ndarray, L: float,
         In units of ``F0``.
     """
     pos, radius, role = _validate(pos, radius, role)
-    from simcore.cells import build_pairs
-    from simcore.forces import forces, wall_stress as _core_wall_stress
-
     # the list built with the roles leaves wall-wall pairs out: only bulk-on-wall forces remain
     pi, pj = build_pairs(pos, radius, float(L), 0.0, role.astype(np.int8))
     f = np.zeros_like(pos)
@@ -212,13 +281,13 @@ class ContactNetwork:
 
     @property
     def energy(self) -> float:
-        """Total elastic energy ``sum E_ij`` over all contacts (units ``F0 <R>``; MODEL.md includes wall springs)."""
+        """Total elastic energy ``sum E_ij`` over all contacts, wall springs included (units ``F0 <R>``)."""
         self._need()
         return float(self._arrays["energy"].sum())
 
     def plot(self, ax=None, **kwargs):
-        """The packing with its compressed-spring network (paper Fig. 2); see :func:`analysis.plotting.plot_packing`."""
+        """The packing and its spring network (paper Fig. 2): :func:`analysis.plotting.plot_packing` of its arrays."""
         self._need()
-        from .plotting import plot_packing
-
-        return plot_packing(self.pos, self.radius, self.role, self.L, self.H, ax=ax, alpha=self.alpha, **kwargs)
+        c = self._arrays
+        return plotting.plot_packing(self.pos, self.radius, self.role, self.L, self.H, ax=ax, alpha=self.alpha,
+                                     pi=c["pi"], pj=c["pj"], rij=c["rij"], force=c["force"], **kwargs)

@@ -1,14 +1,15 @@
 """Nonaffine displacement fields between a reference and a current configuration.
 
 Simple shear along x with gradient along y, walls at ``y = 0`` and ``y = H``.
-The project's affine map is ``x -> x + gamma (y - H/2)`` (MODEL.md
+The project's affine map is ``x -> x + gamma (y - H/2)`` (docs/model.md
 "Geometry": the walls move by ``-+gamma H / 2``), so the affine displacement
 of a bubble at reference height ``y`` is ``u_aff = gamma (y - H/2) x_hat``.
 
 Displacements are minimum images along the periodic axes (every axis but
-axis 1).  The minimum image is taken of the *nonaffine* residual
-``r - r_ref - u_aff``, so any strain is allowed as long as no bubble strays
-more than ``L/2`` from its affine position; the raw displacement is then
+axis 1; :func:`analysis.network.periodic_separation`, the array form of
+``simcore.cells.min_image``).  The minimum image is taken of the *nonaffine*
+residual ``r - r_ref - u_aff``, so any strain is allowed as long as no bubble
+strays more than ``L/2`` from its affine position; the raw displacement is then
 ``u = u_aff + u_na``.
 
 The paper's Fig. 3 draws ``(r_i - r_i^e) / (gamma y_i)`` with the map
@@ -33,7 +34,8 @@ import numpy as np
 
 from simcore.cells import build_pairs, contact_pairs
 
-from .network import _validate, min_image
+from . import plotting
+from .network import _validate, periodic_separation
 
 
 def affine_displacement(pos_ref: np.ndarray, gamma: float, H: float) -> np.ndarray:
@@ -66,7 +68,7 @@ def nonaffine_displacement(pos_ref: np.ndarray, pos: np.ndarray, L: float, H: fl
     if pos.shape != pos_ref.shape:
         raise ValueError(f"pos and pos_ref differ in shape: {pos.shape} vs {pos_ref.shape}")
     u_aff = affine_displacement(pos_ref, gamma, H)
-    u_na = min_image(pos - pos_ref - u_aff, L)
+    u_na = periodic_separation(pos - pos_ref - u_aff, L)
     return u_aff + u_na, u_na
 
 
@@ -110,7 +112,7 @@ def neighbour_pairs(pos_ref: np.ndarray, radius: np.ndarray, L: float, r_cut: fl
         return pi, pj
     skin = max(float(r_cut) - 2.0 * float(radius.min()), 0.0)
     pi, pj = build_pairs(pos_ref, radius, float(L), skin, np.zeros(radius.size, np.int8))
-    d = min_image(pos_ref[pi] - pos_ref[pj], L)
+    d = periodic_separation(pos_ref[pi] - pos_ref[pj], L)
     keep = np.einsum("ij,ij->i", d, d) < r_cut * r_cut
     return pi[keep], pj[keep]
 
@@ -138,8 +140,8 @@ def d2min(pos_ref: np.ndarray, pos: np.ndarray, pi: np.ndarray, pj: np.ndarray, 
     n, d = pos.shape
     pi = np.asarray(pi, np.int64)
     pj = np.asarray(pj, np.int64)
-    d0 = min_image(pos_ref[pj] - pos_ref[pi], L)
-    d1 = min_image(pos[pj] - pos[pi], L)
+    d0 = periodic_separation(pos_ref[pj] - pos_ref[pi], L)
+    d1 = periodic_separation(pos[pj] - pos[pi], L)
     # each pair seen from both ends: bonds from j are the negatives, outer products equal
     ends = np.concatenate([pi, pj])
     D0 = np.concatenate([d0, -d0])
@@ -266,10 +268,51 @@ class NonaffineField:
         self._need()
         return self._msd
 
-    def plot(self, ax=None, **kwargs):
-        """Paper Fig. 3; see :func:`analysis.plotting.plot_nonaffine`."""
+    def plot(self, ax=None, kind: str = "segments", **kwargs):
+        """Paper Fig. 3: :func:`analysis.plotting.plot_segments` of the ``kind`` vectors at the reference centres."""
         self._need()
-        from .plotting import plot_nonaffine
+        return plotting.plot_segments(self.pos_ref, self._vectors(kind), self.role, self.L, self.H,
+                                      radius=self.radius, ax=ax, **kwargs)
 
-        return plot_nonaffine(self.pos_ref, self.pos, self.role, self.L, self.H, self.gamma,
-                              radius=self.radius, ax=ax, **kwargs)
+    def _vectors(self, kind: str = "segments") -> np.ndarray:
+        """``"segments"``: :attr:`segments`; ``"nonaffine"``: :attr:`nonaffine`."""
+        self._need()
+        if kind == "segments":
+            return self.segments
+        if kind == "nonaffine":
+            return self._u_na
+        raise ValueError(f"kind must be 'segments' or 'nonaffine', got {kind!r}")
+
+
+def plot_nonaffine(pos_ref: np.ndarray, pos: np.ndarray, role: np.ndarray, L: float, H: float, gamma: float,
+                   radius: np.ndarray | None = None, ax=None, scale: float | None = None,
+                   kind: str = "segments"):
+    """Line segments through bubble centres showing the motion after a step strain (paper Fig. 3).
+
+    Computes the displacements of :func:`nonaffine_displacement` and draws them
+    with :func:`analysis.plotting.plot_segments`.
+
+    Parameters
+    ----------
+    pos_ref, pos : (n, 2) float64
+        Equilibrium before the strain and relaxed after it.
+    role : (n,) int8
+    L, H, gamma : float
+    radius : (n,) float64, optional
+        Draws the bubbles (dotted) when given.
+    scale : float, optional
+        Segment length multiplier; default makes the mean segment half the mean
+        bubble diameter (the paper: "smaller than the average bubble diameter").
+    kind : {"segments", "nonaffine"}
+        ``"segments"``: the paper's ``(r - r_e) / (gamma y)`` (affine motion draws
+        equal horizontal segments); ``"nonaffine"``: ``u - u_aff``.
+    """
+    pos_ref = np.asarray(pos_ref, float)
+    u, u_na = nonaffine_displacement(pos_ref, pos, L, H, gamma)
+    if kind == "segments":
+        v = paper_segments(pos_ref, u, gamma, H)
+    elif kind == "nonaffine":
+        v = u_na
+    else:
+        raise ValueError(f"kind must be 'segments' or 'nonaffine', got {kind!r}")
+    return plotting.plot_segments(pos_ref, v, role, L, H, radius=radius, ax=ax, scale=scale)

@@ -13,7 +13,7 @@ counts.
 Walls
 -----
 Each wall of the bubble model is a rigid body (its bubbles' relative positions
-are frozen after wall equilibration, MODEL.md "Geometry").  The game sees a
+are frozen after wall equilibration, docs/model.md "Geometry").  The game sees a
 rigid body as vertices joined by an isostatic set of auxiliary bonds: the
 first two wall bubbles ``w0, w1`` are joined to each other and to every other
 wall bubble (``2 m - 3`` bonds for ``m`` bubbles, a Henneberg construction;
@@ -62,8 +62,9 @@ import numpy as np
 
 from simcore.cells import contact_pairs
 
-from . import _pebble
+from . import _pebble, plotting
 from .lattices import triangular_lattice
+from .network import periodic_separation
 
 WALL_CHOICES = ("separate", "clamped", "none")
 PERIODIC_CHOICES = ("quotient", "cut")
@@ -338,37 +339,15 @@ class RigidClusters:
         """Draw bonds coloured by rigid cluster (the largest ``max_colors`` in colour, the rest grey).
 
         Needs positions: those given to :meth:`compute`, or ``pos`` and ``L``.
+        Draws with :func:`analysis.plotting.plot_bonds`.
         """
         self._need()
-        import matplotlib.pyplot as plt
-        from matplotlib.collections import LineCollection
-
         pos = getattr(self, "pos", None) if pos is None else np.asarray(pos, float)
         L = getattr(self, "L", None) if L is None else float(L)
         if pos is None or L is None:
             raise ValueError("plot needs positions: pass pos= and L=")
-        if ax is None:
-            _, ax = plt.subplots()
-        segs, cols = [], []
-        cmap = plt.get_cmap("tab10")
-        for e in range(self._pi.size):
-            c = self._label[e]
-            if c < 0:
-                continue
-            a, b = pos[self._pi[e]], pos[self._pj[e]]
-            d = b - a
-            d[0] -= L * np.rint(d[0] / L)
-            col = cmap(c % 10) if c < max_colors else (0.7, 0.7, 0.7, 1.0)
-            segs.append([a, a + d])
-            cols.append(col)
-            if np.abs(b[0] - a[0]) > 0.5 * L:
-                segs.append([b, b - d])
-                cols.append(col)
-        ax.add_collection(LineCollection(segs, colors=cols, linewidths=1.5))
-        ax.set_xlim(0, L)
-        ax.autoscale_view(scalex=False)
-        ax.set_aspect("equal")
-        return ax
+        rij = periodic_separation(pos[self._pi] - pos[self._pj], L)
+        return plotting.plot_bonds(pos, self._pi, self._pj, rij, self._label, L, ax=ax, max_colors=max_colors)
 
 
 def rigidity_threshold_samples(nx: int, ny: int, n_samples: int,

@@ -1,4 +1,4 @@
-"""Step-strain analysis of recorded relaxations (paper Sec. IV, MODEL.md "Observables").
+"""Step-strain analysis of recorded relaxations (paper Sec. IV, docs/model.md "Observables").
 
 After a step strain ``gamma`` at ``t = 0`` the bulk relaxes with the walls
 held fixed.  From the records ``E(t)`` (total elastic energy) and ``sigma(t)``
@@ -27,6 +27,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+
+from . import plotting
 
 
 def _arrays(t, *ys):
@@ -255,19 +257,6 @@ class StepStrain:
         return self.result.E_inf
 
     def plot(self, ax=None):
-        """Paper Fig. 1: normalised ``(E - E_inf) / (E_0 - E_inf)`` and ``sigma / gamma`` vs t (log t)."""
+        """Paper Fig. 1 of the records: :func:`analysis.plotting.plot_relaxation` (log t)."""
         res = self.result
-        import matplotlib.pyplot as plt
-
-        if ax is None:
-            _, ax = plt.subplots(2, 1, sharex=True)
-        ax = np.atleast_1d(ax)
-        ex = (self.E - res.E_inf) / (self.E[0] - res.E_inf)
-        ax[0].loglog(self.t[self.t > 0], np.abs(ex[self.t > 0]))
-        ax[0].set_ylabel(r"$(E - E_\infty)/(E_0 - E_\infty)$")
-        if ax.size > 1:
-            ax[1].semilogx(self.t[self.t > 0], self.sigma[self.t > 0] / self.gamma)
-            ax[1].axhline(res.G, ls=":", color="k")
-            ax[1].set_ylabel(r"$\sigma/\gamma$")
-        ax[-1].set_xlabel(r"$t / \tau_d$")
-        return ax
+        return plotting.plot_relaxation(self.t, self.E, self.sigma, self.gamma, res.E_inf, res.G, ax=ax)

@@ -199,7 +199,6 @@ def table1(paths_by_n: dict, *, skip_strain: float = 0.0, n_boot: int = 1000, n_
     summaries : list of dict
         :func:`avalanche.cmd_fit.fit_summary` per group, pooled last when several.
     """
-    from .cmd_fit import fit_summary
     from .stats import table_row
 
     rng = np.random.default_rng(rng)
@@ -219,24 +218,10 @@ def table1(paths_by_n: dict, *, skip_strain: float = 0.0, n_boot: int = 1000, n_
         sets.append(("pooled", np.concatenate([x for _, x in groups])))
     summaries, fits = [], []
     for label, x in sets:
-        x = x[np.isfinite(x) & (x > 0)]
-        rec = {"label": label, "n_events": int(x.size)}
-        if x.size >= 10:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                s = fit_summary(x, n_boot=fit_boot, n_gof=0, rng=rng)
-            s["label"] = label
-            summaries.append(s)
-            t = s["truncated_power_law"]
-            rec.update(tau=t["tau"], x_c=t["x_c"], xmin=t["xmin"])
-            lo_hi = t.get("tau_ci", (np.nan, np.nan)), t.get("x_c_ci", (np.nan, np.nan))
-            rec.update(tau_lo=lo_hi[0][0], tau_hi=lo_hi[0][1], x_c_lo=lo_hi[1][0], x_c_hi=lo_hi[1][1])
-            pl = s["power_law_csn"]
-            rec.update(alpha_csn=pl.get("alpha", np.nan), alpha_csn_se=pl.get("alpha_se", np.nan),
-                       xmin_csn=pl.get("xmin", np.nan))
-            ex = s["exponential_above_mean"]
-            rec.update(lam_above_mean=ex.get("lam", np.nan), lam_above_mean_se=ex.get("lam_se", np.nan))
+        rec, summary = _fit_record(label, x, fit_boot, rng)
         fits.append(rec)
+        if summary is not None:
+            summaries.append(summary)
     fit_cols = ["label", "n_events", "tau", "tau_lo", "tau_hi", "x_c", "x_c_lo", "x_c_hi", "xmin",
                 "alpha_csn", "alpha_csn_se", "xmin_csn", "lam_above_mean", "lam_above_mean_se"]
     fits = pd.DataFrame(fits).reindex(columns=fit_cols)
@@ -250,6 +235,31 @@ def table1(paths_by_n: dict, *, skip_strain: float = 0.0, n_boot: int = 1000, n_
         keep = ["n", "tau", "tau_lo", "tau_hi", "x_c", "x_c_lo", "x_c_hi"]
         rows = rows.merge(per_n[keep], on="n", how="left")
     return rows, fits, groups, summaries
+
+
+def _fit_record(label: str, x: np.ndarray, fit_boot: int, rng):
+    """One row of the fits table and the :func:`avalanche.cmd_fit.fit_summary` behind it
+    (None under 10 events)."""
+    from .cmd_fit import fit_summary
+
+    x = x[np.isfinite(x) & (x > 0)]
+    rec = {"label": label, "n_events": int(x.size)}
+    if x.size < 10:
+        return rec, None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        s = fit_summary(x, n_boot=fit_boot, n_gof=0, rng=rng)
+    s["label"] = label
+    t = s["truncated_power_law"]
+    rec.update(tau=t["tau"], x_c=t["x_c"], xmin=t["xmin"])
+    lo_hi = t.get("tau_ci", (np.nan, np.nan)), t.get("x_c_ci", (np.nan, np.nan))
+    rec.update(tau_lo=lo_hi[0][0], tau_hi=lo_hi[0][1], x_c_lo=lo_hi[1][0], x_c_hi=lo_hi[1][1])
+    pl = s["power_law_csn"]
+    rec.update(alpha_csn=pl.get("alpha", np.nan), alpha_csn_se=pl.get("alpha_se", np.nan),
+               xmin_csn=pl.get("xmin", np.nan))
+    ex = s["exponential_above_mean"]
+    rec.update(lam_above_mean=ex.get("lam", np.nan), lam_above_mean_se=ex.get("lam_se", np.nan))
+    return rec, s
 
 
 def compare_table(rows: pd.DataFrame, ref: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -332,6 +342,30 @@ def _log_grid_rows(t: np.ndarray, per_decade: int = 20) -> np.ndarray:
 OVERLAP_CUT = 1e-8
 
 
+def _final_structure(path, L: float):
+    """Contacts (all, and above :data:`OVERLAP_CUT`) and rigid clusters of the last frame.
+
+    Returns ``(coordination, coordination_cut, rigid_clusters, role)``.
+    """
+    from analysis.coordination import Coordination
+    from analysis.rigidity import RigidClusters
+    from simcore.cells import contact_pairs
+
+    from .runio import read_bubbles, read_frames
+
+    pos = read_frames(path, -1)[2]
+    bubbles = read_bubbles(path)
+    radius, role = bubbles["radius"].to_numpy(), bubbles["role"].to_numpy()
+    co = Coordination().compute(pos, radius, role, L)
+    # Below phi_c the equilibration stops at its force tolerance and leaves "contacts" with
+    # overlaps of 1e-15 .. 1e-11 <R> that carry no force worth the name; Z_cut drops them.
+    pi, pj, xi = contact_pairs(np.ascontiguousarray(pos), np.ascontiguousarray(radius), L)
+    sel = xi > OVERLAP_CUT
+    co_cut = Coordination().compute_bonds(pi[sel], pj[sel], role, dim=pos.shape[1])
+    rc = RigidClusters(walls="separate").compute(pos, radius, role, L)
+    return co, co_cut, rc, role
+
+
 def analyse_step_strain(path, tail: float = 0.1) -> dict:
     """Numbers of one step-strain run (paper Fig. 4): G, P, Z, tau_r, rigid clusters.
 
@@ -348,10 +382,6 @@ def analyse_step_strain(path, tail: float = 0.1) -> dict:
       the final configuration; ``rigid_largest`` its bond count, ``n_floppy``;
     - ``E_b``: final energy per bubble.
     """
-    import h5py
-
-    from analysis.coordination import Coordination
-    from analysis.rigidity import RigidClusters
     from analysis.stepstrain import relaxation_time, shear_modulus
 
     from .runio import read_parameters, read_series
@@ -367,20 +397,7 @@ def analyse_step_strain(path, tail: float = 0.1) -> dict:
     P = s["pressure"].to_numpy()[keep]
     G, G_spread = shear_modulus(t, sig, gamma, tail=tail)
     late = t >= t[-1] - tail * (t[-1] - t[0])
-    with h5py.File(path, "r") as f:
-        pos = f["particles/bubbles/position/value"][-1]
-        radius = f["particles/bubbles/radius"][()]
-        role = f["particles/bubbles/role"][()]
-    L = float(p["L"])
-    co = Coordination().compute(pos, radius, role, L)
-    # Below phi_c the equilibration stops at its force tolerance and leaves "contacts" with
-    # overlaps of 1e-15 .. 1e-11 <R> that carry no force worth the name; Z_cut drops them.
-    from simcore.cells import contact_pairs
-
-    pi, pj, xi = contact_pairs(np.ascontiguousarray(pos), np.ascontiguousarray(radius), L)
-    sel = xi > OVERLAP_CUT
-    co_cut = Coordination().compute_bonds(pi[sel], pj[sel], role, dim=pos.shape[1])
-    rc = RigidClusters(walls="separate").compute(pos, radius, role, L)
+    co, co_cut, rc, role = _final_structure(path, float(p["L"]))
     rows = _log_grid_rows(t)
     tau = tau_err = np.nan
     try:

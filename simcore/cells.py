@@ -27,7 +27,7 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from .config import jit
-from .lanes import I32, I64, V8, VB, VI64, broadcast, require, splat
+from .accel.lanes import I32, I64, V8, VB, VI64, broadcast, require, splat
 
 
 @jit

@@ -12,9 +12,11 @@ the same seed gives the same bits.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import pathlib
+import sys
 import tempfile
 
 import numba
@@ -32,8 +34,8 @@ def _source_key() -> str:
     root = pathlib.Path(__file__).resolve().parent.parent
     h = hashlib.sha1(numba.__version__.encode())
     for pkg in ("simcore", "analysis"):
-        for f in sorted((root / pkg).glob("*.py")):
-            h.update(f.name.encode())
+        for f in sorted((root / pkg).rglob("*.py")):
+            h.update(str(f.relative_to(root)).encode())
             h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
@@ -72,3 +74,28 @@ def jit(fn):
     """Decorate ``fn`` with the project's numba settings."""
     numba.config.CACHE_DIR = CACHE_DIR  # numba reloads its config from the environment at each compile
     return numba.njit(**NJIT)(fn)
+
+
+_ANNOUNCED = set()
+
+
+@contextlib.contextmanager
+def compiling(what: str):
+    """Say once on stderr that ``what`` is being compiled, when this cache has not seen it compiled yet.
+
+    A marker file in :data:`CACHE_DIR` records each ``what`` once its kernels
+    are in the cache, so later processes stay quiet; the notice goes to
+    stderr whether or not it is a terminal.
+    """
+    marker = os.path.join(CACHE_DIR, "compiled-" + hashlib.sha1(what.encode()).hexdigest()[:12])
+    first = what not in _ANNOUNCED and not os.path.exists(marker)
+    _ANNOUNCED.add(what)
+    if first:
+        print(f"simcore: compiling {what} once (cached in {CACHE_DIR})", file=sys.stderr, flush=True)
+    yield
+    if first:
+        try:
+            with open(marker, "w"):
+                pass
+        except OSError:
+            pass

@@ -19,6 +19,9 @@ import numpy as np
 
 from .config import jit
 
+#: blow-up bound: an overlap beyond this fraction of R_i + R_j is not a foam any more
+MAX_RELATIVE_OVERLAP = 0.5
+
 
 @jit
 def separation(pos, i, j, L, dx):

@@ -24,7 +24,9 @@ import numpy as np
 from . import runfile
 from .cells import build_pairs
 from .forces import energy as _energy, forces, wall_stress
-from .integrate import BlowUpError, IntegratorSettings, Runner, default_settings
+from .runner import BlowUpError, Runner
+from .settings import IntegratorSettings, default_settings
+from .state import checkpoint_fields, from_checkpoint
 from .minimize import FireSettings, equilibrate, run_relax
 from .system import SystemParams, build_system
 
@@ -98,8 +100,7 @@ class _Driver:
         self.progress, self.chunk_seconds, self.extra = progress, chunk_seconds, extra or {}
 
     def checkpoint(self):
-        r = self.runner
-        return {k: getattr(r, k) for k in runfile.CHECKPOINT_FIELDS}
+        return checkpoint_fields(self.runner)
 
     def run(self):
         r = self.runner
@@ -128,8 +129,7 @@ class _Driver:
 
 def _runner_protocol(path, params, settings, protocol, rate, t_end, strain0, record, overwrite, progress, fire,
                      grid=None, shift=None, extra_attrs=None, extrema=True):
-    if settings.integrator == "trapezoid-jacobi" and params.dim != 2:
-        raise ValueError("trapezoid-jacobi is implemented in 2-D; use 'trapezoid' in 3-D")
+    settings.check_dim(params.dim)
     system, reports, e_wall = prepare(params, fire)
     before = system.pos.copy()
     if shift is not None:
@@ -143,18 +143,18 @@ def _runner_protocol(path, params, settings, protocol, rate, t_end, strain0, rec
     attrs.update(_relax_attrs(reports))
     runfile.create(path, parameters=_parameters(params, settings, protocol, **attrs), radius=system.radius,
                    role=system.role, L=params.L, H=params.H, dim=params.dim, observables=SERIES, frames=True,
-                   overwrite=overwrite)
-    import h5py
-
-    with h5py.File(path, "r+", libver="latest") as f:
-        ds = f["particles/bubbles"].create_dataset("equilibrium_position", data=before)
-        ds.attrs["units"] = "<R>"
-        ds.attrs["meaning"] = "equilibrated positions before the protocol started"
+                   overwrite=overwrite, equilibrium_position=before)
     writer = runfile.Writer(path, SERIES, frames=True)
     _Driver(runner, writer, t_end, progress).run()
-    writer.finish({"steps": runner.step, "rebuilds": runner.rebuilds, "rejected_steps": int(runner.istate[7]),
-                   "cg_iterations": int(runner.istate[8])})
+    writer.finish(_totals(runner))
     return path
+
+
+def _totals(runner):
+    """The run's totals, for the file's parameters."""
+    st = runner.state
+    return {"steps": runner.step, "rebuilds": runner.rebuilds, "rejected_steps": int(st["rejected"][0]),
+            "cg_iterations": int(st["cg_iterations"][0]), "stepper": runner.stepper}
 
 
 def steady_shear(path, params: SystemParams, settings: IntegratorSettings | None = None, *, rate=1e-5, strain=1.0,
@@ -184,7 +184,7 @@ def step_strain(path, params: SystemParams, settings: IntegratorSettings | None 
     round-off), the equilibrium positions before the step and the positions
     right after it and at the end.
     """
-    settings = settings or default_settings(params.dim, dt=0.01)
+    settings = settings or default_settings(params.dim, protocol="step-strain")
     if not math.isfinite(gamma) or gamma == 0:
         raise ValueError(f"gamma must be a finite non-zero strain, got {gamma}")
     if not (math.isfinite(t_end) and t_end > 0):
@@ -212,7 +212,7 @@ def resume(path, progress=None):
     if not os.path.isfile(path):
         raise FileNotFoundError(f"{path} does not exist")
     params_attrs = runfile.read_parameters(path)
-    state, counts, extra = runfile.read_checkpoint(path)
+    version, fields, counts, extra = runfile.read_checkpoint(path)
     protocol = params_attrs.get("protocol")
     if protocol not in ("steady-shear", "step-strain"):
         raise runfile.RunFileError(f"{path}: protocol {protocol!r} cannot be resumed")
@@ -235,16 +235,10 @@ def resume(path, progress=None):
                     strain0=float(params_attrs["strain0"]), stride=int(params_attrs["stride"]),
                     frame_every=fe if fe else 10**18, grid=_grid_of(params_attrs),
                     extrema=bool(params_attrs.get("extrema", True)))
-    for k, v in state.items():
-        mine = getattr(runner, k)
-        v = np.array(v, dtype=mine.dtype)
-        if k == "ip" and v.size < mine.size:  # a file from before IP_KERNEL: keep this runner's trailing entries
-            v = np.concatenate([v, mine[v.size:]])
-        setattr(runner, k, v)
+    runner.restore(*from_checkpoint(version, fields))
     writer = runfile.Writer(path, SERIES, frames=True)
     _Driver(runner, writer, t_end, progress).run()
-    writer.finish({"steps": runner.step, "rebuilds": runner.rebuilds, "rejected_steps": int(runner.istate[7]),
-                   "cg_iterations": int(runner.istate[8])})
+    writer.finish(_totals(runner))
     return path
 
 

@@ -1,6 +1,8 @@
 """Run files: HDF5 laid out after H5MD 1.1, appendable, resumable.
 
-Layout (the names are a contract that ``avalanche`` and ``analysis`` rely on)::
+This module is the one place that knows the layout; every reader in the
+package goes through its ``read_*`` functions.  Layout (the names are a
+contract that ``avalanche`` and ``analysis`` rely on)::
 
     h5md/                      attrs version = [1, 1]; creator/{name, version}; author/{name}
     particles/bubbles/
@@ -9,18 +11,30 @@ Layout (the names are a contract that ``avalanche`` and ``analysis`` rely on)::
             edges/{step, time, value}       (frames, d), the same [L, H(, L)] at every frame
         radius                 (n,)        time-independent
         role                   (n,) int8   0 bulk, -1 bottom wall, +1 top wall
+        equilibrium_position   (n, d)      optional: the positions before the protocol started
         position/{step, time, value}       value (frames, n, d), unwrapped periodic coordinates
     observables/<name>/{step, time, value} scalar series: elastic_energy, shear_stress,
                                            pressure, strain (and protocol extras); all share
                                            one step/time pair (hard links, as H5MD allows)
-    parameters/                attrs: every input, the package version, the protocol
-    checkpoint/                state to resume from (two slots, `current` names the valid one)
+    parameters/                attrs: every input, the package version, the protocol,
+                               schema = "bubblemodel-run/1", complete
+    checkpoint/
+        current                (1,) int64  the complete slot (0 or 1), -1 before the first
+        slot0/, slot1/         attrs checkpoint_schema (int); one dataset per state array,
+                               by its name (a structured array is an HDF5 compound dataset);
+                               counts (2,) int64: samples and frames the slot covers;
+                               extra (4096,) uint8: a JSON dict padded with blanks
 
 Every dataset has a ``units`` attribute (tau_d for time, <R> for lengths, F0
 for stresses and forces, F0 <R> for energies).  Time series are chunked and
 resizable: scalar series uncompressed in chunks of 1024 samples (48 bytes per
 sample for the four series of a shear run), positions gzip-compressed one
 frame per chunk.
+
+Checkpoint schema 2 (:data:`CHECKPOINT_SCHEMA`) holds whatever arrays the
+writer passes, under their names; schema 1 (slots without the attribute)
+holds the arrays of :data:`CHECKPOINT_FIELDS_V1`, where ``fp``, ``ip``,
+``fs`` and ``istate`` are numbered vectors.
 
 Crash safety: the file is open only while a chunk is appended, and then in
 HDF5's single-writer/multiple-reader mode, whose ordered metadata writes keep
@@ -42,9 +56,15 @@ import h5py
 import numpy as np
 
 SCHEMA = "bubblemodel-run/1"
+#: Version written to the ``checkpoint_schema`` attribute of every checkpoint slot.
+CHECKPOINT_SCHEMA = 2
 OBS_UNITS = {"elastic_energy": "F0 <R>", "shear_stress": "F0", "pressure": "F0", "strain": "1",
              "applied_stress": "F0", "residual_force": "F0", "iterations": "1", "slip": "1"}
-CHECKPOINT_FIELDS = ("pos", "image", "ref", "pi", "pj", "vel", "drprev", "fp", "ip", "fs", "istate")
+#: The arrays of a schema-1 checkpoint.
+CHECKPOINT_FIELDS_V1 = ("pos", "image", "ref", "pi", "pj", "vel", "drprev", "fp", "ip", "fs", "istate")
+#: Datasets of a slot that are not state arrays.
+SLOT_BOOKKEEPING = ("counts", "extra")
+EXTRA_BYTES = 4096
 
 
 class RunFileError(ValueError):
@@ -90,6 +110,11 @@ def _open(path, mode):
     return h5py.File(path, mode, libver="latest")
 
 
+def is_hdf5(path) -> bool:
+    """Whether ``path`` is an HDF5 file (it need not be a run file)."""
+    return h5py.is_hdf5(os.fspath(path))
+
+
 def open_run(path):
     """Open a run file for reading (also one whose writer was killed)."""
     try:
@@ -100,8 +125,20 @@ def open_run(path):
         raise
 
 
-def create(path, *, parameters: dict, radius, role, L, H, dim, observables, frames: bool, overwrite=False):
+def _require(f, path, *groups):
+    missing = [g for g in groups if g not in f]
+    if missing:
+        raise RunFileError(f"{os.fspath(path)} is HDF5 but not a bubble-model run file "
+                           f"(no {', '.join(repr(g) for g in missing)} group)")
+
+
+# ---------------------------------------------------------------------------- writing
+def create(path, *, parameters: dict, radius, role, L, H, dim, observables, frames: bool, overwrite=False,
+           equilibrium_position=None):
     """Create a run file with its static data and empty, resizable series.
+
+    ``equilibrium_position`` (n, d), when given, is stored as
+    ``particles/bubbles/equilibrium_position``.
 
     Raises
     ------
@@ -114,28 +151,11 @@ def create(path, *, parameters: dict, radius, role, L, H, dim, observables, fram
     directory = os.path.dirname(os.path.abspath(path))
     if not os.access(directory, os.W_OK):
         raise PermissionError(f"cannot write in {directory}")
+    if {"step", "time"} & set(observables):
+        raise ValueError("'step' and 'time' are the clock of every observable, not observable names")
     with _open(path, "w") as f:
-        h = f.create_group("h5md")
-        h.attrs["version"] = np.array([1, 1], np.int32)
-        c = h.create_group("creator")
-        c.attrs["name"] = "bubblemodel"
-        c.attrs["version"] = _version()
-        a = h.create_group("author")
-        a.attrs["name"] = os.environ.get("USER", "unknown")
-        b = f.create_group("particles/bubbles")
-        pos_group = _series(b, "position", (len(radius), dim), units="<R>") if frames else None
-        box = b.create_group("box")
-        box.attrs["dimension"] = np.int32(dim)
-        box.attrs["boundary"] = np.array(["periodic", "none", "periodic"][:dim], dtype=h5py.string_dtype())
-        # time-dependent (one entry per position frame), as MDAnalysis' H5MD reader requires
-        if frames:
-            _series(box, "edges", (dim,), units="<R>", clock=pos_group)
-        box.attrs["edges_fixed"] = np.array([L, H, L][:dim], np.float64)
-        r = b.create_dataset("radius", data=np.asarray(radius, np.float64))
-        r.attrs["units"] = "<R>"
-        ro = b.create_dataset("role", data=np.asarray(role, np.int8))
-        ro.attrs["units"] = "1"
-        ro.attrs["meaning"] = "0 bulk, -1 bottom wall, +1 top wall"
+        _write_h5md(f)
+        _write_bubbles(f, radius, role, L, H, dim, frames, equilibrium_position)
         obs = f.create_group("observables")
         clock = None
         for name in observables:
@@ -153,6 +173,37 @@ def create(path, *, parameters: dict, radius, role, L, H, dim, observables, fram
     return path
 
 
+def _write_h5md(f):
+    h = f.create_group("h5md")
+    h.attrs["version"] = np.array([1, 1], np.int32)
+    c = h.create_group("creator")
+    c.attrs["name"] = "bubblemodel"
+    c.attrs["version"] = _version()
+    a = h.create_group("author")
+    a.attrs["name"] = os.environ.get("USER", "unknown")
+
+
+def _write_bubbles(f, radius, role, L, H, dim, frames, equilibrium_position):
+    b = f.create_group("particles/bubbles")
+    pos_group = _series(b, "position", (len(radius), dim), units="<R>") if frames else None
+    box = b.create_group("box")
+    box.attrs["dimension"] = np.int32(dim)
+    box.attrs["boundary"] = np.array(["periodic", "none", "periodic"][:dim], dtype=h5py.string_dtype())
+    # time-dependent (one entry per position frame), as MDAnalysis' H5MD reader requires
+    if frames:
+        _series(box, "edges", (dim,), units="<R>", clock=pos_group)
+    box.attrs["edges_fixed"] = np.array([L, H, L][:dim], np.float64)
+    r = b.create_dataset("radius", data=np.asarray(radius, np.float64))
+    r.attrs["units"] = "<R>"
+    ro = b.create_dataset("role", data=np.asarray(role, np.int8))
+    ro.attrs["units"] = "1"
+    ro.attrs["meaning"] = "0 bulk, -1 bottom wall, +1 top wall"
+    if equilibrium_position is not None:
+        ds = b.create_dataset("equilibrium_position", data=np.asarray(equilibrium_position, np.float64))
+        ds.attrs["units"] = "<R>"
+        ds.attrs["meaning"] = "equilibrated positions before the protocol started"
+
+
 class Writer:
     """Appends chunks to a run file and writes checkpoints after them."""
 
@@ -165,11 +216,19 @@ class Writer:
         """Append one chunk of samples (and frames), then the checkpoint.
 
         ``values[name]`` are the observable samples at ``step``/``time``;
-        ``frames = (step, time, positions)``; ``checkpoint`` maps names to arrays.
+        ``frames = (step, time, positions)``; ``checkpoint`` maps names to
+        arrays (plain or structured), stored under those names in the next
+        slot with the JSON-serialisable dict ``extra``.
         """
+        if checkpoint is not None:
+            checkpoint = {k: np.asarray(v) for k, v in checkpoint.items()}
+            reserved = set(SLOT_BOOKKEEPING) & set(checkpoint)
+            if reserved:
+                raise ValueError(f"checkpoint array names {sorted(reserved)} are reserved")
+            extra_bytes = _encode_extra(extra)
         with _open(self.path, "r+") as f:
             if checkpoint is not None:
-                self._ensure_slots(f, checkpoint)
+                _prepare_slot(f["checkpoint"], _next_slot(f), checkpoint)
             f.swmr_mode = True
             obs = f["observables"]
             if len(step):
@@ -184,40 +243,75 @@ class Writer:
                 _extend(box["edges"], None, None, edges)
             f.flush()
             if checkpoint is not None:
-                cur = int(f["checkpoint/current"][0])
-                slot = f[f"checkpoint/slot{1 - cur if cur >= 0 else 0}"]
-                counts = {name: obs[name]["step"].shape[0] for name in self.observables}
-                nfr = f["particles/bubbles/position/step"].shape[0] if self.frames else 0
-                for k, v in checkpoint.items():
-                    v = np.asarray(v)
-                    d = slot[k]
-                    if d.shape != v.shape:
-                        d.resize(v.shape)
-                    d[...] = v
-                slot["counts"][...] = np.array([counts[self.observables[0]], nfr], np.int64)
-                slot["extra"][...] = np.frombuffer(json.dumps(extra or {}).ljust(4096).encode()[:4096], np.uint8)
-                f.flush()
-                f["checkpoint/current"][0] = 1 - cur if cur >= 0 else 0
-                f.flush()
+                self._write_checkpoint(f, checkpoint, extra_bytes)
 
-    def _ensure_slots(self, f, checkpoint):
-        ck = f["checkpoint"]
-        for s in ("slot0", "slot1"):
-            if s in ck:
-                continue
-            g = ck.create_group(s)
-            for k, v in checkpoint.items():
-                v = np.asarray(v)
-                g.create_dataset(k, shape=v.shape, maxshape=(None,) * v.ndim, dtype=v.dtype,
-                                 chunks=tuple(max(1, x) for x in v.shape) if v.ndim else None)
-            g.create_dataset("counts", shape=(2,), dtype="i8")
-            g.create_dataset("extra", shape=(4096,), dtype="u1")
+    def _write_checkpoint(self, f, checkpoint, extra_bytes):
+        """Fill the slot that is not ``current``, then switch ``current`` to it."""
+        target = _next_slot(f)
+        slot = f[f"checkpoint/slot{target}"]
+        samples = f["observables"][self.observables[0]]["step"].shape[0]
+        nfr = f["particles/bubbles/position/step"].shape[0] if self.frames else 0
+        for k, v in checkpoint.items():
+            d = slot[k]
+            if d.shape != v.shape:
+                d.resize(v.shape)
+            d[...] = v
+        slot["counts"][...] = np.array([samples, nfr], np.int64)
+        slot["extra"][...] = extra_bytes
+        f.flush()
+        f["checkpoint/current"][0] = target
+        f.flush()
 
     def finish(self, attrs: dict | None = None):
+        """Add ``attrs`` to the parameters and mark the run complete."""
         with _open(self.path, "r+") as f:
             for k, v in (attrs or {}).items():
                 f["parameters"].attrs[k] = v
             f["parameters"].attrs["complete"] = True
+
+
+def _next_slot(f) -> int:
+    cur = int(f["checkpoint/current"][0])
+    return 1 - cur if cur >= 0 else 0
+
+
+def _encode_extra(extra):
+    raw = json.dumps(extra or {}).encode()
+    if len(raw) > EXTRA_BYTES:
+        raise ValueError(f"checkpoint extra takes {len(raw)} bytes as JSON; at most {EXTRA_BYTES} fit")
+    return np.frombuffer(raw.ljust(EXTRA_BYTES), np.uint8)
+
+
+def _same_dtype(a, b) -> bool:
+    """Equal dtypes, structured ones compared field by field (offsets aside)."""
+    if a.names is None or b.names is None:
+        return a == b
+    return a.names == b.names and all(_same_dtype(a[n], b[n]) for n in a.names)
+
+
+def _prepare_slot(ck, index, checkpoint):
+    """Give slot ``index`` one resizable dataset per checkpoint array, and nothing else.
+
+    Runs before the file enters SWMR mode (which allows no new objects or
+    attributes); it changes the structure only when the arrays' names, ranks
+    or dtypes differ from the slot's, and never touches the other slot.
+    """
+    g = ck.require_group(f"slot{index}")
+    for k in list(g):
+        if k not in checkpoint and k not in SLOT_BOOKKEEPING:
+            del g[k]
+    for k, v in checkpoint.items():
+        if k in g and not (g[k].ndim == v.ndim and _same_dtype(g[k].dtype, v.dtype)):
+            del g[k]
+        if k not in g:
+            g.create_dataset(k, shape=v.shape, maxshape=(None,) * v.ndim, dtype=v.dtype,
+                             chunks=tuple(max(1, x) for x in v.shape) if v.ndim else None)
+    if "counts" not in g:
+        g.create_dataset("counts", shape=(2,), dtype="i8")
+    if "extra" not in g:
+        g.create_dataset("extra", shape=(EXTRA_BYTES,), dtype="u1")
+    if g.attrs.get("checkpoint_schema") != CHECKPOINT_SCHEMA:
+        g.attrs["checkpoint_schema"] = np.int64(CHECKPOINT_SCHEMA)
 
 
 def _extend(g, step, time, value):
@@ -232,15 +326,128 @@ def _extend(g, step, time, value):
         d[n0:n0 + k] = data
 
 
+# ---------------------------------------------------------------------------- reading
+def _attr_value(v):
+    """An attribute as a Python scalar, str or list."""
+    if isinstance(v, bytes):
+        return v.decode()
+    if isinstance(v, np.ndarray):
+        return v.tolist() if v.ndim else v.item()
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
 def read_parameters(path) -> dict:
+    """The ``parameters`` attributes: every input, the package version, ``schema``, ``complete``.
+
+    Values are Python scalars, str or lists (NumPy types converted).
+    """
     with open_run(path) as f:
-        if "parameters" not in f or "h5md" not in f:
-            raise RunFileError(f"{path} is not a bubblemodel run file (no h5md/parameters groups)")
-        return {k: (v.item() if hasattr(v, "item") else v) for k, v in f["parameters"].attrs.items()}
+        _require(f, path, "h5md", "parameters")
+        return {k: _attr_value(v) for k, v in f["parameters"].attrs.items()}
+
+
+def _element(g, where):
+    """``(step, time, value)`` of one scalar series, checked for shape."""
+    for ds in ("step", "time", "value"):
+        if ds not in g:
+            raise RunFileError(f"{where}: missing {g.name.lstrip('/')}/{ds}")
+    step = np.asarray(g["step"][()], dtype=np.int64).reshape(-1)
+    time = np.asarray(g["time"][()], dtype=np.float64).reshape(-1)
+    value = np.asarray(g["value"][()])
+    if value.ndim != 1 or step.shape != value.shape or time.shape != value.shape:
+        raise RunFileError(f"{where}: {g.name.lstrip('/')} must hold 1-D step, time and value of equal length")
+    return step, time, value
+
+
+def read_observables(path, names=None, optional=()) -> dict:
+    """Observable series on their shared clock: ``{"step", "time", name: value, ...}``.
+
+    Parameters
+    ----------
+    path : str or path-like
+    names : sequence of str, optional
+        Observables to read (``observables/<name>``); every one in the file when None.
+    optional : sequence of str
+        Observables read when the file has them.
+
+    Returns
+    -------
+    dict
+        ``step`` (int64), ``time`` (float64, tau_d) and one array per observable, in the
+        order asked for (name order when ``names`` is None), all of one length.
+
+    Raises
+    ------
+    RunFileError
+        Not a run file, a missing observable, or observables on different clocks.
+    """
+    where = os.fspath(path)
+    with open_run(path) as f:
+        _require(f, path, "h5md", "observables")
+        obs = f["observables"]
+        wanted = list(obs) if names is None else list(names)
+        wanted += [n for n in optional if n in obs and n not in wanted]
+        out = {"step": np.zeros(0, np.int64), "time": np.zeros(0)}
+        for k, name in enumerate(wanted):
+            if name not in obs:
+                raise RunFileError(f"{where}: missing observables/{name}")
+            step, time, value = _element(obs[name], where)
+            if k == 0:
+                out["step"], out["time"] = step, time
+            elif not (np.array_equal(step, out["step"]) and np.array_equal(time, out["time"])):
+                raise RunFileError(f"{where}: observables/{name} is not on the same step/time grid "
+                                   "as the other observables")
+            out[name] = value
+    return out
+
+
+def read_bubbles(path) -> dict:
+    """Static per-bubble data: ``radius`` (n,) <R>, ``role`` (n,) int8 (0 bulk, -1 bottom, +1 top
+    wall) and, when stored, ``equilibrium_position`` (n, d)."""
+    where = os.fspath(path)
+    with open_run(path) as f:
+        _require(f, path, "h5md")
+        if "particles/bubbles/radius" not in f or "particles/bubbles/role" not in f:
+            raise RunFileError(f"{where}: missing particles/bubbles/radius or role")
+        b = f["particles/bubbles"]
+        out = {"radius": np.asarray(b["radius"][()], np.float64), "role": np.asarray(b["role"][()], np.int8)}
+        if "equilibrium_position" in b:
+            out["equilibrium_position"] = b["equilibrium_position"][()]
+    return out
+
+
+def read_frames(path, which=None):
+    """Stored positions: ``(step, time, value)``, value (frames, n, d) in unwrapped coordinates.
+
+    ``which`` selects frames as an index into the frame axis: None (all), an
+    int (negative counts from the end; value is then (n, d)) or a slice with
+    a positive step.
+    """
+    where = os.fspath(path)
+    with open_run(path) as f:
+        _require(f, path, "h5md")
+        if "particles/bubbles/position" not in f:
+            raise RunFileError(f"{where} holds no position frames")
+        g = f["particles/bubbles/position"]
+        n = g["value"].shape[0]
+        if which is None:
+            which = slice(None)
+        elif isinstance(which, (int, np.integer)) and not -n <= which < n:
+            raise RunFileError(f"{where} holds {n} position frames; there is no frame {which}")
+        return g["step"][which], g["time"][which], g["value"][which]
 
 
 def read_checkpoint(path):
-    """The last complete checkpoint: (state arrays, counts (samples, frames), extra dict)."""
+    """The last complete checkpoint: ``(version, state, counts, extra)``.
+
+    ``version`` is the slot's ``checkpoint_schema`` (1 for a slot without
+    it); ``state`` maps the name of every dataset of the slot but ``counts``
+    and ``extra`` to its array (a structured array for a compound dataset);
+    ``counts`` is (samples, frames) the checkpoint covers; ``extra`` the
+    writer's dict.
+    """
     try:
         f = open_run(path)
     except OSError as exc:
@@ -254,10 +461,14 @@ def read_checkpoint(path):
         if cur < 0:
             raise RunFileError(f"{path} holds no checkpoint yet (it was stopped before its first chunk); start it again")
         slot = f[f"checkpoint/slot{cur}"]
-        state = {k: slot[k][...] for k in CHECKPOINT_FIELDS if k in slot}
+        version = int(slot.attrs.get("checkpoint_schema", 1))
+        if not 1 <= version <= CHECKPOINT_SCHEMA:
+            raise RunFileError(f"{path} holds a checkpoint of schema {version}; this version of bubblemodel "
+                               f"reads schemas 1 to {CHECKPOINT_SCHEMA}")
+        state = {k: slot[k][...] for k in slot if k not in SLOT_BOOKKEEPING}
         counts = slot["counts"][...]
         extra = json.loads(bytes(slot["extra"][...]).decode().strip() or "{}")
-        return state, counts, extra
+        return version, state, counts, extra
 
 
 def truncate_to_checkpoint(path, counts, observables, frames):

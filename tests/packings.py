@@ -2,7 +2,8 @@
 import numpy as np
 
 from simcore.cells import build_pairs
-from simcore.integrate import inverse_contact_distance, mf_pass_2d
+from simcore.steppers.common import inverse_contact_distance
+from simcore.steppers.meanfield import mf_pass_2d
 from simcore.minimize import equilibrate
 from simcore.system import SystemParams, build_system
 

@@ -1,4 +1,4 @@
-"""The one-pass group kernel (simcore.bubblepass): vector lanes against their scalar twin (bit for bit), its
+"""The one-pass group kernel (simcore.accel.bubblepass): vector lanes against their scalar twin (bit for bit), its
 tables, against the O(N^2) oracle, the scalar fused pass (the same order of additions but fused multiply-adds:
 round-off) and the split pass of pairpass (round-off), and its step against step_move; the fma and the
 float32-seeded reciprocal square root it is built on."""
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from simcore import bubblepass as bp
-from simcore import pairpass as pp
+from simcore.accel import bubblepass as bp
+from simcore.accel import pairpass as pp
 from simcore.cells import build_pairs, min_image
-from simcore.lanes import fma
+from simcore.accel.lanes import fma
 from simcore.system import SystemParams, build_system
 
 from packings import (CASES, SKIN, assert_bitwise, dense_oracle, equilibrated_system, fused_scalar_case, pair_scale,
@@ -459,8 +459,8 @@ def test_rsqrt_twin_in_the_lanes():
 def test_fixed_images_need_a_wide_box():
     """The tables' images hold while 2 (2 rmax + 2 skin) < L (the boundary; the 3 x 3 box fails it), and a 3 x 3
     run (pair rows: below GROUP_MIN_BUBBLES too) agrees with the scalar kernel along a sheared run whose walls cross
-    the periodic seam.  That run_chunk takes the pair rows when the images fail, above GROUP_MIN_BUBBLES, is
-    tested bit for bit in test_pairpass.test_run_chunk_step_is_the_composition_of_the_kernels (skin = 3)."""
+    the periodic seam.  That the Runner takes the pair rows when the images fail, above GROUP_MIN_BUBBLES, is
+    tested bit for bit in test_pairpass.test_vector_step_is_the_composition_of_the_kernels (skin = 3)."""
     from simcore.integrate import IntegratorSettings, Runner
 
     assert bp.fixed_images_valid(6.01, 1.0, 0.5) and not bp.fixed_images_valid(6.0, 1.0, 0.5)

@@ -34,7 +34,7 @@ def synthetic_series(n_events, seed, *, e0=50.0, rate=1e-5):
 
 
 def write_run(path, series, *, n=N, drop=(), pressure=True, params=None, positions=False):
-    """A run file following the project's H5MD-like contract (see avalanche/runio.py)."""
+    """A run file following the project's H5MD-like contract (see simcore/runfile.py)."""
     with h5py.File(path, "w") as f:
         h = f.create_group("h5md")
         h.attrs["version"] = np.array([1, 1])

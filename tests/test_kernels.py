@@ -167,7 +167,8 @@ def test_wall_stress_matches_naive(dim):
 
 @pytest.mark.parametrize("alpha", [2.0, 2.5])
 def test_fused_2d_pass_matches_generic_kernels(alpha):
-    from simcore.integrate import mf_pass_2d, inverse_contact_distance
+    from simcore.steppers.common import inverse_contact_distance
+    from simcore.steppers.meanfield import mf_pass_2d
     from simcore.system import SystemParams, build_system
 
     s = build_system(SystemParams(n=10, phi=1.05, w=0.75, seed=9))

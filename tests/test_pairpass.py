@@ -1,15 +1,16 @@
-"""The split 2-D mean-field pass (simcore.pairpass): vector lanes against their scalar twins (bit for bit),
+"""The split 2-D mean-field pass (simcore.accel.pairpass): vector lanes against their scalar twins (bit for bit),
 against the O(N^2) oracle (tests/naive.py) and the old fused scalar kernel (mf_pass_2d), its edge cases, the
-step kernels, and run_chunk's vector path against its scalar one."""
+step kernels, and the vector steppers against the scalar ones."""
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from simcore import pairpass as pp
+from simcore.accel import pairpass as pp
 from simcore.cells import build_pairs
 from simcore.forces import jacobian_sparse
-from simcore.integrate import (IntegratorSettings, Runner, _jacobi_sweep, inverse_contact_distance,
-                               mf_pass_2d)
+from simcore.integrate import IntegratorSettings, Runner
+from simcore.steppers.common import inverse_contact_distance
+from simcore.steppers.meanfield import _jacobi_sweep, mf_pass_2d
 from simcore.system import SystemParams, build_system
 
 import naive
@@ -403,7 +404,7 @@ def test_jacobi_sweeps_converge_to_the_full_trapezoid_system():
     assert np.max(np.abs(a[:nb] - ref)) <= 1e-12 * np.max(np.abs(ref))
 
 
-# ----------------------------------------------------------------------------- 5. run_chunk's vector path
+# ----------------------------------------------------------------------------- 5. the vector steppers in the loop
 
 @pytest.fixture(scope="module")
 def sheared_system():
@@ -414,7 +415,7 @@ def sheared_system():
     ("euler", 2, 1e-3, 200), ("trapezoid-block", 2, 1e-3, 200), ("trapezoid-jacobi", 2, 1e-3, 200),
     ("trapezoid-jacobi", 1, 1e-3, 200), ("trapezoid-jacobi", 3, 2e-2, 300), ("trapezoid-block", 2, 2e-2, 300),
     ("euler", 2, 2e-2, 300)])
-def test_run_chunk_fast_path_follows_the_scalar_path(sheared_system, integrator, sweeps, rate, steps):
+def test_vector_steppers_follow_the_scalar_steppers(sheared_system, integrator, sweeps, rate, steps):
     s = sheared_system
     runs = {}
     for kernel in ("vector", "scalar"):  # 'scalar': the one-sweep mf_pass_2d, other summation order
@@ -448,16 +449,16 @@ def test_run_chunk_fast_path_follows_the_scalar_path(sheared_system, integrator,
     ("euler", 2, 6, 0.3), ("trapezoid-block", 2, 6, 0.3), ("trapezoid-jacobi", 1, 6, 0.3),
     # above it, but a skin too wide for the group kernels' fixed images: the pair rows again
     ("trapezoid-block", 2, 10, 3.0), ("trapezoid-jacobi", 1, 10, 3.0)])
-def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_side, skin):
+def test_vector_step_is_the_composition_of_the_kernels(integrator, sweeps, n_side, skin):
     """Bit for bit: one step of the Runner equals the kernels of its path called here: the group kernel
-    (bubblepass.bubble_step_reference) where integrate.GROUP_MIN_BUBBLES and bubblepass.fixed_images_valid put
+    (bubblepass.bubble_step_reference) where accel.GROUP_MIN_BUBBLES and bubblepass.fixed_images_valid put
     it, else pair_rows -> pull_rows -> euler/block (+ Jacobi).
 
     Besides the wiring (hr = rate h, which buffer the odd sweep leaves the result in, wall motion) this catches
-    a stale numba cache: run_chunk's cached machine code has the kernels compiled in.
+    a stale numba cache: the loop's cached machine code has the kernels compiled in.
     """
-    from simcore import bubblepass as bp
-    from simcore.integrate import GROUP_MIN_BUBBLES
+    from simcore.accel import bubblepass as bp
+    from simcore.accel import GROUP_MIN_BUBBLES
 
     if n_side > 10:  # large enough for the group kernels of every integrator; not equilibrated (slow at this size)
         s = build_system(SystemParams(n=n_side, phi=1.0, w=0.75, seed=3))
@@ -471,6 +472,7 @@ def test_run_chunk_step_is_the_composition_of_the_kernels(integrator, sweeps, n_
     r = Runner(s, IntegratorSettings(integrator=integrator, dt=h, sweeps=sweeps, skin=skin), rate=rate, stride=1)
     pos, pi, pj = r.pos.copy(), r.pi.copy(), r.pj.copy()
     out = r.advance(steps=1)
+    assert r.stepper == ("VectorJacobi" if integrator == "trapezoid-jacobi" else "VectorGroup") if groups else "VectorRows"
     assert r.rebuilds == 1  # no rebuild at step 0: the list is the one built by the constructor
     nb, nw, n, H = s.n_bulk, s.n_wall, pos.shape[0], s.H
     kind = pp.STEP_EULER if integrator == "euler" else pp.STEP_BLOCK

@@ -1,4 +1,4 @@
-"""The vector passes (simcore.pairpass, simcore.bubblepass) against the scalar pass along whole trajectories.
+"""The vector passes (simcore.accel.pairpass, simcore.accel.bubblepass) against the scalar pass along whole trajectories.
 
 They evaluate the same forces, blocks and energy with sums in different
 orders or with fused multiply-adds (the group kernels add in the scalar

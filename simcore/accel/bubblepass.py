@@ -86,7 +86,7 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from .config import jit
+from ..config import jit
 from .lanes import (I32, I64, V8, broadcast, fma, gather, gather_rows, require, scatter, splat, transpose8, vfma,
                     vptr)
 from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes, block_solve,

@@ -62,13 +62,12 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from .cells import comoving_u2, min_image
-from .config import jit
+from ..cells import comoving_u2, min_image
+from ..config import jit
+from ..forces import MAX_RELATIVE_OVERLAP
 from .lanes import (D, F8, I32, I64, V2, V4, V8, broadcast, deinterleave, fma, gather, interleave, require, segment_sum,
                     shuffle4, splat, transpose8, vfma, vptr)
 
-#: blow-up bound: an overlap beyond this fraction of R_i + R_j is not a foam any more
-MAX_RELATIVE_OVERLAP = 0.5
 #: ... i.e. ``r^2 < DEEP * S^2``
 DEEP = (1.0 - MAX_RELATIVE_OVERLAP) ** 2
 

@@ -1,0 +1,76 @@
+"""Fingerprints of short runs for a bit-for-bit comparison of two checkouts.
+
+``python benchmarks/bits.py OUT.npz`` runs a short steady shear for every
+integrator, both kernels, both drag laws and 3-D, with the checkout whose
+``simcore`` is first on ``sys.path``, and stores each run's full series and
+final frame.  ``python benchmarks/bits.py --compare A.npz B.npz`` reports, per
+case, whether the two are identical to the last bit.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+
+import h5py
+import numpy as np
+
+#: (name, SystemParams keywords, IntegratorSettings keywords, rate, strain)
+CASES = [
+    (f"{integ}-{kernel}-n{n}", dict(n=n, seed=3), dict(integrator=integ, kernel=kernel), 1e-3, 0.05)
+    for integ in ("euler", "trapezoid-block", "trapezoid-jacobi") for kernel in ("vector", "scalar")
+    for n in (4, 6, 12)
+] + [
+    ("trapezoid-n8", dict(n=8, seed=3), dict(integrator="trapezoid"), 1e-3, 0.02),
+    ("adaptive-n8", dict(n=8, seed=3), dict(integrator="adaptive", tol=1e-5), 1e-3, 0.05),
+    ("euler-alpha2.5-n8", dict(n=8, seed=3, alpha=2.5), dict(integrator="euler"), 1e-3, 0.05),
+    ("jacobi-alpha2.5-n8", dict(n=8, seed=3, alpha=2.5), dict(integrator="trapezoid-jacobi"), 1e-3, 0.05),
+    ("euler-contact-n8", dict(n=8, seed=3), dict(integrator="euler", drag="contact", dt=0.05), 1e-3, 0.02),
+    ("trapezoid-contact-n8", dict(n=8, seed=3), dict(integrator="trapezoid", drag="contact"), 1e-3, 0.02),
+    ("adaptive-contact-n8", dict(n=8, seed=3), dict(integrator="adaptive", drag="contact", tol=1e-5), 1e-3, 0.02),
+    ("euler-3d-n4", dict(n=4, seed=3, dim=3), dict(integrator="euler"), 1e-3, 0.02),
+    ("block-3d-n4", dict(n=4, seed=3, dim=3), dict(integrator="trapezoid-block"), 1e-3, 0.02),
+    ("trapezoid-3d-n4", dict(n=4, seed=3, dim=3), dict(integrator="trapezoid"), 1e-3, 0.02),
+]
+
+
+def fingerprint(out):
+    from simcore.integrate import IntegratorSettings
+    from simcore.protocols import Recording, steady_shear
+    from simcore.system import SystemParams
+
+    res = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, sp, st, rate, strain in CASES:
+            path = os.path.join(tmp, name + ".h5")
+            steady_shear(path, SystemParams(**sp), IntegratorSettings(**st), rate=rate, strain=strain,
+                         record=Recording(stride=1))
+            with h5py.File(path, "r") as f:
+                for obs in ("elastic_energy", "shear_stress", "pressure", "strain"):
+                    res[f"{name}/{obs}"] = f[f"observables/{obs}/value"][...]
+                res[f"{name}/step"] = f["observables/elastic_energy/step"][...]
+                res[f"{name}/frame"] = f["particles/bubbles/position/value"][-1]
+            print(name, res[f"{name}/step"].size, "samples", flush=True)
+    np.savez(out, **res)
+
+
+def compare(a, b):
+    A, B = np.load(a), np.load(b)
+    bad = 0
+    for name, *_ in CASES:
+        keys = [k for k in A.files if k.startswith(name + "/")]
+        same = all(k in B.files and A[k].shape == B[k].shape and np.array_equal(A[k].view(np.uint8), B[k].view(np.uint8))
+                   for k in keys)
+        bad += not same
+        print(f"{name:28s} {'identical' if same else 'DIFFERENT'}")
+    print(f"{len(CASES) - bad} of {len(CASES)} cases identical to the last bit")
+    return bad
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("files", nargs="+")
+    ap.add_argument("--compare", action="store_true")
+    a = ap.parse_args()
+    sys.exit(1 if compare(*a.files) else 0) if a.compare else fingerprint(a.files[0])

@@ -1,0 +1,95 @@
+"""The time loop: refresh the list when due, evaluate, record, step; one compilation per stepper.
+
+:func:`run_loop` is written once.  What a scheme does is reached through
+three functions of :mod:`simcore.steppers` (``refresh``, ``evaluate``,
+``advance``) that numba resolves by the type of the ``scheme`` argument, so
+each stepper gets its own compiled (and cached) loop and a run compiles only
+the stepper it uses.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .cells import build_pairs, rebuild_due, wrap
+from .config import jit
+from .forces import MAX_RELATIVE_OVERLAP
+from .recorder import buffers_full, record, record_frame
+from .steppers import advance, evaluate, refresh
+
+# status codes of run_loop
+RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED = 0, 1, 2, 3, 4
+
+
+@jit
+def _refresh_list(pos, image, ref, radius, group, prm, st):
+    """Wrap the periodic axes, rebuild the Verlet list and take ``pos`` as its reference."""
+    s = st[0]
+    s.strain_ref = s.strain
+    wrap(pos, image, prm.L)
+    pi, pj = build_pairs(pos, radius, prm.L, prm.skin, group)
+    ref[:] = pos
+    s.rebuilds += 1
+    return pi, pj
+
+
+@jit
+def run_loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme):
+    """Advance the system until ``prm.step_end``, ``prm.t_end`` or a full buffer.
+
+    ``pos``, ``image``, ``ref``, ``st`` and the buffers are updated in place;
+    ``posb`` is the second position buffer of the steppers that write the
+    next positions beside the current ones (empty for the others).
+
+    Returns
+    -------
+    status, pi, pj, scheme
+        ``DONE``, ``BUFFER_FULL`` (flush and call again), ``BLOWUP`` or
+        ``SOLVER_FAILED`` (the state is that of the step that failed, not yet
+        advanced); the current list and the scheme's tables.
+    """
+    rmax = 0.0
+    for i in range(radius.size):
+        rmax = max(rmax, radius[i])
+    ycut = 2.0 * rmax + prm.skin
+    scheme = refresh(scheme, pos, radius, pi, pj, prm)
+    flips = 0
+    due = -1  # rebuild verdict for this step: -1 unknown (test it), 0 no, 1 yes
+    status = RUNNING
+    while True:
+        if buffers_full(buf, prm.frame_every):
+            status = BUFFER_FULL
+            break
+        s = st[0]
+        t, strain, step = s.t, s.strain, s.step
+        if due < 0:
+            due = 1 if rebuild_due(pos, ref, strain - s.strain_ref, prm.H, prm.skin, ycut) else 0
+        if due == 1:
+            pi, pj = _refresh_list(pos, image, ref, radius, group, prm, st)
+            scheme = refresh(scheme, pos, radius, pi, pj, prm)
+        h = s.h
+        clipped = t + h > prm.t_end
+        if clipped:
+            h = prm.t_end - t
+        e, worst, sig, P = evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h)
+        e += prm.e_wall
+        if not np.isfinite(e) or worst > MAX_RELATIVE_OVERLAP:
+            status = BLOWUP
+            break
+        done = step >= prm.step_end or t >= prm.t_end
+        record(st, prm, grid, buf, e, sig, P, done)
+        record_frame(st, prm, buf, pos, image, done)
+        if done:
+            status = DONE
+            break
+        status, h, due, swapped = advance(scheme, pos, posb, ref, pi, pj, prm, st, h, clipped)
+        if status != RUNNING:
+            break
+        if swapped:
+            pos, posb = posb, pos
+            flips += 1
+        s.t = t + h
+        s.strain = strain + prm.rate * h
+        s.step = step + 1
+    if flips % 2 == 1:
+        posb[:, :] = pos  # posb is the caller's array again: leave the state there
+    return status, pi, pj, scheme

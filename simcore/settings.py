@@ -1,0 +1,142 @@
+"""How a run integrates Eq. 3: validated settings, their defaults, and the parameters the time loop reads.
+
+:class:`IntegratorSettings` is the one place where the integrator's
+user-facing parameters are checked and where their defaults are decided; the
+command line and the protocols pass them through.  :func:`loop_params` turns
+the settings, the geometry and the drive of one run into :class:`LoopParams`,
+a named tuple that numba types field by field, so the time loop reads
+``prm.rate``, never a numbered slot.
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+
+import numpy as np
+
+#: the schemes (each a stepper of :mod:`simcore.steppers`)
+INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive")
+#: the drag closures of Eq. 3 (docs/model.md "Equation of motion")
+CLOSURES = ("mean-field", "contact")
+#: how the 2-D mean-field harmonic steps evaluate their forces
+KERNELS = ("auto", "vector", "scalar")
+#: the integrators with a vector stepper (2-D, mean-field, alpha = 2); 'auto' takes it for them at
+#: every size (benchmarks/results/step.csv)
+VECTOR_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
+#: the step size of each protocol when none is given (tau_d): relaxations resolve t = 0.01 on their
+#: log grid, shear runs are limited by accuracy (docs/integrators.md)
+DEFAULT_DT = {"steady-shear": 0.1, "step-strain": 0.01}
+
+
+def check_positive(name, value, allow_zero=False):
+    """``value`` as a float, or a ValueError naming ``name`` (finite, > 0, or >= 0 with ``allow_zero``)."""
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) \
+        and math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        raise ValueError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+    return float(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class IntegratorSettings:
+    """How Eq. 3 is integrated.
+
+    Parameters
+    ----------
+    integrator : {'euler', 'trapezoid-block', 'trapezoid-jacobi', 'trapezoid', 'adaptive'}
+    dt : float
+        Step size (tau_d); the first step for 'adaptive'.
+    tol : float
+        Local error tolerance of 'adaptive' (length units, max over bubbles).
+    dt_max : float
+        Largest step 'adaptive' may take.
+    drag : {'mean-field', 'contact'}
+    beta : float
+        Background drag of the contact closure (Eq. 4's beta2 / b), > 0.
+    skin : float
+        Verlet skin (length units).
+    cg_tol, cg_maxit : float, int
+        Relative residual and iteration cap of the sparse solves.
+    sweeps : int
+        Block-Jacobi corrections of 'trapezoid-jacobi' (1 gives second order).
+    kernel : {'auto', 'vector', 'scalar'}
+        How the forces are evaluated for 2-D, mean-field, harmonic (alpha = 2)
+        runs with 'euler', 'trapezoid-block' or 'trapezoid-jacobi': 'vector'
+        uses the vector steppers of :mod:`simcore.accel`; 'scalar' the
+        one-sweep scalar pass ``steppers.meanfield.mf_pass_2d`` (same physics;
+        other summation order, no fused multiply-adds); 'auto' (default) the
+        vector one (``VECTOR_INTEGRATORS``).  Other scenes have one kernel and
+        ignore this.
+    """
+
+    integrator: str = "trapezoid-jacobi"
+    dt: float = DEFAULT_DT["steady-shear"]
+    tol: float = 1e-6
+    dt_max: float = 50.0
+    drag: str = "mean-field"
+    beta: float = 1e-3
+    skin: float = 0.3
+    cg_tol: float = 1e-13
+    cg_maxit: int = 2000
+    sweeps: int = 2
+    kernel: str = "auto"
+
+    def __post_init__(self):
+        for name, allowed in (("kernel", KERNELS), ("integrator", INTEGRATORS), ("drag", CLOSURES)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
+        if self.drag == "contact" and self.integrator in ("trapezoid-block", "trapezoid-jacobi"):
+            raise ValueError(f"{self.integrator} is defined for the mean-field drag only; "
+                             "use integrator='trapezoid' (full sparse Jacobian) with drag='contact'")
+        for name in ("sweeps", "cg_maxit"):
+            v = getattr(self, name)
+            hi = 20 if name == "sweeps" else 10**7
+            if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and (name == "sweeps" or v > 0)
+                    and 0 <= v <= hi):
+                raise ValueError(f"{name} must be an integer in [{0 if name == 'sweeps' else 1}, {hi}], got {v!r}")
+        for name in ("dt", "tol", "dt_max", "skin", "cg_tol", "beta"):
+            check_positive(name, getattr(self, name))
+
+    def check_dim(self, dim: int):
+        """Refuse the schemes that have no stepper in ``dim`` dimensions."""
+        if self.integrator == "trapezoid-jacobi" and dim != 2:
+            raise ValueError("trapezoid-jacobi is implemented in 2-D; use 'trapezoid' in 3-D")
+
+    def uses_vector_kernel(self, dim: int, alpha: float) -> bool:
+        """Whether this run's forces come from the vector steppers (:mod:`simcore.accel`)."""
+        if not (dim == 2 and self.drag == "mean-field" and alpha == 2.0 and self.integrator in VECTOR_INTEGRATORS):
+            return False
+        return self.kernel in ("auto", "vector")
+
+
+def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "steady-shear", **kw) -> IntegratorSettings:
+    """The recommended integrator for a scene (docs/integrators.md).
+
+    2-D mean-field: 'trapezoid-jacobi' (second order at about twice the cost
+    of an Euler step); otherwise (3-D, contact drag) the full 'trapezoid',
+    whose sparse solve handles both.  The step is the protocol's
+    :data:`DEFAULT_DT` unless ``dt`` is given.
+    """
+    name = "trapezoid-jacobi" if (dim == 2 and drag == "mean-field") else "trapezoid"
+    if kw.get("dt") is None:
+        kw["dt"] = DEFAULT_DT[protocol]
+    return IntegratorSettings(**{"integrator": name, "drag": drag, **kw})
+
+
+#: what the time loop reads of a run's settings, geometry and drive (one numba-typed record)
+LoopParams = collections.namedtuple("LoopParams", [
+    "L", "H", "alpha", "skin", "rate", "beta", "tol", "hmax", "t_end", "e_wall", "cgtol",  # float64
+    "nb", "nw", "step_end", "stride", "frame_every", "cgmax", "sweeps",  # int64
+    "contact", "final", "extrema"])  # bool
+
+
+def loop_params(settings: IntegratorSettings, geometry, rate: float, e_wall: float, stride: int, frame_every: int,
+                extrema: bool, step_end: int = 0, t_end: float = math.inf, final: bool = True) -> LoopParams:
+    """The :class:`LoopParams` of one call of the time loop (types fixed, so one compilation serves all)."""
+    g = geometry
+    return LoopParams(float(g.L), float(g.H), float(g.alpha), float(settings.skin), float(rate), float(settings.beta),
+                      float(settings.tol), float(settings.dt_max), float(t_end), float(e_wall), float(settings.cg_tol),
+                      int(g.n_bulk), int(g.n_wall), int(step_end), int(stride), int(frame_every),
+                      int(settings.cg_maxit), int(settings.sweeps if settings.integrator == "trapezoid-jacobi" else 0),
+                      settings.drag == "contact", bool(final), bool(extrema))

@@ -1,0 +1,164 @@
+"""Small dense solves and the preconditioned conjugate gradients of the sparse steppers."""
+from __future__ import annotations
+
+import numpy as np
+
+from .config import jit
+
+
+@jit
+def block_solve_2x2(m00, m01, m10, m11, b0, b1):
+    """``x = M^-1 b`` for one 2 x 2 block (Cramer's rule); the co-moving block solve of every 2-D stepper."""
+    det = m00 * m11 - m01 * m10
+    return (m11 * b0 - m01 * b1) / det, (m00 * b1 - m10 * b0) / det
+
+
+@jit
+def solve_small(M, b, x):
+    """x = M^-1 b for a 2x2 or 3x3 block (Cramer's rule)."""
+    d = b.size
+    if d == 2:
+        det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+        x[0] = (M[1, 1] * b[0] - M[0, 1] * b[1]) / det
+        x[1] = (M[0, 0] * b[1] - M[1, 0] * b[0]) / det
+        return
+    c00 = M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]
+    c01 = M[1, 2] * M[2, 0] - M[1, 0] * M[2, 2]
+    c02 = M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0]
+    det = M[0, 0] * c00 + M[0, 1] * c01 + M[0, 2] * c02
+    c10 = M[0, 2] * M[2, 1] - M[0, 1] * M[2, 2]
+    c11 = M[0, 0] * M[2, 2] - M[0, 2] * M[2, 0]
+    c12 = M[0, 1] * M[2, 0] - M[0, 0] * M[2, 1]
+    c20 = M[0, 1] * M[1, 2] - M[0, 2] * M[1, 1]
+    c21 = M[0, 2] * M[1, 0] - M[0, 0] * M[1, 2]
+    c22 = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+    x[0] = (c00 * b[0] + c10 * b[1] + c20 * b[2]) / det
+    x[1] = (c01 * b[0] + c11 * b[1] + c21 * b[2]) / det
+    x[2] = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+
+
+@jit
+def _matvec(x, y, pi, pj, kb, contact, nb, beta, lap, hh):
+    """y = (beta I + lap * Lap - hh * J) x over the bulk unknowns (walls held at 0)."""
+    d = x.shape[1]
+    for i in range(nb):
+        for a in range(d):
+            y[i, a] = beta * x[i, a]
+    for k in range(pi.size):
+        if not contact[k]:
+            continue
+        i, j = pi[k], pj[k]
+        jb = j < nb
+        for a in range(d):
+            xj = x[j, a] if jb else 0.0
+            s = 0.0
+            for b in range(d):
+                xjb = x[j, b] if jb else 0.0
+                s += kb[k, a, b] * (x[i, b] - xjb)
+            t = lap * (x[i, a] - xj) - hh * s
+            y[i, a] += t
+            if jb:
+                y[j, a] -= t
+
+
+@jit
+def _precond(pi, pj, kb, contact, nb, beta, lap, hh, pinv):
+    """Block-Jacobi preconditioner: inverse diagonal blocks of the CG matrix."""
+    d = kb.shape[1]
+    blocks = np.zeros((nb, d, d))
+    for i in range(nb):
+        for a in range(d):
+            blocks[i, a, a] = beta
+    for k in range(pi.size):
+        if not contact[k]:
+            continue
+        i, j = pi[k], pj[k]
+        for a in range(d):
+            blocks[i, a, a] += lap
+            for b in range(d):
+                blocks[i, a, b] -= hh * kb[k, a, b]
+        if j < nb:
+            for a in range(d):
+                blocks[j, a, a] += lap
+                for b in range(d):
+                    blocks[j, a, b] -= hh * kb[k, a, b]
+    e = np.zeros(d)
+    col = np.zeros(d)
+    for i in range(nb):
+        if blocks[i, 0, 0] == 0.0:  # a rattler in the contact closure with beta = 0
+            for a in range(d):
+                blocks[i, a, a] = 1.0
+        for b in range(d):
+            e[:] = 0.0
+            e[b] = 1.0
+            solve_small(blocks[i], e, col)
+            for a in range(d):
+                pinv[i, a, b] = col[a]
+
+
+@jit
+def cg_solve(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, rtol, maxit):
+    """Preconditioned CG for ``(beta I + lap Lap - hh J) x = rhs`` (bulk rows); x is the warm start.
+
+    Returns the iteration count, or -1 if it did not converge.
+    """
+    d = x.shape[1]
+    pinv = np.empty((nb, d, d))
+    _precond(pi, pj, kb, contact, nb, beta, lap, hh, pinv)
+    n = x.shape[0]
+    r = np.zeros((n, d))
+    z = np.zeros((n, d))
+    p = np.zeros((n, d))
+    q = np.zeros((n, d))
+    _matvec(x, q, pi, pj, kb, contact, nb, beta, lap, hh)
+    bnorm = 0.0
+    rz = 0.0
+    for i in range(nb):
+        for a in range(d):
+            r[i, a] = rhs[i, a] - q[i, a]
+            bnorm += rhs[i, a] * rhs[i, a]
+    if bnorm == 0.0:
+        bnorm = 1.0
+    for i in range(nb):
+        for a in range(d):
+            s = 0.0
+            for b in range(d):
+                s += pinv[i, a, b] * r[i, b]
+            z[i, a] = s
+            p[i, a] = s
+            rz += r[i, a] * s
+    for it in range(maxit + 1):
+        rr = 0.0
+        for i in range(nb):
+            for a in range(d):
+                rr += r[i, a] * r[i, a]
+        if rr <= rtol * rtol * bnorm:
+            return it
+        if it == maxit:
+            break
+        _matvec(p, q, pi, pj, kb, contact, nb, beta, lap, hh)
+        pq = 0.0
+        for i in range(nb):
+            for a in range(d):
+                pq += p[i, a] * q[i, a]
+        if pq == 0.0:
+            return -1
+        al = rz / pq
+        rz_new = 0.0
+        for i in range(nb):
+            for a in range(d):
+                x[i, a] += al * p[i, a]
+                r[i, a] -= al * q[i, a]
+        for i in range(nb):
+            for a in range(d):
+                s = 0.0
+                for b in range(d):
+                    s += pinv[i, a, b] * r[i, b]
+                z[i, a] = s
+                rz_new += r[i, a] * s
+        be = rz_new / rz
+        rz = rz_new
+        for i in range(nb):
+            for a in range(d):
+                p[i, a] = z[i, a] + be * p[i, a]
+    return -1

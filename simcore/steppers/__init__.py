@@ -1,0 +1,71 @@
+"""One stepper per scheme; the time loop reaches them through ``refresh``, ``evaluate`` and ``advance``.
+
+A stepper is a named tuple class (its tables and work arrays) defined in one
+module, with three njit functions registered in that module's ``IMPL``:
+
+``refresh(scheme, pos, radius, pi, pj, prm) -> scheme``
+    tables that follow the Verlet list (called at the start of each chunk and
+    after each list build);
+``evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h) -> (e, worst, sigma, P)``
+    forces, energy, largest relative overlap and wall stresses at the current
+    positions (the fused vector steppers also write the step into ``posb``);
+``advance(scheme, pos, posb, ref, pi, pj, prm, st, h, clipped) -> (status, h, due, swapped)``
+    take the step of size ``h`` (the adaptive stepper may shrink it), give the
+    rebuild verdict for the next step (-1: let the loop test it) and whether
+    the new positions are in ``posb``.
+
+numba resolves the three by the scheme's class when it compiles
+:func:`simcore.loop.run_loop`, importing the stepper's module only then.
+
+Steppers: :mod:`.meanfield` (2-D mean-field scalar pass: explicit, block and
+Jacobi trapezoid), :mod:`.explicit`, :mod:`.block`, :mod:`.implicit` (full
+trapezoid and adaptive, conjugate gradients), and the vector steppers of
+:mod:`simcore.accel.steppers`.
+"""
+from __future__ import annotations
+
+import importlib
+
+from numba.extending import overload
+
+from ..config import NJIT
+
+
+def _impl(scheme, k):
+    cls = scheme.instance_class
+    return importlib.import_module(cls.__module__).IMPL[cls.__name__][k]
+
+
+def refresh(scheme, pos, radius, pi, pj, prm):
+    """See the module docstring (numba only)."""
+    raise NotImplementedError
+
+
+def evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h):
+    """See the module docstring (numba only)."""
+    raise NotImplementedError
+
+
+def advance(scheme, pos, posb, ref, pi, pj, prm, st, h, clipped):
+    """See the module docstring (numba only)."""
+    raise NotImplementedError
+
+
+@overload(refresh, jit_options=NJIT)
+def _refresh(scheme, pos, radius, pi, pj, prm):
+    fn = _impl(scheme, 0)
+    return lambda scheme, pos, radius, pi, pj, prm: fn(scheme, pos, radius, pi, pj, prm)
+
+
+@overload(evaluate, jit_options=NJIT)
+def _evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h):
+    fn = _impl(scheme, 1)
+    return lambda scheme, pos, posb, ref, radius, pi, pj, prm, st, h: fn(scheme, pos, posb, ref, radius, pi, pj, prm,
+                                                                          st, h)
+
+
+@overload(advance, jit_options=NJIT)
+def _advance(scheme, pos, posb, ref, pi, pj, prm, st, h, clipped):
+    fn = _impl(scheme, 2)
+    return lambda scheme, pos, posb, ref, pi, pj, prm, st, h, clipped: fn(scheme, pos, posb, ref, pi, pj, prm, st, h,
+                                                                          clipped)

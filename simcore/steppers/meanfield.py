@@ -1,0 +1,216 @@
+"""The 2-D mean-field steppers on the scalar pass: explicit Euler, block trapezoid, Jacobi trapezoid.
+
+One sweep over the list (:func:`mf_pass_2d`) gives the forces, the energy and,
+for the trapezoids, the diagonal blocks and co-moving terms; the block solve
+and the Jacobi corrections follow (docs/integrators.md).  The pair terms are
+Eq. 1 with one square root and one division per contact (``1/S`` kept per
+pair): the ``kernel='scalar'`` pass, and the one for alpha != 2.
+"""
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+
+from ..cells import min_image
+from ..config import jit
+from .common import RUNNING, inverse_contact_distance, move, wall_observables
+from ..solvers import block_solve_2x2
+
+#: explicit Euler, ``dr = h (F + v_aff)``
+MFExplicit = collections.namedtuple("MFExplicit", ["f", "dr", "drprev", "sinv"])
+#: block trapezoid (``prm.sweeps`` Jacobi corrections make it 'trapezoid-jacobi')
+MFBlock = collections.namedtuple("MFBlock", ["f", "dr", "drprev", "sinv", "du", "tmp", "bxx", "bxy", "byy", "cx",
+                                             "cy", "kp"])
+
+
+def new_explicit(n, drprev):
+    return MFExplicit(np.zeros((n, 2)), np.zeros((n, 2)), drprev, np.zeros(0))
+
+
+def new_block(n, nb, drprev):
+    z = np.zeros(nb)
+    return MFBlock(np.zeros((n, 2)), np.zeros((n, 2)), drprev, np.zeros(0), np.zeros((n, 2)), np.zeros((n, 2)),
+                   z, z.copy(), z.copy(), z.copy(), z.copy(), np.zeros((3, 0)))
+
+
+@jit
+def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hr, f, bxx, bxy, byy, cx, cy,
+               store, kp):
+    """Fused 2-D pass for the mean-field explicit and block schemes.
+
+    One sweep over the list gives the forces (into ``f``), the energy, the
+    largest relative overlap and, with ``want_blocks``, the symmetric diagonal
+    blocks ``dF_i/dr_i = [[bxx, bxy], [bxy, byy]]`` of the bulk bubbles and the
+    co-moving terms ``c_i = sum_j K_ij (a_i - a_j)``, where ``a = hr (y - H/2) x_hat``
+    is the affine displacement over the step (``hr = h * rate``); walls move
+    exactly affinely, so this also carries the prescribed wall motion.  With
+    ``store`` the pair blocks go to ``kp`` (3, m): kxx, kxy, kyy (zero for
+    pairs not in contact), for the Jacobi sweeps of 'trapezoid-jacobi'.  Scalar code
+    with one square root and one division per contact (``sinv = 1/S`` is kept
+    per pair): the ``kernel='scalar'`` pass, and the one for alpha != 2 and
+    for large systems under ``'auto'``; ``simcore.accel`` holds the vector passes.
+    """
+    n = pos.shape[0]
+    for i in range(n):
+        f[i, 0] = 0.0
+        f[i, 1] = 0.0
+    if want_blocks:
+        for i in range(nb):
+            bxx[i] = 0.0
+            bxy[i] = 0.0
+            byy[i] = 0.0
+            cx[i] = 0.0
+            cy[i] = 0.0
+    e = 0.0
+    worst = 0.0
+    harmonic = alpha == 2.0
+    for k in range(pi.size):
+        i = pi[k]
+        j = pj[k]
+        dx = min_image(pos[i, 0] - pos[j, 0], L)
+        dy = pos[i, 1] - pos[j, 1]
+        S = radius[i] + radius[j]
+        r2 = dx * dx + dy * dy
+        if r2 >= S * S:
+            if store:
+                kp[0, k] = 0.0
+                kp[1, k] = 0.0
+                kp[2, k] = 0.0
+            continue
+        ir = 1.0 / np.sqrt(r2)
+        iS = sinv[k]
+        xi = S - r2 * ir
+        q = xi * iS
+        if harmonic:
+            e += 0.5 * xi * q
+            g = ir - iS
+        else:
+            p = q ** (alpha - 1.0)
+            e += S * p * q / alpha
+            g = p * ir
+        if q > worst:
+            worst = q
+        fx = g * dx
+        fy = g * dy
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[j, 0] -= fx
+        f[j, 1] -= fy
+        if want_blocks:
+            if harmonic:
+                c = ir * ir * ir
+            else:
+                c = (g + (alpha - 1.0) * iS * q ** (alpha - 2.0)) * ir * ir
+            kxx = g - c * dx * dx
+            kxy = -c * dx * dy
+            kyy = g - c * dy * dy
+            if store:
+                kp[0, k] = kxx
+                kp[1, k] = kxy
+                kp[2, k] = kyy
+            # K_ij times the relative affine displacement h rate (y_i - y_j) x_hat
+            a = hr * dy
+            if i < nb:  # always, for a list built with the roles (no wall-wall pairs)
+                bxx[i] += kxx
+                bxy[i] += kxy
+                byy[i] += kyy
+                cx[i] += kxx * a
+                cy[i] += kxy * a
+            if j < nb:
+                bxx[j] += kxx
+                bxy[j] += kxy
+                byy[j] += kyy
+                cx[j] -= kxx * a
+                cy[j] -= kxy * a
+    return e, worst
+
+
+@jit
+def _jacobi_sweep(pi, pj, kp, nb, hh, rate, h, f, cx, cy, bxx, bxy, byy, du, tmp):
+    """One block-Jacobi correction of the full trapezoid system (I - h/2 J) du = b.
+
+    ``J du = D du - O du`` with ``(O du)_i = sum_{bulk j} K_ij du_j``; the
+    update solves ``(I - h/2 D_i) du_i' = b_i - h/2 (O du)_i``.  Each sweep
+    multiplies the error of the block solution by about ``h/2 |O| / (1 + h/2 |D|)``,
+    so one sweep makes the scheme second order (the block solve alone is first).
+    """
+    for i in range(nb):
+        tmp[i, 0] = 0.0
+        tmp[i, 1] = 0.0
+    for k in range(pi.size):
+        j = pj[k]
+        if j >= nb or kp[0, k] == 0.0 and kp[1, k] == 0.0 and kp[2, k] == 0.0:
+            continue
+        i = pi[k]
+        kxx, kxy, kyy = kp[0, k], kp[1, k], kp[2, k]
+        tmp[i, 0] += kxx * du[j, 0] + kxy * du[j, 1]
+        tmp[i, 1] += kxy * du[j, 0] + kyy * du[j, 1]
+        tmp[j, 0] += kxx * du[i, 0] + kxy * du[i, 1]
+        tmp[j, 1] += kxy * du[i, 0] + kyy * du[i, 1]
+    for i in range(nb):
+        m00 = 1.0 - hh * bxx[i]
+        m01 = -hh * (bxy[i] + rate)
+        m10 = -hh * bxy[i]
+        m11 = 1.0 - hh * byy[i]
+        b0 = h * f[i, 0] + hh * cx[i] - hh * tmp[i, 0]
+        b1 = h * f[i, 1] + hh * cy[i] - hh * tmp[i, 1]
+        du[i, 0], du[i, 1] = block_solve_2x2(m00, m01, m10, m11, b0, b1)
+
+
+@jit
+def explicit_refresh(s, pos, radius, pi, pj, prm):
+    return MFExplicit(s.f, s.dr, s.drprev, inverse_contact_distance(radius, pi, pj))
+
+
+@jit
+def explicit_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
+    e, worst = mf_pass_2d(pos, radius, s.sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, False, prm.rate * h, s.f,
+                          s.sinv, s.sinv, s.sinv, s.sinv, s.sinv, False, s.f)
+    sig, P = wall_observables(s.f, prm.nb, prm.nw)
+    return e, worst, sig, P
+
+
+@jit
+def explicit_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
+    f, dr, rate, H = s.f, s.dr, prm.rate, prm.H
+    for i in range(prm.nb):
+        dr[i, 0] = h * (f[i, 0] + rate * (pos[i, 1] - 0.5 * H))
+        dr[i, 1] = h * f[i, 1]
+    return move(pos, dr, s.drprev, prm, h), h, -1, False
+
+
+@jit
+def block_refresh(s, pos, radius, pi, pj, prm):
+    kp = np.zeros((3, pi.size)) if prm.sweeps > 0 else s.kp
+    return MFBlock(s.f, s.dr, s.drprev, inverse_contact_distance(radius, pi, pj), s.du, s.tmp, s.bxx, s.bxy, s.byy,
+                   s.cx, s.cy, kp)
+
+
+@jit
+def block_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
+    e, worst = mf_pass_2d(pos, radius, s.sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, True, prm.rate * h, s.f,
+                          s.bxx, s.bxy, s.byy, s.cx, s.cy, prm.sweeps > 0, s.kp)
+    sig, P = wall_observables(s.f, prm.nb, prm.nw)
+    return e, worst, sig, P
+
+
+@jit
+def block_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
+    """Co-moving block trapezoid: ``dr = a + du``, ``(I - h/2 D_i) du_i = h F_i + h/2 c_i``, then the sweeps."""
+    hh = 0.5 * h
+    f, du, rate, H = s.f, s.du, prm.rate, prm.H
+    for i in range(prm.nb):
+        # D_i holds d v_x / d y = rate too
+        du[i, 0], du[i, 1] = block_solve_2x2(1.0 - hh * s.bxx[i], -hh * (s.bxy[i] + rate), -hh * s.bxy[i],
+                                             1.0 - hh * s.byy[i], h * f[i, 0] + hh * s.cx[i], h * f[i, 1] + hh * s.cy[i])
+    for sweep in range(prm.sweeps):
+        _jacobi_sweep(pi, pj, s.kp, prm.nb, hh, rate, h, f, s.cx, s.cy, s.bxx, s.bxy, s.byy, du, s.tmp)
+    for i in range(prm.nb):
+        s.dr[i, 0] = du[i, 0] + h * rate * (pos[i, 1] - 0.5 * H)
+        s.dr[i, 1] = du[i, 1]
+    return move(pos, s.dr, s.drprev, prm, h), h, -1, False
+
+
+IMPL = {"MFExplicit": (explicit_refresh, explicit_evaluate, explicit_advance),
+        "MFBlock": (block_refresh, block_evaluate, block_advance)}
