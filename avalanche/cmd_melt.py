@@ -11,7 +11,7 @@ mass-radius dimension of the largest rigid cluster near phi_c at a larger N.
 
 Example::
 
-    avalanche melt                         # N = 20, 2 widths x 15 phi, ~4 min on 2 cores
+    avalanche melt                         # N = 20, 2 widths x 15 phi (its wall time: data/results/)
     avalanche melt --seeds 3 --t-end 3e4   # three realisations per point, longer relaxation
 """
 from __future__ import annotations

@@ -1,10 +1,11 @@
 """``avalanche simulate {step-strain,stress-ramp,steady-shear}``: run a protocol into a run file."""
 from __future__ import annotations
 
-import math
 import os
 import sys
 import time
+
+from simcore.settings import DEFAULT_DT
 
 from .cli import UsageError
 
@@ -25,7 +26,8 @@ def register(sub):
     d.add_argument("--integrator", default=None,
                    choices=["euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive"],
                    help="default: trapezoid-jacobi (2-D mean-field), trapezoid otherwise")
-    d.add_argument("--dt", type=float, default=None, help="step (tau_d); default 0.1, 0.01 for step-strain")
+    d.add_argument("--dt", type=float, default=None,
+                   help="step (tau_d); default " + ", ".join(f"{v} for {k}" for k, v in DEFAULT_DT.items()))
     d.add_argument("--tol", type=float, default=1e-6, help="local error tolerance of --integrator adaptive")
     d.add_argument("--beta", type=float, default=1e-3, help="background drag of the contact closure")
     pr = p.add_argument_group("protocol")
@@ -44,17 +46,6 @@ def register(sub):
     o.add_argument("--resume", metavar="RUN", help="continue an interrupted run file to its planned end")
     o.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
-
-
-def _finite(name, value, positive=False, nonneg=False):
-    if value is None:
-        return
-    if not math.isfinite(value):
-        raise UsageError(f"--{name} must be a finite number, got {value}")
-    if positive and value <= 0:
-        raise UsageError(f"--{name} must be > 0, got {value}")
-    if nonneg and value < 0:
-        raise UsageError(f"--{name} must be >= 0, got {value}")
 
 
 class Progress:
@@ -84,7 +75,7 @@ class Progress:
 
 def run(args):
     from simcore import protocols
-    from simcore.integrate import IntegratorSettings, default_settings
+    from simcore.settings import RampDrive, ShearDrive, StepDrive, default_settings
     from simcore.protocols import Recording
     from simcore.system import SystemParams
 
@@ -114,35 +105,28 @@ def run(args):
         raise UsageError("give a protocol (step-strain, stress-ramp, steady-shear) or --resume RUN")
     if not args.output:
         raise UsageError("give the run file to write with -o RUN.h5")
-    for name in ("phi", "w", "alpha", "dt", "tol", "beta", "rate", "strain", "gamma", "t_end", "stress_step",
-                 "strain_limit"):
-        _finite(name.replace("_", "-"), getattr(args, name))
-    _finite("rate", args.rate, nonneg=True)
-    if args.protocol == "steady-shear":
-        _finite("rate", args.rate, positive=True)
-        _finite("strain", args.strain, positive=True)
-    _finite("dt", args.dt, positive=True)
-    _finite("tol", args.tol, positive=True)
-    _finite("t-end", args.t_end, positive=True)
-    _finite("stress-step", args.stress_step, positive=True)
-    for k in ("stride", "frame_every"):
-        v = getattr(args, k)
-        if v is not None and v < 0:
-            raise UsageError(f"--{k.replace('_', '-')} must be >= 0")
     out = args.output
     if os.path.exists(out) and not args.overwrite:
         raise UsageError(f"{out} exists; pass --overwrite to replace it or --resume {out} to continue it")
     directory = os.path.dirname(os.path.abspath(out))
     if not os.path.isdir(directory) or not os.access(directory, os.W_OK):
         raise UsageError(f"cannot write {out}: directory {directory} does not exist or is not writable")
-    try:
+    try:  # every parameter is checked by the object that owns it, before any work
         params = SystemParams(n=args.n, phi=args.phi, w=args.w, dim=args.dim, alpha=args.alpha, seed=args.seed)
-        dt = args.dt if args.dt is not None else (0.01 if args.protocol == "step-strain" else 0.1)
-        integrator = args.integrator or default_settings(args.dim, args.drag).integrator
-        if integrator == "trapezoid-jacobi" and args.dim != 2:
-            raise ValueError("--integrator trapezoid-jacobi is implemented in 2-D; use trapezoid in 3-D")
-        settings = IntegratorSettings(integrator=integrator, dt=dt, tol=args.tol, drag=args.drag, beta=args.beta)
-    except ValueError as exc:
+        protocol = "step-strain" if args.protocol == "step-strain" else "steady-shear"
+        settings = default_settings(args.dim, args.drag, protocol=protocol, dt=args.dt, tol=args.tol, beta=args.beta,
+                                    **({"integrator": args.integrator} if args.integrator else {}))
+        settings.check_dim(args.dim)
+        if args.protocol == "steady-shear":
+            ShearDrive(args.rate, args.strain)
+        elif args.protocol == "step-strain":
+            StepDrive(args.gamma, args.t_end)
+        else:
+            RampDrive(args.stress_step, args.strain_limit)
+        default_stride = 1000 if args.protocol == "steady-shear" else 0
+        record = Recording(stride=default_stride if args.stride is None else args.stride,
+                           frame_every=args.frame_every)
+    except (TypeError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     t0 = time.perf_counter()
     if args.protocol == "stress-ramp":
@@ -152,9 +136,6 @@ def run(args):
             progress=lambda d: bar(0, f"sigma {d['sigma']:+.4g} strain {d['strain']:+.4g}"))
     else:
         shear = args.protocol == "steady-shear"
-        default_stride = 1000 if shear else 0
-        record = Recording(stride=default_stride if args.stride is None else args.stride,
-                           frame_every=args.frame_every)
         if shear:
             bar = Progress(args.strain, args.protocol, args.quiet)
             kw = dict(rate=args.rate, strain=args.strain,

@@ -10,8 +10,8 @@ with parametric-bootstrap intervals.
 
 Example::
 
-    avalanche table1 --strain-scale 0.1                 # ~2 min on 2 cores
-    avalanche table1                                    # the paper's strains, ~10 min on 2 cores
+    avalanche table1 --strain-scale 0.1                 # a tenth of the paper's strains
+    avalanche table1                                    # the paper's strains (wall times: data/results/)
     avalanche table1 --sizes 6 12 --seeds 4 --strain-scale 0.25
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Rearrangement events: the drops of the elastic energy (or stress) during steady shear.
 
-Definition (MODEL.md, "Observables"; paper Sec. VI.B): an event is a maximal interval over
+Definition (docs/model.md, "Observables"; paper Sec. VI.B): an event is a maximal interval over
 which the elastic energy ``E`` decreases.  It starts at a local maximum, ends at the next local
 minimum, and its size is ``dE = E(start) - E(end) > 0``.  Sizes are reported in units of the
 mean bubble energy ``E_b = <E>_t / N**2`` (the time average over the analysed run).
@@ -226,7 +226,7 @@ def find_drops(values: np.ndarray, threshold: float = 0.0, *, reduce: bool = Tru
 
 
 def bubble_energy(time: np.ndarray, energy: np.ndarray, n: int) -> float:
-    r"""Mean energy per bubble, ``E_b = <E>_t / N**2`` (MODEL.md, Observables).
+    r"""Mean energy per bubble, ``E_b = <E>_t / N**2`` (docs/model.md, Observables).
 
     .. math:: E_b = \frac{1}{N^2 (t_1 - t_0)} \int_{t_0}^{t_1} E(t)\, dt
 

@@ -7,15 +7,21 @@ is divided by steps x bubbles (at least 300 steps for the three fast
 integrators, so that the set-up of an ``advance`` call, reported in its own
 column, is a few per cent at most).  'euler', 'trapezoid-block' and
 'trapezoid-jacobi' run with both force kernels (``IntegratorSettings.kernel``:
-'vector', the passes of simcore/pairpass.py and simcore/bubblepass.py as
-``simcore.integrate.GROUP_MIN_BUBBLES`` picks them, and 'scalar', the scalar
+'vector', the passes of simcore/accel/pairpass.py and simcore/accel/bubblepass.py as
+``simcore.accel.GROUP_MIN_BUBBLES`` picks them, and 'scalar', the scalar
 pass), alternating run by run so that the ratio is measured side by side
 ('auto', the default, takes the vector passes).  "no rebuild" subtracts the measured cost of
 the rebuilds that happened (rebuild count x the median time of one
 ``build_pairs`` call on the same system).  Each figure is the median of 5
 runs; compile time is measured once, in a fresh process, before any timing.
 
-Usage:  python benchmarks/bench_step.py [--quick] [-o benchmarks/results/step.csv]
+With ``--against DIR`` every figure is measured for this checkout and for the
+checkout at DIR (say, a ``git worktree`` of main), each in a worker process of
+its own that keeps its systems and compiled kernels, the two alternating run
+by run; the table gives both and their ratio, and the compile times of both.
+The CPU model is written beside the table (first line of the CSV).
+
+Usage:  python benchmarks/bench_step.py [--quick] [--against DIR] [-o benchmarks/results/step.csv]
 """
 from __future__ import annotations
 
@@ -26,7 +32,10 @@ import sys
 import time
 
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+if "--worker" in sys.argv:  # a worker for the checkout named after --worker
+    ROOT = os.path.abspath(sys.argv[sys.argv.index("--worker") + 1])
+sys.path.insert(0, ROOT)
 
 from simcore.cells import build_pairs  # noqa: E402
 from simcore.integrate import IntegratorSettings, Runner  # noqa: E402
@@ -51,12 +60,24 @@ print(time.perf_counter() - t0)
 """
 
 
-def compile_time():
+def cpu_model():
+    """The CPU's model name (``/proc/cpuinfo``), for the record beside every table."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+    return platform.processor() or platform.machine()
+
+
+def compile_time(root=ROOT):
     """Import + first call of every kernel in a fresh process: (cold cache, warm cache) seconds."""
     import subprocess
     import tempfile
 
-    root = os.path.join(os.path.dirname(__file__), "..")
     code = _WARM % (INTEGRATORS,)
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=root)
@@ -85,46 +106,72 @@ def equilibrated(n, phi):
     return _SYSTEMS[(n, phi)]
 
 
-def bench(n, phi, integrator, steps, repeats=5, rate=1e-3):
-    """{kernel: (ns per bubble-step, same without rebuilds, rebuilds, us per rebuild, ms per call)}; kernels alternate.
-
-    "ms per call" is what one ``advance`` call costs beyond its steps (the
-    chunk's set-up: tables of the vector pass, work arrays): the median time
-    of a one-step call minus one step at the measured rate.  The step counts
-    are chosen so that it is a few per cent of a timed call at most.
-    """
+def time_run(n, phi, integrator, kern, steps, rate=1e-3):
+    """One timed run: (seconds for ``steps`` steps, seconds for a one-step call, rebuilds, seconds per list build)."""
     s = equilibrated(n, phi)
+    settings = IntegratorSettings(integrator=integrator, dt=0.1, tol=1e-6, kernel=kern)
+    r = Runner(s, settings, rate=rate, stride=1000)
+    r.advance(steps=1)
+    t0 = time.perf_counter()
+    r.advance(steps=1)
+    single = time.perf_counter() - t0
+    b0 = r.rebuilds
+    t0 = time.perf_counter()
+    r.advance(steps=steps)
+    run = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    build_pairs(s.pos, s.radius, s.L, IntegratorSettings().skin, s.role.astype("int8"))
+    return run, single, r.rebuilds - b0, time.perf_counter() - t0
+
+
+class Worker:
+    """A process that times runs with the checkout at ``root`` (``bench_step.py --worker ROOT``)."""
+
+    def __init__(self, root):
+        import subprocess
+
+        self.proc = subprocess.Popen([sys.executable, __file__, "--worker", root], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=root))
+
+    def __call__(self, *args):
+        import json
+
+        self.proc.stdin.write(json.dumps(args) + "\n")
+        self.proc.stdin.flush()
+        return json.loads(self.proc.stdout.readline())
+
+
+def worker_loop():
+    import json
+
+    for line in sys.stdin:
+        print(json.dumps(time_run(*json.loads(line))), flush=True)
+
+
+def bench(n, phi, integrator, steps, repeats=5, timers=None):
+    """{(checkout, kernel): (ns per bubble-step, same without rebuilds, rebuilds, us per rebuild, ms per call)}.
+
+    ``timers`` maps a checkout's name to a function like :func:`time_run` (default: this one, in process);
+    checkouts and kernels alternate run by run.  "ms per call" is what one ``advance`` call costs beyond
+    its steps (the chunk's set-up): the median time of a one-step call minus one step at the measured rate.
+    """
+    timers = timers or {"this": time_run}
     kernels = ("vector", "scalar") if integrator in TWO_KERNELS else ("auto",)
-    runs = {k: [] for k in kernels}
-    single = {k: [] for k in kernels}
-    rebuilds = {k: [] for k in kernels}
+    res = {(c, k): [] for c in timers for k in kernels}
     for _ in range(repeats):
         for kern in kernels:
-            settings = IntegratorSettings(integrator=integrator, dt=0.1, tol=1e-6, kernel=kern)
-            r = Runner(s, settings, rate=rate, stride=1000)
-            r.advance(steps=1)
-            t0 = time.perf_counter()
-            r.advance(steps=1)
-            single[kern].append(time.perf_counter() - t0)
-            b0 = r.rebuilds
-            t0 = time.perf_counter()
-            r.advance(steps=steps)
-            runs[kern].append(time.perf_counter() - t0)
-            rebuilds[kern].append(r.rebuilds - b0)
-    tb = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        build_pairs(s.pos, s.radius, s.L, IntegratorSettings().skin, s.role)
-        tb.append(time.perf_counter() - t0)
-    nbub = s.pos.shape[0]
+            for c, fn in timers.items():
+                res[(c, kern)].append(fn(n, phi, integrator, kern, steps))
+    nbub = n * n  # bubbles in all (2-D): bulk and both walls
     out = {}
-    for kern in kernels:
-        med = statistics.median(runs[kern])
-        reb = statistics.median(rebuilds[kern])
+    for key, rows in res.items():
+        med = statistics.median(r[0] for r in rows)
+        reb = statistics.median(r[2] for r in rows)
+        tb = statistics.median(r[3] for r in rows)
         per = med / steps / nbub * 1e9
-        per_no = (med - reb * statistics.median(tb)) / steps / nbub * 1e9
-        call = (statistics.median(single[kern]) - med / steps) * 1e3
-        out[kern] = (per, per_no, reb, statistics.median(tb) * 1e6, call)
+        per_no = (med - reb * tb) / steps / nbub * 1e9
+        call = (statistics.median(r[1] for r in rows) - med / steps) * 1e3
+        out[key] = (per, per_no, reb, tb * 1e6, call)
     return out
 
 
@@ -133,38 +180,52 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="fewer steps (a smoke run)")
     ap.add_argument("--sizes", type=int, nargs="+", default=[12, 30, 100, 300])
     ap.add_argument("--phis", type=float, nargs="+", default=[1.0, 0.85])
+    ap.add_argument("--integrators", nargs="+", default=INTEGRATORS, choices=INTEGRATORS)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--against", metavar="DIR", help="a second checkout, measured side by side ('main')")
     ap.add_argument("--big-below-jamming", action="store_true",
                     help="also run N >= 300 below phi = 1 (FIRE on 90 000 bubbles near jamming takes long)")
     ap.add_argument("-o", "--output", default=os.path.join(os.path.dirname(__file__), "results", "step.csv"))
     args = ap.parse_args(argv)
     sys.stdout.reconfigure(line_buffering=True)
-    cold, warm = compile_time()
-    print(f"compile: first call of every kernel in a fresh process {cold:.1f} s with an empty numba cache, "
-          f"{warm:.1f} s from the cache")
+    roots = {"this": ROOT} if not args.against else {"this": ROOT, "main": os.path.abspath(args.against)}
+    cpu = cpu_model()
+    print(f"cpu: {cpu}")
+    for name, root in roots.items():
+        cold, warm = compile_time(root)
+        print(f"compile ({name}): first call of every kernel in a fresh process {cold:.1f} s with an empty numba "
+              f"cache, {warm:.1f} s from the cache")
+    timers = {"this": time_run} if not args.against else {c: Worker(r) for c, r in roots.items()}
     rows = []
-    print(f"{'N':>4} {'phi':>5} {'integrator':>16} {'kernel':>7} {'ns/bubble-step':>15} {'no rebuild':>11} "
-          f"{'rebuilds':>9} {'us/rebuild':>10} {'ms/call':>8} {'steps':>6}")
+    print(f"{'N':>4} {'phi':>5} {'integrator':>16} {'kernel':>7} {'checkout':>8} {'ns/bubble-step':>15} "
+          f"{'no rebuild':>11} {'rebuilds':>9} {'us/rebuild':>10} {'ms/call':>8} {'steps':>6}")
     for n in args.sizes:
         for phi in args.phis:
             if n >= 300 and phi < 1.0 and not args.big_below_jamming:
                 continue
-            for integ in INTEGRATORS:
+            for integ in args.integrators:
                 work = 3e6 if integ in TWO_KERNELS else 6e5
                 steps = max(300 if integ in TWO_KERNELS else 20, int(work / n**2))
                 if args.quick:
                     steps = max(10, steps // 20)
-                for kern, (per, per_no, reb, tb, call) in bench(n, phi, integ, steps).items():
-                    rows.append((n, phi, integ, kern, per, per_no, reb, tb, steps, call))
-                    print(f"{n:>4} {phi:>5} {integ:>16} {kern:>7} {per:>15.1f} {per_no:>11.1f} {reb:>9.0f} {tb:>10.1f} "
-                          f"{call:>8.2f} {steps:>6}", flush=True)
+                out = bench(n, phi, integ, steps, args.repeats, timers)
+                for (c, kern), (per, per_no, reb, tb, call) in out.items():
+                    rows.append((n, phi, integ, kern, c, per, per_no, reb, tb, steps, call))
+                    ratio = f"  this/main {out[('this', kern)][0] / per:.3f}" if c == "main" else ""
+                    print(f"{n:>4} {phi:>5} {integ:>16} {kern:>7} {c:>8} {per:>15.1f} {per_no:>11.1f} {reb:>9.0f} "
+                          f"{tb:>10.1f} {call:>8.2f} {steps:>6}{ratio}", flush=True)
     os.makedirs(os.path.dirname(args.output), exist_ok=True)
     with open(args.output, "w") as fh:
-        fh.write("n,phi,integrator,kernel,ns_per_bubble_step,ns_per_bubble_step_no_rebuild,rebuilds,us_per_rebuild,"
-                 "steps,ms_per_call\n")
+        fh.write(f"# cpu: {cpu}\n")
+        fh.write("n,phi,integrator,kernel,checkout,ns_per_bubble_step,ns_per_bubble_step_no_rebuild,rebuilds,"
+                 "us_per_rebuild,steps,ms_per_call\n")
         for r in rows:
             fh.write(",".join(str(x) for x in r) + "\n")
     print(f"wrote {args.output}")
 
 
 if __name__ == "__main__":
-    main()
+    if "--worker" in sys.argv:
+        worker_loop()
+    else:
+        main()

@@ -21,13 +21,17 @@ every rebuild and move less than ``skin / 2`` between rebuilds.
 """
 from __future__ import annotations
 
-import numpy as np
-from llvmlite import ir
-from numba.core import cgutils, types
-from numba.extending import intrinsic
+import collections
+import importlib
 
-from .config import jit
-from .accel.lanes import I32, I64, V8, VB, VI64, broadcast, require, splat
+import numpy as np
+from numba.extending import overload
+
+from .config import NJIT_INNER, jit, jit_inner
+
+#: the scalar candidate test of the 2-D list build (:func:`_run`); ``simcore.accel.cells8.LaneCandidates``
+#: is its vector twin, same pairs in the same order
+Candidates = collections.namedtuple("Candidates", ["width"])
 
 
 @jit
@@ -57,7 +61,13 @@ def _axis_offsets(nc, periodic, out):
 
 
 @jit
-def build_pairs(pos, radius, L, skin, exclude_group, lanes=True):
+def build_pairs(pos, radius, L, skin, exclude_group):
+    """Verlet list of all pairs within ``R_i + R_j + skin`` (:func:`build_pairs_with` the scalar candidate test)."""
+    return build_pairs_with(Candidates(1), pos, radius, L, skin, exclude_group)
+
+
+@jit_inner
+def build_pairs_with(lanes, pos, radius, L, skin, exclude_group):
     """Verlet list of all pairs within ``R_i + R_j + skin``.
 
     Parameters
@@ -74,10 +84,10 @@ def build_pairs(pos, radius, L, skin, exclude_group, lanes=True):
         interact only through the bulk; such contacts occur only for n = 3 at
         overlaps beyond the blow-up bound); zeros keep every pair.
 
-    lanes : bool
-        2-D only: test the candidates eight at a time in vector lanes
-        (:func:`_run8`) or one by one (:func:`_run`, its scalar twin); the list
-        is the same, in the same order.
+    lanes : Candidates or simcore.accel.cells8.LaneCandidates
+        2-D only: test the candidates one by one (:func:`_run`) or eight at a
+        time in vector lanes (``accel.cells8``); the list is the same, in the
+        same order.
 
     Returns
     -------
@@ -123,7 +133,7 @@ def build_pairs(pos, radius, L, skin, exclude_group, lanes=True):
     noy = _axis_offsets(nc1, False, offy)
     noz = _axis_offsets(nc2, True, offz) if d == 3 else 1
     # Fill a buffer in a helper that never reassigns it: reassigning arrays
-    # inside the sweep made numba emit reference-count updates per visit (50 ns each).
+    # inside the sweep makes numba emit reference-count updates per visit.
     cap = 8 * n + 16
     while True:
         pi = np.empty(cap, np.int64)
@@ -135,7 +145,7 @@ def build_pairs(pos, radius, L, skin, exclude_group, lanes=True):
         cap *= 2
 
 
-@jit
+@jit_inner
 def _build_pairs_2d(pos, radius, L, skin, exclude_group, nc0, nc1, w0, w1, ymin, lanes):
     """:func:`build_pairs` in 2-D: cells as contiguous runs, rows of cells as ranges, a branch-free test.
 
@@ -205,88 +215,30 @@ def _run(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
     return m
 
 
-@intrinsic
-def _candidates8(typingctx, i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
-    """Vector body of :func:`_run8`: eight candidates per vector, accepted ones compress-stored in order."""
-    for a, name in ((member, "member"), (sg, "sg"), (pi, "pi"), (pj, "pj")):
-        require(a, 1, types.int64, name)
-    for a, name in ((sx, "sx"), (sy, "sy"), (sr, "sr")):
-        require(a, 1, types.float64, name)
-    sig = types.int64(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m)
-
-    def codegen(context, builder, sig, args):
-        i, xi, yi, ri, gi, lo, hi = args[:7]
-        ma, xa, ya, ra, ga = [context.make_array(t)(context, builder, v) for t, v in zip(sig.args[7:12], args[7:12])]
-        pia, pja = [context.make_array(t)(context, builder, v) for t, v in zip(sig.args[14:16], args[14:16])]
-        mod = builder.module
-        load_d = cgutils.get_or_insert_function(mod, ir.FunctionType(V8, [V8.as_pointer(), I32, VB, V8]),
-                                                "llvm.masked.load.v8f64.p0")
-        load_i = cgutils.get_or_insert_function(mod, ir.FunctionType(VI64, [VI64.as_pointer(), I32, VB, VI64]),
-                                                "llvm.masked.load.v8i64.p0")
-        compress = cgutils.get_or_insert_function(mod, ir.FunctionType(ir.VoidType(), [VI64, I64.as_pointer(), VB]),
-                                                  "llvm.masked.compressstore.v8i64")
-        floor = cgutils.get_or_insert_function(mod, ir.FunctionType(V8, [V8]), "llvm.floor.v8f64")
-        ctpop = cgutils.get_or_insert_function(mod, ir.FunctionType(ir.IntType(8), [ir.IntType(8)]), "llvm.ctpop.i8")
-        vxi, vyi, vri, vL, vinvL = [broadcast(builder, x) for x in (xi, yi, ri, args[12], args[13])]
-
-        def splat_i(x):
-            v = builder.insert_element(ir.Constant(VI64, ir.Undefined), x, ir.Constant(I32, 0))
-            return builder.shuffle_vector(v, v, ir.Constant(ir.VectorType(I32, 8), [0] * 8))
-
-        vi, vgi = splat_i(i), splat_i(gi)
-        lane = ir.Constant(VI64, list(range(8)))
-        mptr = cgutils.alloca_once_value(builder, args[16])
-        nit = builder.sdiv(builder.add(builder.sub(hi, lo), ir.Constant(I64, 7)), ir.Constant(I64, 8))
-        with cgutils.for_range(builder, nit) as loop:
-            k = builder.add(lo, builder.mul(loop.index, ir.Constant(I64, 8)))
-            live = builder.icmp_signed("<", lane, splat_i(builder.sub(hi, k)))  # the run's last vector is partial
-
-            def ld(arr, fn, ty):
-                p = builder.bitcast(builder.gep(arr.data, [k]), ty.as_pointer())
-                return builder.call(fn, [p, ir.Constant(I32, 8), live, ir.Constant(ty, None)])
-
-            j = ld(ma, load_i, VI64)
-            # the operations of _run, lane by lane
-            u = builder.fsub(vxi, ld(xa, load_d, V8))
-            u = builder.fsub(u, builder.fmul(vL, builder.call(floor, [builder.fadd(builder.fmul(u, vinvL), splat(0.5))])))
-            v = builder.fsub(vyi, ld(ya, load_d, V8))
-            cut = builder.fadd(vri, ld(ra, load_d, V8))
-            near = builder.fcmp_ordered("<", builder.fadd(builder.fmul(u, u), builder.fmul(v, v)), builder.fmul(cut, cut))
-            free = builder.icmp_signed("==", builder.and_(vgi, ld(ga, load_i, VI64)), ir.Constant(VI64, [0] * 8))
-            ok = builder.and_(builder.and_(builder.and_(builder.icmp_signed(">", j, vi), free), near), live)
-            mm = builder.load(mptr)
-            builder.store(vi, builder.bitcast(builder.gep(pia.data, [mm]), VI64.as_pointer()), align=8)
-            builder.call(compress, [j, builder.gep(pja.data, [mm]), ok])
-            cnt = builder.zext(builder.call(ctpop, [builder.bitcast(ok, ir.IntType(8))]), I64)
-            builder.store(builder.add(mm, cnt), mptr)
-        return builder.load(mptr)
-
-    return sig, codegen
+def _runs(tester, i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
+    """The candidate test ``tester`` names (numba only): :func:`_run`, or the ``run`` of its class's module."""
+    raise NotImplementedError
 
 
-@jit
-def _run8(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
-    """:func:`_run` in vector lanes; writes up to 8 entries past the returned count (the buffers must hold them)."""
-    return _candidates8(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m)
+@overload(_runs, jit_options=NJIT_INNER)
+def _runs_impl(tester, i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
+    cls = tester.instance_class
+    fn = _run if cls is Candidates else importlib.import_module(cls.__module__).run
+
+    def impl(tester, i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
+        return fn(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m)
+    return impl
 
 
-@jit
-def _runs(lanes, i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
-    """:func:`_run8` or :func:`_run`."""
-    if lanes:
-        return _run8(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m)
-    return _run(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m)
-
-
-@jit
+@jit_inner
 def _sweep_2d(pos, radius, L, skin, exclude_group, cell, start, member, sx, sy, sr, sg, nc0, nc1, most, pi, pj,
               lanes):
     """The pair sweep of :func:`_build_pairs_2d`; -1 if the buffers are too small.
 
     ``most`` bounds what one bubble may write past its last accepted pair
     (9 cells of the fullest size, plus 8 for the vector runs): every
-    candidate is written before its test decides.  ``lanes`` picks
-    :func:`_run8` or :func:`_run` (same pairs, same order).
+    candidate is written before its test decides.  ``lanes`` picks the
+    candidate test (:func:`build_pairs_with`; same pairs, same order).
     """
     n = pos.shape[0]
     cap = pi.size

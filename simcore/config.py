@@ -70,10 +70,22 @@ numba.config.CACHE_DIR = CACHE_DIR
 
 NJIT = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")
 
+#: the settings of the generic kernels that are compiled only into their cached callers (:func:`jit_inner`)
+NJIT_INNER = dict(NJIT, cache=False)
+
+
 def jit(fn):
     """Decorate ``fn`` with the project's numba settings."""
     numba.config.CACHE_DIR = CACHE_DIR  # numba reloads its config from the environment at each compile
     return numba.njit(**NJIT)(fn)
+
+
+def jit_inner(fn):
+    """Like :func:`jit`, without an on-disk cache of its own: for a generic kernel (the time loop, the list
+    build) whose callers are cached, one per backend.  numba's cache index of a function names the types of
+    every specialisation it holds, and reading it imports their modules; kept apart, the scalar entry
+    points' indexes never name (so never import) the vector backend's types."""
+    return numba.njit(**NJIT_INNER)(fn)
 
 
 _ANNOUNCED = set()

@@ -1,4 +1,4 @@
-"""Pair kernels of the bubble model (paper Eq. 1, MODEL.md "Interactions").
+"""Pair kernels of the bubble model (paper Eq. 1, docs/model.md "Interactions").
 
 For a pair with centre separation ``r_ij`` (minimum image along the periodic
 axes, every axis but 1), ``S = R_i + R_j`` and overlap ``xi = S - |r_ij| > 0``:
@@ -9,7 +9,7 @@ axes, every axis but 1), ``S = R_i + R_j`` and overlap ``xi = S - |r_ij| > 0``:
   ``p = (xi/S)**(alpha-1)``, ``K = (p / r)(I - u u^T) - (alpha - 1)/S (xi/S)**(alpha-2) u u^T``
   (alpha = 2: ``(1/r - 1/S) I - r_ij r_ij^T / r**3``).
 
-Units: F0 = 1, <R> = 1 (MODEL.md).  Every kernel takes the Verlet list
+Units: F0 = 1, <R> = 1 (docs/model.md).  Every kernel takes the Verlet list
 ``(pi, pj)`` and ignores listed pairs that do not overlap (strictly repulsive).
 Forces are accumulated in list order, so results are bit-reproducible.
 """
@@ -166,7 +166,7 @@ def diagonal_blocks(pi, pj, kblocks, contact, n, blocks):
 
 
 def wall_stress(f, role):
-    """Shear stress and pressure on the walls, per wall bubble (MODEL.md "Observables").
+    """Shear stress and pressure on the walls, per wall bubble (docs/model.md "Observables").
 
     ``f`` holds the forces that the bulk exerts on the wall bubbles (computed
     from a list that excludes wall-wall pairs, e.g. ``build_pairs(..., role)``;

@@ -10,23 +10,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cells import build_pairs, rebuild_due, wrap
-from .config import jit
+from .cells import rebuild_due, wrap
+from .config import jit, jit_inner
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
-from .steppers import advance, evaluate, refresh
+from .steppers import advance, build_list, evaluate, refresh
 
 # status codes of run_loop
 RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED = 0, 1, 2, 3, 4
 
 
-@jit
-def _refresh_list(pos, image, ref, radius, group, prm, st):
+@jit_inner
+def _refresh_list(scheme, pos, image, ref, radius, group, prm, st):
     """Wrap the periodic axes, rebuild the Verlet list and take ``pos`` as its reference."""
     s = st[0]
     s.strain_ref = s.strain
     wrap(pos, image, prm.L)
-    pi, pj = build_pairs(pos, radius, prm.L, prm.skin, group)
+    pi, pj = build_list(scheme, pos, radius, prm.L, prm.skin, group)
     ref[:] = pos
     s.rebuilds += 1
     return pi, pj
@@ -34,6 +34,12 @@ def _refresh_list(pos, image, ref, radius, group, prm, st):
 
 @jit
 def run_loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme):
+    """:func:`loop` for the scalar steppers (cached here; the vector ones: ``accel.steppers.run_loop_vector``)."""
+    return loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme)
+
+
+@jit_inner
+def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme):
     """Advance the system until ``prm.step_end``, ``prm.t_end`` or a full buffer.
 
     ``pos``, ``image``, ``ref``, ``st`` and the buffers are updated in place;
@@ -64,7 +70,7 @@ def run_loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, s
         if due < 0:
             due = 1 if rebuild_due(pos, ref, strain - s.strain_ref, prm.H, prm.skin, ycut) else 0
         if due == 1:
-            pi, pj = _refresh_list(pos, image, ref, radius, group, prm, st)
+            pi, pj = _refresh_list(scheme, pos, image, ref, radius, group, prm, st)
             scheme = refresh(scheme, pos, radius, pi, pj, prm)
         h = s.h
         clipped = t + h > prm.t_end

@@ -1,4 +1,4 @@
-"""Mechanical equilibrium: FIRE and the paper's own dynamics (MODEL.md "Equilibration").
+"""Mechanical equilibrium: FIRE and the paper's own dynamics (docs/model.md "Equilibration").
 
 The kernel :func:`relax` moves two kinds of degrees of freedom:
 
@@ -20,10 +20,9 @@ Methods
     (w = 0.75 and 0.10, phi = 1.0, 0.9, 0.85; ``benchmarks/bench_minimize.py``,
     results in docs/performance.md): ``dt0 = 0.1``, ``dt_max = 0.5`` (MD time,
     unit masses), ``N_delay = 5``, ``f_inc = 1.1``, ``f_dec = 0.5``,
-    ``alpha0 = 0.1``, ``f_alpha = 0.99``.  ``dt_max = 0.5`` took 0.7 s for the
-    six packings against 2.2 s at 1.0 (46 000 against 6 800 iterations at
-    w = 0.75, phi = 0.85); the paper's dynamics took 59 s and stopped at a
-    residual of 6e-12 after 2e6 iterations at w = 0.1, phi = 0.85.
+    ``alpha0 = 0.1``, ``f_alpha = 0.99``: the fastest of the settings compared
+    in ``benchmarks/results/minimize.csv``, where the paper's dynamics is
+    timed too.
 ``overdamped``
     The paper's procedure: explicit Euler steps of Eq. 3 with ``<v_j> = 0``,
     ``r += dt F`` at ``dt = dt0``.  Slow near the jamming point, where the
@@ -264,7 +263,7 @@ def run_relax(pos, radius, L, H, alpha, exclude, group, free_axes, applied, sett
 
 
 def equilibrate(system, settings: FireSettings | None = None, require: bool = True):
-    """The paper's two-stage equilibration, in place (MODEL.md "Equilibration").
+    """The paper's two-stage equilibration, in place (docs/model.md "Equilibration").
 
     1. Each wall relaxes along its line (plane) under its own springs only,
        then its relative positions are frozen.

@@ -25,7 +25,7 @@ from . import runfile
 from .cells import build_pairs
 from .forces import energy as _energy, forces, wall_stress
 from .runner import BlowUpError, Runner
-from .settings import IntegratorSettings, default_settings
+from .settings import IntegratorSettings, RampDrive, ShearDrive, StepDrive, default_settings
 from .state import checkpoint_fields, from_checkpoint
 from .minimize import FireSettings, equilibrate, run_relax
 from .system import SystemParams, build_system
@@ -166,10 +166,7 @@ def steady_shear(path, params: SystemParams, settings: IntegratorSettings | None
     those of the full-resolution series.
     """
     settings = settings or default_settings(params.dim)
-    if not (math.isfinite(rate) and rate > 0):
-        raise ValueError(f"rate must be > 0 for steady shear, got {rate}")
-    if not (math.isfinite(strain) and strain > 0):
-        raise ValueError(f"strain must be > 0, got {strain}")
+    ShearDrive(rate, strain)
     record = record or Recording()
     return _runner_protocol(path, params, settings, "steady-shear", rate, strain / rate, 0.0, record, overwrite,
                             progress, fire, extra_attrs={"strain_total": strain})
@@ -185,10 +182,7 @@ def step_strain(path, params: SystemParams, settings: IntegratorSettings | None 
     right after it and at the end.
     """
     settings = settings or default_settings(params.dim, protocol="step-strain")
-    if not math.isfinite(gamma) or gamma == 0:
-        raise ValueError(f"gamma must be a finite non-zero strain, got {gamma}")
-    if not (math.isfinite(t_end) and t_end > 0):
-        raise ValueError(f"t_end must be > 0, got {t_end}")
+    StepDrive(gamma, t_end)
     record = record or Recording(stride=0)
     grid = log_grid(t_end, record.points_per_decade)
 
@@ -283,10 +277,7 @@ def stress_ramp(path, params: SystemParams, *, stress_step=2e-4, strain_limit=10
     elastic_energy, shear_stress, pressure, residual_force, iterations, slip;
     positions at every static point (periodic coordinates wrapped).
     """
-    if not (stress_step > 0 and math.isfinite(stress_step)):
-        raise ValueError(f"stress_step must be > 0, got {stress_step}")
-    if not (strain_limit > 0):
-        raise ValueError(f"strain_limit must be > 0, got {strain_limit}")
+    RampDrive(stress_step, strain_limit, max_points)
     system, reports, e_wall = prepare(params, fire)
     rf = ramp_fire or FireSettings(ftol=1e-10, max_iter=500_000)
     p = params

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 
 import numpy as np
@@ -98,14 +99,17 @@ _VECTOR_FAILED = []  # the reason, once the vector backend failed to compile in 
 
 
 def _compile_failure(exc) -> bool:
-    """Whether ``exc`` came from compiling (numba or llvmlite), not from running, a kernel."""
+    """Whether ``exc`` came from compiling the vector backend (numba, llvmlite or the IR builders of
+    :mod:`simcore.accel`, whose Python code runs only while numba generates code), not from running it."""
     from numba.core.errors import NumbaError
 
     if isinstance(exc, NumbaError):
         return True
+    accel = os.path.dirname(os.path.abspath(__file__)) + os.sep + "accel" + os.sep
     tb = exc.__traceback__
     while tb is not None:
-        if "llvmlite" in tb.tb_frame.f_code.co_filename:
+        name = os.path.abspath(tb.tb_frame.f_code.co_filename)
+        if "llvmlite" in name or name.startswith(accel):
             return True
         tb = tb.tb_next
     return False
@@ -160,11 +164,15 @@ class Runner:
     def _new_scheme(self):
         n, d = self.pos.shape
         if self.vector:
+            from .accel.steppers import run_loop_vector
+
             self.scheme = vector_scheme(self.settings, self.geometry, self.radius, self.settings.skin)
             self.posb = np.empty((n, d))
+            self._loop = run_loop_vector
         else:
             self.scheme = scalar_scheme(self.settings, n, d, self.geometry.n_bulk, self.pi.size, self.vel, self.drprev)
             self.posb = np.empty((0, d))
+            self._loop = run_loop
 
     # -- state access
     @property
@@ -253,7 +261,7 @@ class Runner:
         """One call of the time loop (the first one in a process may compile it; see :func:`config.compiling`)."""
         with config.compiling(f"the {self.stepper} time loop"):
             try:
-                status, self.pi, self.pj, self.scheme = run_loop(
+                status, self.pi, self.pj, self.scheme = self._loop(
                     self.pos, self.posb, self.image, self.ref, self.radius, self.group, self.pi, self.pj, prm,
                     self.state, self.grid, self.buffers, self.scheme)
                 return status

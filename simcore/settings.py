@@ -140,3 +140,43 @@ def loop_params(settings: IntegratorSettings, geometry, rate: float, e_wall: flo
                       int(g.n_bulk), int(g.n_wall), int(step_end), int(stride), int(frame_every),
                       int(settings.cg_maxit), int(settings.sweeps if settings.integrator == "trapezoid-jacobi" else 0),
                       settings.drag == "contact", bool(final), bool(extrema))
+
+
+@dataclasses.dataclass(frozen=True)
+class ShearDrive:
+    """Steady shear: walls at ``+-rate H / 2`` up to a total ``strain`` (paper Sec. VI)."""
+
+    rate: float = 1e-5
+    strain: float = 1.0
+
+    def __post_init__(self):
+        check_positive("rate", self.rate)
+        check_positive("strain", self.strain)
+
+
+@dataclasses.dataclass(frozen=True)
+class StepDrive:
+    """Step strain: an affine step ``gamma`` (non-zero, either sign), then relaxation up to ``t_end`` (Sec. IV)."""
+
+    gamma: float = 1e-5
+    t_end: float = 1e4
+
+    def __post_init__(self):
+        if not (isinstance(self.gamma, (int, float)) and math.isfinite(self.gamma) and self.gamma != 0):
+            raise ValueError(f"gamma must be a finite non-zero strain, got {self.gamma!r}")
+        check_positive("t_end", self.t_end)
+
+
+@dataclasses.dataclass(frozen=True)
+class RampDrive:
+    """Stress ramp: the wall stress raised by ``stress_step`` until the strain passes ``strain_limit`` (Sec. V)."""
+
+    stress_step: float = 2e-4
+    strain_limit: float = 10.0
+    max_points: int = 2000
+
+    def __post_init__(self):
+        check_positive("stress_step", self.stress_step)
+        check_positive("strain_limit", self.strain_limit)
+        if not (isinstance(self.max_points, (int, np.integer)) and self.max_points > 0):
+            raise ValueError(f"max_points must be a positive integer, got {self.max_points!r}")

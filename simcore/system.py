@@ -1,4 +1,4 @@
-"""Building a system of bubbles and walls (paper Sec. III, MODEL.md "Geometry", "Radii").
+"""Building a system of bubbles and walls (paper Sec. III, docs/model.md "Geometry", "Radii").
 
 Index layout of every array in the project: the ``n_bulk`` bulk bubbles come
 first, then the ``n_wall`` bubbles of the bottom wall, then the ``n_wall`` of
@@ -85,7 +85,7 @@ class SystemParams:
 
     @property
     def L(self) -> float:
-        """Periodic length: ``phi = n**d <v_d R**d> / L**d`` (MODEL.md "Geometry")."""
+        """Periodic length: ``phi = n**d <v_d R**d> / L**d`` (docs/model.md "Geometry")."""
         return box_length(self.n, self.phi, self.w, self.dim)
 
     @property

@@ -84,7 +84,7 @@ CASES = [(8, 1.0, 0.75, 0), (8, 0.85, 0.1, 1), (12, 1.0, 0.1, 2), (12, 0.85, 0.7
 
 
 def fused_scalar_case(which, seed, hr):
-    """A random or an equilibrated (noisy) packing, its list, and the scalar fused pass (integrate.mf_pass_2d) on it.
+    """A random or an equilibrated (noisy) packing, its list, and the scalar fused pass (steppers.meanfield.mf_pass_2d) on it.
 
     Returns ``(s, pos, pi, pj, f, blocks, e, worst, kp)``: the system, the positions, the list, the forces, the
     bulk's ``[bxx, bxy, byy, cx, cy]``, the energy, the largest relative overlap and the stored pair blocks.

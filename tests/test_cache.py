@@ -2,7 +2,7 @@
 
 A kernel that numba cannot cache (a global array it refers to, for one) is compiled anew in every process:
 30 s per worker and per CLI call, silently.  A fresh process runs one step of each vector integrator with the
-project's cache; a second one must find every ``run_loop`` specialisation (one per stepper) there and compile none.
+project's cache; a second one must find every ``run_loop_vector`` specialisation (one per stepper) there and compile none.
 """
 import json
 import os
@@ -16,12 +16,12 @@ ROOT = os.path.join(os.path.dirname(__file__), "..")
 CODE = """
 import json
 from simcore.integrate import IntegratorSettings, Runner
-from simcore.loop import run_loop
+from simcore.accel.steppers import run_loop_vector
 from simcore.system import SystemParams, build_system
 s = build_system(SystemParams(n=4, phi=1.0, seed=0))
 for integ in ("euler", "trapezoid-block", "trapezoid-jacobi"):
     Runner(s, IntegratorSettings(integrator=integ), rate=1e-3, stride=1).advance(steps=2)
-st = run_loop.stats
+st = run_loop_vector.stats
 print(json.dumps([sum(st.cache_hits.values()), sum(st.cache_misses.values())]))
 """
 
@@ -34,7 +34,7 @@ def _run():
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def test_run_loop_loads_from_the_cache():
+def test_time_loop_loads_from_the_cache():
     _run()  # fills the cache if this test runs first (then it compiles, once)
     hits, misses = _run()
-    assert misses == 0 and hits >= 1, f"run_loop compiled again in a fresh process: {hits} hits, {misses} misses"
+    assert misses == 0 and hits >= 1, f"run_loop_vector compiled again in a fresh process: {hits} hits, {misses} misses"

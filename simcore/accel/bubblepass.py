@@ -1,6 +1,6 @@
 """The 2-D mean-field steps (explicit, block trapezoid, Jacobi trapezoid) in group form: eight bubbles per vector.
 
-:mod:`simcore.pairpass` evaluates each pair of the half Verlet list once, in
+:mod:`simcore.accel.pairpass` evaluates each pair of the half Verlet list once, in
 the lanes of a vector, transposes the eight terms into a row per pair, and
 sums the rows per bubble in a second pass (the pull).  Timed alone, the
 transpose and the row stores cost as much as the pair arithmetic, and the
@@ -41,9 +41,8 @@ The pair arithmetic is :meth:`pairpass.PairLanes.group_terms`: the terms of
 :func:`pairpass.row_terms`, with the image from ``X`` instead of a test at
 every step and with each product that a sum takes fused into a multiply-add
 (``llvm.fma``, one rounding, the same bits on every target).  The group
-kernels evaluate each pair twice, so this arithmetic is their cost: the two
-changes took the block trapezoid's pass at N = 30 from 16.5 to 13.9 ns per
-bubble in a tight loop (docs/performance.md).  For the pair taken as
+kernels evaluate each pair twice, so this arithmetic is their cost
+(docs/performance.md).  For the pair taken as
 ``(i, j)`` the separation ``r_i - r_j`` is exactly minus that of ``(j, i)``
 and every operation is odd or even in it, so bubble ``j`` gets exactly the
 opposite force (Newton's third law to the bit).  Each bubble's sum runs over
@@ -57,12 +56,12 @@ The deep-overlap count is taken on both sides of each pair (both see the same
 ``r^2`` and ``S^2`` to the bit) and halved.
 
 Each bubble's terms are added in the order in which the scalar pass
-``integrate.mf_pass_2d`` scatters them (a bubble's pairs as second partner
+``steppers.meanfield.mf_pass_2d`` scatters them (a bubble's pairs as second partner
 come earlier in the list), but that pass rounds each product on its own, so
 the two agree to round-off (about 1e-16 of the pair terms), as do this
-module's sums and :mod:`simcore.pairpass`'s.
+module's sums and :mod:`simcore.accel.pairpass`'s.
 
-Entry points (``integrate.GROUP_MIN_BUBBLES`` says where run_chunk takes them):
+Entry points (``accel.GROUP_MIN_BUBBLES`` says where the vector steppers take them):
 
 - :func:`bubble_step`: the explicit or block-trapezoid step, sums and move in
   one pass (the explicit one without the block terms it does not use);

@@ -4,7 +4,7 @@ One force evaluation of the harmonic (alpha = 2) bubble model in 2-D gives, per
 bubble, eight numbers: the force ``F_i``, the symmetric diagonal block
 ``dF_i/dr_i`` (``bxx, bxy, byy``), the co-moving term ``c_i = sum_j K_ij (a_i - a_j)``
 of the block trapezoid (``a = hr (y - H/2) x_hat``, ``hr = h * rate``) and the
-bubble's share of the energy.  :func:`integrate.mf_pass_2d` does it in one
+bubble's share of the energy.  :func:`simcore.steppers.meanfield.mf_pass_2d` does it in one
 scalar sweep over the half Verlet list, scattering 14 numbers per pair into
 both partners; that scatter, not the arithmetic, is what it spends its time on.
 This module splits the pass in two, each in the form the CPU does best:
@@ -29,14 +29,13 @@ a second position buffer and the Verlet rebuild test, eight bubbles per
 vector.  ``trapezoid-jacobi`` first stores the inverse blocks
 (:func:`block_rows`) and runs its sweeps (:func:`jacobi_rows`, a block-Jacobi
 sweep towards the full trapezoid system, in vector lanes too, from the pair
-blocks kept in the rows).  At N = 30 the whole block-trapezoid step costs
-about 0.4 of the scalar one (docs/performance.md).  The rows are 64 bytes per pair and
+blocks kept in the rows; its cost against the scalar pass: docs/performance.md).  The rows are 64 bytes per pair and
 per step, three times what the scalar pass moves; past several thousand
 bubbles they no longer fit in L2, and the cost per bubble grows with N.
-run_chunk takes the group kernels of :mod:`simcore.bubblepass` instead from 64
-bubbles on (``integrate.GROUP_MIN_BUBBLES``), which need no rows and, with their
-fused multiply-adds, fixed periodic images and float32-seeded reciprocal square
-roots, are faster there for all three steps; this module's pass runs the
+The vector steppers take the group kernels of :mod:`simcore.accel.bubblepass`
+instead from ``accel.GROUP_MIN_BUBBLES`` bubbles on: they need no rows, and
+have fused multiply-adds, fixed periodic images and float32-seeded reciprocal
+square roots (benchmarks/results/step.csv); this module's pass runs the
 smaller systems (and any too narrow for fixed images,
 ``bubblepass.fixed_images_valid``) and is the tests' second implementation.
 
@@ -81,7 +80,7 @@ class PairLanes:
 
     Set up once per intrinsic call (the broadcasts of ``L``, ``L/2`` and ``hr``,
     ``llvm.sqrt``); shared by this module's pair rows and by the group kernels
-    of :mod:`simcore.bubblepass`, so that the pair physics is written once.
+    of :mod:`simcore.accel.bubblepass`, so that the pair physics is written once.
     """
 
     def __init__(self, builder, L, hr):
@@ -128,9 +127,8 @@ class PairLanes:
     def rsqrt(self, x):
         """``1 / sqrt(x)`` to about 2 ulp without the double-precision divider: a float32 seed (IEEE square root
         and division, correctly rounded, so the same bits everywhere: relative error under 2e-7) and two Newton
-        steps ``y <- y (3/2 - (x/2) y^2)`` in float64 (errors 4e-14, then round-off).  The divider's two
-        zmm operations per slot bound the group kernels once their other arithmetic was cut: 13.2 -> 12.0 ns
-        per bubble at N = 30.  For ``1e-37 < x < 1e38`` (float32's range; listed pairs have ``x`` of order
+        steps ``y <- y (3/2 - (x/2) y^2)`` in float64 (errors 4e-14, then round-off).  It keeps the
+        double-precision divider, which otherwise bounds the group kernels, out of the loop.  For ``1e-37 < x < 1e38`` (float32's range; listed pairs have ``x`` of order
         one in the model's units); 0 gives NaN, which only the out-of-contact lanes (``x = 0`` is a padding
         slot) meet, and they are selected away.  Scalar twin: :func:`rsqrt_reference`."""
         builder = self.builder
@@ -142,7 +140,7 @@ class PairLanes:
         return y
 
     def group_terms(self, dx, dy, s, invs, upper, full=True):
-        """The pair terms of the group kernels (:mod:`simcore.bubblepass`): ``(q, deep)`` much as :meth:`terms`,
+        """The pair terms of the group kernels (:mod:`simcore.accel.bubblepass`): ``(q, deep)`` much as :meth:`terms`,
         for separations ``dx`` already at their periodic image, with every product that a sum takes fused
         into it.
 
@@ -150,9 +148,7 @@ class PairLanes:
         (:func:`group_terms_reference` spells out the operations).  ``q[7]`` is **twice** the pair's energy,
         and only where ``upper`` (``<8 x i1>``, the pair's first partner) holds: the passes halve the sums,
         exactly.  ``deep`` is tested on both sides of each pair, so the passes halve that count too.  The group
-        kernels evaluate each pair twice, so their cost is this arithmetic: with it (and the loads of
-        :meth:`bubblepass._GroupCode.sums_of`) the block step's inner loop has 47 instructions per slot
-        where it had 75 with :meth:`terms`.  Out of contact every term is an exact zero (the selects take the
+        kernels evaluate each pair twice, so their cost is this arithmetic (docs/performance.md).  Out of contact every term is an exact zero (the selects take the
         place of :meth:`terms`' guarded ``r2``: nothing computed from an ``r2`` out of contact is kept).
         """
         builder = self.builder
@@ -428,7 +424,7 @@ class MoveLanes:
     """IR of the step's arithmetic for eight bubbles, one per lane: displacement, finiteness, rebuild test.
 
     Shared by :func:`_move8` (bubbles ``8b..8b+7`` from their stored sums) and
-    :mod:`simcore.bubblepass` (sums still in registers); either way each lane
+    :mod:`simcore.accel.bubblepass` (sums still in registers); either way each lane
     does the operations of :func:`_step_move_scalar`.  ``h, rate, halfH,
     dgamma, thr2`` are scalars, broadcast once here.
     """
@@ -624,7 +620,7 @@ def _step_move_scalar(kind, acc, du, pos, ref, out, lo, nb, nw, h, rate, H, wall
 
 @jit
 def step_move_lanes(kind, acc, du, pos, ref, out, perm, lo, nb, nw, h, rate, H, wall_dx, dgamma, thr2):
-    """:func:`_step_move_scalar` for the bulk bubbles ``perm[lo..nb-1]`` (the lanes of :mod:`simcore.bubblepass`
+    """:func:`_step_move_scalar` for the bulk bubbles ``perm[lo..nb-1]`` (the lanes of :mod:`simcore.accel.bubblepass`
     that its vector pass did not move), and then the walls."""
     bad = 0
     far = 0

@@ -17,10 +17,15 @@ import numpy as np
 
 from ..cells import rebuild_threshold2
 from ..config import jit
+from ..loop import loop
 from ..steppers.common import BLOWUP, RUNNING, wall_observables
+from .cells8 import build_pairs_lanes
 from .bubblepass import bubble_step, group_lag, jacobi_step, jacobi_tables, neighbour_groups
 from .pairpass import (STEP_AFFINE, STEP_BLOCK, STEP_EULER, aligned_rows, block_rows, jacobi_rows, pair_rows,
                        pull_rows, pull_structure, step_move)
+
+#: the list builder of the vector steppers' loop (simcore.steppers)
+BUILD_PAIRS = build_pairs_lanes
 
 _GROUP = ["off", "nbr", "S", "iS", "X", "perm"]
 #: per step: the strain increment since the last build and its rebuild threshold, non-finite moves, far moves
@@ -44,6 +49,12 @@ def new(integrator, grouped, n, nb, ycut):
         return VectorGroup(*common, *groups)
     rows = pull_structure(e, e, np.zeros(0), 0)
     return VectorRows(*common, *rows, np.zeros((nb, 4)), np.zeros((n, 2)), np.zeros((n, 2)))
+
+
+@jit
+def run_loop_vector(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme):
+    """:func:`simcore.loop.loop` for the vector steppers, cached apart from the scalar ones."""
+    return loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme)
 
 
 @jit

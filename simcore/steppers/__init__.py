@@ -14,6 +14,10 @@ module, with three njit functions registered in that module's ``IMPL``:
     rebuild verdict for the next step (-1: let the loop test it) and whether
     the new positions are in ``posb``.
 
+A stepper module may also name ``BUILD_PAIRS``, the Verlet-list builder its
+loop uses (the vector steppers test the candidates in lanes); the others use
+:func:`simcore.cells.build_pairs`.  Every builder gives the same list.
+
 numba resolves the three by the scheme's class when it compiles
 :func:`simcore.loop.run_loop`, importing the stepper's module only then.
 
@@ -28,12 +32,17 @@ import importlib
 
 from numba.extending import overload
 
-from ..config import NJIT
+from ..config import NJIT_INNER
 
 
 def _impl(scheme, k):
     cls = scheme.instance_class
     return importlib.import_module(cls.__module__).IMPL[cls.__name__][k]
+
+
+def build_list(scheme, pos, radius, L, skin, group):
+    """See the module docstring (numba only)."""
+    raise NotImplementedError
 
 
 def refresh(scheme, pos, radius, pi, pj, prm):
@@ -51,20 +60,28 @@ def advance(scheme, pos, posb, ref, pi, pj, prm, st, h, clipped):
     raise NotImplementedError
 
 
-@overload(refresh, jit_options=NJIT)
+@overload(build_list, jit_options=NJIT_INNER)
+def _build_list(scheme, pos, radius, L, skin, group):
+    from ..cells import build_pairs
+
+    fn = getattr(importlib.import_module(scheme.instance_class.__module__), "BUILD_PAIRS", build_pairs)
+    return lambda scheme, pos, radius, L, skin, group: fn(pos, radius, L, skin, group)
+
+
+@overload(refresh, jit_options=NJIT_INNER)
 def _refresh(scheme, pos, radius, pi, pj, prm):
     fn = _impl(scheme, 0)
     return lambda scheme, pos, radius, pi, pj, prm: fn(scheme, pos, radius, pi, pj, prm)
 
 
-@overload(evaluate, jit_options=NJIT)
+@overload(evaluate, jit_options=NJIT_INNER)
 def _evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h):
     fn = _impl(scheme, 1)
     return lambda scheme, pos, posb, ref, radius, pi, pj, prm, st, h: fn(scheme, pos, posb, ref, radius, pi, pj, prm,
                                                                           st, h)
 
 
-@overload(advance, jit_options=NJIT)
+@overload(advance, jit_options=NJIT_INNER)
 def _advance(scheme, pos, posb, ref, pi, pj, prm, st, h, clipped):
     fn = _impl(scheme, 2)
     return lambda scheme, pos, posb, ref, pi, pj, prm, st, h, clipped: fn(scheme, pos, posb, ref, pi, pj, prm, st, h,

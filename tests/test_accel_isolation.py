@@ -1,0 +1,85 @@
+"""The vector backend (simcore.accel) is imported only when selected, and a failure to compile it is survived.
+
+Each check runs in a fresh process: what a process imports, and what it compiles with an empty numba cache,
+is the point.
+"""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+
+SCALAR_RUN = """
+import json, sys
+from simcore.integrate import IntegratorSettings, Runner
+from simcore.system import SystemParams, build_system
+dim, drag, integ, kernel = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4]
+s = build_system(SystemParams(n=4, phi=1.0, seed=0, dim=int(dim)))
+r = Runner(s, IntegratorSettings(integrator=integ, drag=drag, kernel=kernel), rate=1e-3, stride=1)
+r.advance(steps=3)
+print(json.dumps([r.stepper, sorted(m for m in sys.modules if m.startswith("simcore.accel"))]))
+"""
+
+BROKEN_IR = """
+import json, sys
+from llvmlite.ir import instructions
+def _new(cls, *args, **kw):  # an llvmlite whose GEPInstr cannot be made by hand, as the vector IR does
+    if not args and not kw:
+        raise AttributeError("GEPInstr internals changed")
+    return object.__new__(cls)
+instructions.GEPInstr.__new__ = staticmethod(_new)
+from simcore.integrate import IntegratorSettings, Runner
+from simcore.system import SystemParams, build_system
+s = build_system(SystemParams(n=10, phi=1.0, seed=0))
+r = Runner(s, IntegratorSettings(integrator="trapezoid-block"), rate=1e-3, stride=1)
+out = r.advance(steps=5)
+print(json.dumps([r.stepper, out["energy"].tolist()]))
+"""
+
+
+def _python(code, *args, env=None):
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), **(env or {}))
+    out = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True, text=True, cwd=ROOT)
+    if out.returncode != 0:
+        pytest.fail(out.stderr[-3000:])
+    return json.loads(out.stdout.strip().splitlines()[-1]), out.stderr
+
+
+@pytest.mark.parametrize("dim,drag,integ,kernel,stepper", [
+    ("2", "mean-field", "trapezoid-jacobi", "scalar", "MFBlock"),
+    ("2", "contact", "trapezoid", "auto", "Trapezoid"),
+    ("3", "mean-field", "euler", "auto", "Explicit")])
+def test_scalar_paths_never_import_the_vector_backend(dim, drag, integ, kernel, stepper):
+    (name, mods), _ = _python(SCALAR_RUN, dim, drag, integ, kernel)
+    assert name == stepper
+    assert mods == []
+
+
+def test_vector_path_imports_it():
+    (name, mods), _ = _python(SCALAR_RUN, "2", "mean-field", "trapezoid-jacobi", "auto")
+    assert name == "VectorRows" and "simcore.accel.steppers" in mods
+
+
+def test_a_vector_backend_that_fails_to_compile_falls_back_to_the_scalar_stepper(tmp_path):
+    (name, energy), err = _python(BROKEN_IR, env={"NUMBA_CACHE_DIR": str(tmp_path)})
+    assert name == "MFBlock"
+    assert err.count("vector kernels failed to compile") == 1
+    assert len(energy) == 6 and np.all(np.isfinite(energy))
+
+
+def test_lane_list_build_equals_the_scalar_one():
+    from simcore.accel.cells8 import build_pairs_lanes
+    from simcore.cells import build_pairs
+    from simcore.system import SystemParams, build_system
+
+    for n, seed in ((4, 0), (12, 1), (30, 2)):
+        s = build_system(SystemParams(n=n, phi=0.9, seed=seed))
+        s.pos[: s.n_bulk] += np.random.default_rng(seed).normal(0, 0.2, size=(s.n_bulk, 2))
+        for skin in (0.1, 0.3, 1.0):
+            a = build_pairs(s.pos, s.radius, s.L, skin, s.role.astype(np.int8))
+            b = build_pairs_lanes(s.pos, s.radius, s.L, skin, s.role.astype(np.int8))
+            assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[0].size > 0
