@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .cells import min_image
 from .config import jit
 
 #: blow-up bound: an overlap beyond this fraction of R_i + R_j is not a foam any more
@@ -31,10 +32,7 @@ def separation(pos, i, j, L, dx):
     for a in range(d):
         u = pos[i, a] - pos[j, a]
         if a != 1:
-            if u > 0.5 * L:
-                u -= L
-            elif u < -0.5 * L:
-                u += L
+            u = min_image(u, L)
         dx[a] = u
         r2 += u * u
     return r2
@@ -50,6 +48,33 @@ def pair_scalars(r2, S, alpha):
     q = xi / S
     p = q ** (alpha - 1.0)
     return r, xi, p, S * p * q / alpha
+
+
+@jit
+def reciprocal_terms(r2, S, iS, alpha):
+    """``(1/r, q, g, e)`` for one overlapping pair from ``r^2`` and ``1/S``: Eq. 1 in the form of the 2-D
+    mean-field pass, one square root and one division per contact (``q = xi / S``, force ``g r_ij``).
+
+    The same physics as :func:`pair_scalars` in another order of operations; each scalar stepper keeps the
+    form its recorded runs were made with (the two agree to round-off, ``tests/test_kernels.py``).
+    """
+    ir = 1.0 / np.sqrt(r2)
+    xi = S - r2 * ir
+    q = xi * iS
+    if alpha == 2.0:
+        return ir, q, ir - iS, 0.5 * xi * q
+    p = q ** (alpha - 1.0)
+    return ir, q, p * ir, S * p * q / alpha
+
+
+@jit
+def reciprocal_block_2d(dx, dy, ir, iS, q, g, alpha):
+    """``(kxx, kxy, kyy)`` of the 2-D stiffness block :func:`stiffness_block` from :func:`reciprocal_terms`."""
+    if alpha == 2.0:
+        c = ir * ir * ir
+    else:
+        c = (g + (alpha - 1.0) * iS * q ** (alpha - 2.0)) * ir * ir
+    return g - c * dx * dx, -c * dx * dy, g - c * dy * dy
 
 
 @jit

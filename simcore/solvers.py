@@ -18,9 +18,7 @@ def solve_small(M, b, x):
     """x = M^-1 b for a 2x2 or 3x3 block (Cramer's rule)."""
     d = b.size
     if d == 2:
-        det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
-        x[0] = (M[1, 1] * b[0] - M[0, 1] * b[1]) / det
-        x[1] = (M[0, 0] * b[1] - M[1, 0] * b[0]) / det
+        x[0], x[1] = block_solve_2x2(M[0, 0], M[0, 1], M[1, 0], M[1, 1], b[0], b[1])
         return
     c00 = M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]
     c01 = M[1, 2] * M[2, 0] - M[1, 0] * M[2, 2]

@@ -69,17 +69,3 @@ def test_a_vector_backend_that_fails_to_compile_falls_back_to_the_scalar_stepper
     assert name == "MFBlock"
     assert err.count("vector kernels failed to compile") == 1
     assert len(energy) == 6 and np.all(np.isfinite(energy))
-
-
-def test_lane_list_build_equals_the_scalar_one():
-    from simcore.accel.cells8 import build_pairs_lanes
-    from simcore.cells import build_pairs
-    from simcore.system import SystemParams, build_system
-
-    for n, seed in ((4, 0), (12, 1), (30, 2)):
-        s = build_system(SystemParams(n=n, phi=0.9, seed=seed))
-        s.pos[: s.n_bulk] += np.random.default_rng(seed).normal(0, 0.2, size=(s.n_bulk, 2))
-        for skin in (0.1, 0.3, 1.0):
-            a = build_pairs(s.pos, s.radius, s.L, skin, s.role.astype(np.int8))
-            b = build_pairs_lanes(s.pos, s.radius, s.L, skin, s.role.astype(np.int8))
-            assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[0].size > 0

@@ -62,8 +62,10 @@ def test_vector_candidate_runs_equal_scalar_runs(n, dens, seed, skin, walls):
     group = np.zeros(n, np.int8)
     if walls:
         group[np.random.default_rng(seed).random(n) < 0.3] = 1
-    a = build_pairs(pos, rad, L, skin, group, True)
-    b = build_pairs(pos, rad, L, skin, group, False)
+    from simcore.accel.cells8 import build_pairs_lanes
+
+    a = build_pairs_lanes(pos, rad, L, skin, group)
+    b = build_pairs(pos, rad, L, skin, group)
     np.testing.assert_array_equal(a[0], b[0])
     np.testing.assert_array_equal(a[1], b[1])
     if n > 50:

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..cells import min_image
 from ..config import jit
+from ..forces import reciprocal_block_2d, reciprocal_terms
 from .common import RUNNING, inverse_contact_distance, move, wall_observables
 from ..solvers import block_solve_2x2
 
@@ -64,7 +65,6 @@ def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hr, f, 
             cy[i] = 0.0
     e = 0.0
     worst = 0.0
-    harmonic = alpha == 2.0
     for k in range(pi.size):
         i = pi[k]
         j = pj[k]
@@ -78,17 +78,9 @@ def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hr, f, 
                 kp[1, k] = 0.0
                 kp[2, k] = 0.0
             continue
-        ir = 1.0 / np.sqrt(r2)
         iS = sinv[k]
-        xi = S - r2 * ir
-        q = xi * iS
-        if harmonic:
-            e += 0.5 * xi * q
-            g = ir - iS
-        else:
-            p = q ** (alpha - 1.0)
-            e += S * p * q / alpha
-            g = p * ir
+        ir, q, g, eij = reciprocal_terms(r2, S, iS, alpha)
+        e += eij
         if q > worst:
             worst = q
         fx = g * dx
@@ -98,13 +90,7 @@ def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hr, f, 
         f[j, 0] -= fx
         f[j, 1] -= fy
         if want_blocks:
-            if harmonic:
-                c = ir * ir * ir
-            else:
-                c = (g + (alpha - 1.0) * iS * q ** (alpha - 2.0)) * ir * ir
-            kxx = g - c * dx * dx
-            kxy = -c * dx * dy
-            kyy = g - c * dy * dy
+            kxx, kxy, kyy = reciprocal_block_2d(dx, dy, ir, iS, q, g, alpha)
             if store:
                 kp[0, k] = kxx
                 kp[1, k] = kxy
