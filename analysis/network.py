@@ -5,7 +5,9 @@ every axis but axis 1).  For a contact of bubbles i, j with ``S = R_i + R_j``
 and overlap ``xi = S - |r_ij| > 0`` (docs/model.md "Interactions", paper
 Eq. 1-2), every pair quantity is evaluated by the kernels of
 :mod:`simcore.forces` (``separation``, ``pair_scalars``, ``stiffness_block``),
-the single definition the simulation uses:
+the general form of Eq. 1 that the sparse steppers use (the 2-D mean-field
+steppers evaluate the same physics in the reciprocal form
+``simcore.forces.reciprocal_terms``, equal to round-off):
 
 - spring constant ``k_ij = 1 / S`` (units ``F0 / <R>``),
 - force magnitude ``f_ij = (xi / S)**(alpha - 1)`` (``= k_ij xi`` for ``alpha = 2``), units ``F0``,

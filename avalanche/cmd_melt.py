@@ -23,6 +23,8 @@ import time
 import numpy as np
 import pandas as pd
 
+from simcore.settings import StepDrive
+
 from .cli import UsageError
 
 __all__ = ["register", "run", "fractal_near_transition"]
@@ -69,8 +71,10 @@ def _check(args):
         raise UsageError("--seeds must be >= 1")
     if not args.t_end > 0.1:
         raise UsageError("--t-end must exceed 0.1 tau_d")
-    if args.gamma == 0 or not np.isfinite(args.gamma):
-        raise UsageError("--gamma must be a finite non-zero strain")
+    try:
+        StepDrive(gamma=args.gamma, t_end=args.t_end)
+    except ValueError as exc:
+        raise UsageError(f"--gamma/--t-end: {exc}") from None
     if args.phi is not None and any(not 0 < p <= 1.2 for p in args.phi):
         raise UsageError("--phi values must lie in (0, 1.2]")
     if args.phi is not None and len(args.phi) < 1:

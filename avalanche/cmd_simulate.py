@@ -5,7 +5,7 @@ import os
 import sys
 import time
 
-from simcore.settings import DEFAULT_DT
+from simcore.settings import DEFAULT_DT, IntegratorSettings as _I, RampDrive, ShearDrive, StepDrive
 
 from .cli import UsageError
 
@@ -28,15 +28,15 @@ def register(sub):
                    help="default: trapezoid-jacobi (2-D mean-field), trapezoid otherwise")
     d.add_argument("--dt", type=float, default=None,
                    help="step (tau_d); default " + ", ".join(f"{v} for {k}" for k, v in DEFAULT_DT.items()))
-    d.add_argument("--tol", type=float, default=1e-6, help="local error tolerance of --integrator adaptive")
-    d.add_argument("--beta", type=float, default=1e-3, help="background drag of the contact closure")
+    d.add_argument("--tol", type=float, default=_I.tol, help="local error tolerance of --integrator adaptive")
+    d.add_argument("--beta", type=float, default=_I.beta, help="background drag of the contact closure")
     pr = p.add_argument_group("protocol")
-    pr.add_argument("--rate", type=float, default=1e-5, help="strain rate (steady-shear)")
-    pr.add_argument("--strain", type=float, default=1.0, help="total strain (steady-shear)")
-    pr.add_argument("--gamma", type=float, default=1e-5, help="step strain (step-strain)")
-    pr.add_argument("--t-end", type=float, default=1e4, help="relaxation time after the step (step-strain)")
-    pr.add_argument("--stress-step", type=float, default=2e-4, help="stress increment (stress-ramp)")
-    pr.add_argument("--strain-limit", type=float, default=10.0, help="flow criterion (stress-ramp)")
+    pr.add_argument("--rate", type=float, default=ShearDrive.rate, help="strain rate (steady-shear)")
+    pr.add_argument("--strain", type=float, default=ShearDrive.strain, help="total strain (steady-shear)")
+    pr.add_argument("--gamma", type=float, default=StepDrive.gamma, help="step strain (step-strain)")
+    pr.add_argument("--t-end", type=float, default=StepDrive.t_end, help="relaxation time after the step (step-strain)")
+    pr.add_argument("--stress-step", type=float, default=RampDrive.stress_step, help="stress increment (stress-ramp)")
+    pr.add_argument("--strain-limit", type=float, default=RampDrive.strain_limit, help="flow criterion (stress-ramp)")
     r = p.add_argument_group("recording")
     r.add_argument("--stride", type=int, default=None, help="keep every k-th step besides the extrema")
     r.add_argument("--frame-every", type=int, default=0, help="positions every k steps (0: first and last)")
@@ -75,7 +75,7 @@ class Progress:
 
 def run(args):
     from simcore import protocols
-    from simcore.settings import RampDrive, ShearDrive, StepDrive, default_settings
+    from simcore.settings import default_settings
     from simcore.protocols import Recording
     from simcore.system import SystemParams
 

@@ -22,6 +22,8 @@ import time
 
 import numpy as np
 
+from simcore.settings import ShearDrive
+
 from .cli import UsageError
 
 __all__ = ["register", "run"]
@@ -71,8 +73,10 @@ def _check(args):
         raise UsageError("--seeds must be >= 1")
     if not (args.strain_scale > 0 and np.isfinite(args.strain_scale)):
         raise UsageError("--strain-scale must be > 0")
-    if not args.rate > 0:
-        raise UsageError("--rate must be > 0")
+    try:
+        ShearDrive(rate=args.rate)
+    except ValueError as exc:
+        raise UsageError(f"--rate: {exc}") from None
     if args.workers is not None and args.workers < 1:
         raise UsageError("--workers must be >= 1")
     if args.bootstrap < 0 or args.fit_bootstrap < 0:

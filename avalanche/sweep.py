@@ -154,7 +154,8 @@ def _dynamics(task: Task) -> dict:
     """What a run file must say about its dynamics to count as this task's run."""
     from simcore.integrate import default_settings
 
-    st = task.settings or default_settings(task.params.dim, dt=0.01 if task.protocol == "step-strain" else 0.1)
+    protocol = "step-strain" if task.protocol == "step-strain" else "steady-shear"
+    st = task.settings or default_settings(task.params.dim, protocol=protocol)
     return {"integrator": st.integrator, "dt": st.dt, "drag": st.drag}
 
 

@@ -393,9 +393,10 @@ def contact_pairs(pos, radius, L):
     pi, pj : (m,) int64, ``pi < pj``
     overlap : (m,) float64, ``xi = R_i + R_j - |r_ij| > 0``
     """
-    n = pos.shape[0]
+    n, d = pos.shape
+    pos = pos.copy()
+    wrap(pos, np.zeros((n, d), np.int64), L)  # so that min_image's |dx| < 1.5 L holds for any input
     ci, cj = build_pairs(pos, radius, L, 0.0, np.zeros(n, np.int8))
-    d = pos.shape[1]
     keep = np.zeros(ci.size, np.bool_)
     xi = np.zeros(ci.size)
     for k in range(ci.size):
@@ -404,7 +405,7 @@ def contact_pairs(pos, radius, L):
         for a in range(d):
             dx = pos[i, a] - pos[j, a]
             if a != 1:
-                dx -= L * np.rint(dx / L)
+                dx = min_image(dx, L)
             r2 += dx * dx
         s = radius[i] + radius[j]
         if r2 < s * s:
@@ -416,7 +417,7 @@ def contact_pairs(pos, radius, L):
 class NeighbourList:
     """Python owner of a Verlet list: builds, checks and counts rebuilds.
 
-    The time loops in :mod:`simcore.integrate` run the same check inside numba;
+    The time loop (:mod:`simcore.loop`) runs the same check inside numba;
     this class serves the minimiser set-up, analysis and tests.
     """
 

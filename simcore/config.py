@@ -26,9 +26,8 @@ def _source_key() -> str:
     """A hash of every module that numba compiles here (simcore, analysis) and of numba's version.
 
     numba keys a cached function by its own source file only, so a
-    kernel cached in ``integrate.py`` that inlines one from ``pairpass.py``
-    would go on running the old code after ``pairpass.py`` changed (a helper
-    hit exactly that).  One cache directory per state of the sources rules
+    kernel cached in ``loop.py`` that inlines one from ``accel/pairpass.py``
+    would go on running the old code after ``accel/pairpass.py`` changed.  One cache directory per state of the sources rules
     that out: any edit or upgrade starts a fresh cache.
     """
     root = pathlib.Path(__file__).resolve().parent.parent
@@ -78,6 +77,13 @@ def jit(fn):
     """Decorate ``fn`` with the project's numba settings."""
     numba.config.CACHE_DIR = CACHE_DIR  # numba reloads its config from the environment at each compile
     return numba.njit(**NJIT)(fn)
+
+
+def jit_glue(fn):
+    """Like :func:`jit`, inlined into its callers at numba's IR level (``inline='always'``): for the short
+    glue between the time loop and a stepper's kernels, so that what it reads of the named tuples is read
+    in the loop's own function (no reference-count traffic per field and call) and it compiles with it."""
+    return numba.njit(inline="always", **NJIT_INNER)(fn)
 
 
 def jit_inner(fn):

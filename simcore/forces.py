@@ -9,6 +9,13 @@ axes, every axis but 1), ``S = R_i + R_j`` and overlap ``xi = S - |r_ij| > 0``:
   ``p = (xi/S)**(alpha-1)``, ``K = (p / r)(I - u u^T) - (alpha - 1)/S (xi/S)**(alpha-2) u u^T``
   (alpha = 2: ``(1/r - 1/S) I - r_ij r_ij^T / r**3``).
 
+Eq. 1 is written in two forms: :func:`pair_scalars` (``r``, ``xi``, ``(xi/S)**(alpha-1)``;
+the sparse steppers, minimisers and analysis) and :func:`reciprocal_terms` (``1/r`` from one
+square root and one division, ``1/S`` kept per pair; the 2-D mean-field scalar pass, whose
+vector twin is ``simcore.accel.pairpass``).  They differ only in the order of operations
+(equal to round-off, tested); both stay because each is what the recorded runs of its steppers
+were made with, to the bit.
+
 Units: F0 = 1, <R> = 1 (docs/model.md).  Every kernel takes the Verlet list
 ``(pi, pj)`` and ignores listed pairs that do not overlap (strictly repulsive).
 Forces are accumulated in list order, so results are bit-reproducible.

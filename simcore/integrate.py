@@ -11,8 +11,8 @@ moving rigidly at ``+-rate H / 2`` (prescribed).  The drag closures differ in
     entering through ``w_i = sum_{wall j} v_j``).  That is the *unnormalised*
     form ``b sum_j (v_i - v_j) = F_i`` plus a small background drag
     ``beta (v_i - v_aff)``: exactly the 1-D chain of paper Eq. 4 with
-    ``beta1 = b`` and ``beta2 = beta b`` (default ``beta = 1e-3``; 0 is allowed
-    when every cluster touches a wall).  The unnormalised form was chosen over
+    ``beta1 = b`` and ``beta2 = beta b`` (default ``beta = 1e-3``; it must be
+    > 0, ``IntegratorSettings``).  The unnormalised form was chosen over
     ``v_i - <v_j> = F_i`` because its right-hand side sums to zero over any
     cluster (Newton's third law), so the linear system stays consistent for
     floating clusters, and its matrix is symmetric.  A bubble without

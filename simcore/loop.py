@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cells import rebuild_due, wrap
-from .config import jit, jit_inner
+from .config import jit, jit_glue
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
 from .steppers import advance, build_list, evaluate, refresh
@@ -20,7 +20,7 @@ from .steppers import advance, build_list, evaluate, refresh
 RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED = 0, 1, 2, 3, 4
 
 
-@jit_inner
+@jit_glue
 def _refresh_list(scheme, pos, image, ref, radius, group, prm, st):
     """Wrap the periodic axes, rebuild the Verlet list and take ``pos`` as its reference."""
     s = st[0]
@@ -38,7 +38,7 @@ def run_loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, s
     return loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme)
 
 
-@jit_inner
+@jit_glue
 def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme):
     """Advance the system until ``prm.step_end``, ``prm.t_end`` or a full buffer.
 

@@ -17,11 +17,12 @@ import dataclasses
 import json
 import math
 import os
+import sys
 import time as _time
 
 import numpy as np
 
-from . import runfile
+from . import config, runfile
 from .cells import build_pairs
 from .forces import energy as _energy, forces, wall_stress
 from .runner import BlowUpError, Runner
@@ -72,9 +73,11 @@ def wall_energy(system) -> float:
 
 def prepare(params: SystemParams, fire: FireSettings | None = None):
     """Build and equilibrate; returns (system, reports, wall energy)."""
-    system = build_system(params)
-    reports = equilibrate(system, fire)
-    return system, reports, wall_energy(system)
+    with config.compiling("the equilibration kernels"):
+        system = build_system(params)
+        reports = equilibrate(system, fire)
+        e_wall = wall_energy(system)
+    return system, reports, e_wall
 
 
 def _parameters(params, settings, protocol, **extra):
@@ -137,7 +140,7 @@ def _runner_protocol(path, params, settings, protocol, rate, t_end, strain0, rec
     frame_every = record.frame_every
     runner = Runner(system, settings, rate=rate, e_wall=e_wall, strain0=strain0, stride=record.stride,
                     frame_every=frame_every if frame_every else 10**18, grid=grid, extrema=extrema)
-    attrs = dict(extrema=extrema, rate=rate, t_end=t_end, strain0=strain0, stride=record.stride, frame_every=frame_every,
+    attrs = dict(stepper=runner.stepper, extrema=extrema, rate=rate, t_end=t_end, strain0=strain0, stride=record.stride, frame_every=frame_every,
                  e_wall=e_wall, minimiser=(fire or FireSettings()).method,
                  minimiser_ftol=(fire or FireSettings()).ftol, **(extra_attrs or {}))
     attrs.update(_relax_attrs(reports))
@@ -157,7 +160,7 @@ def _totals(runner):
             "cg_iterations": int(st["cg_iterations"][0]), "stepper": runner.stepper}
 
 
-def steady_shear(path, params: SystemParams, settings: IntegratorSettings | None = None, *, rate=1e-5, strain=1.0,
+def steady_shear(path, params: SystemParams, settings: IntegratorSettings | None = None, *, rate=ShearDrive.rate, strain=ShearDrive.strain,
                  record: Recording | None = None, overwrite=False, progress=None, fire: FireSettings | None = None):
     """Walls driven at ``+-rate H/2`` to total strain ``strain`` (paper Sec. VI).
 
@@ -172,7 +175,7 @@ def steady_shear(path, params: SystemParams, settings: IntegratorSettings | None
                             progress, fire, extra_attrs={"strain_total": strain})
 
 
-def step_strain(path, params: SystemParams, settings: IntegratorSettings | None = None, *, gamma=1e-5, t_end=1e4,
+def step_strain(path, params: SystemParams, settings: IntegratorSettings | None = None, *, gamma=StepDrive.gamma, t_end=StepDrive.t_end,
                 record: Recording | None = None, overwrite=False, progress=None, fire: FireSettings | None = None):
     """Affine step ``x -> x + gamma (y - H/2)`` of every bubble, then relaxation with walls fixed (Sec. IV).
 
@@ -230,6 +233,10 @@ def resume(path, progress=None):
                     frame_every=fe if fe else 10**18, grid=_grid_of(params_attrs),
                     extrema=bool(params_attrs.get("extrema", True)))
     runner.restore(*from_checkpoint(version, fields))
+    made_by = params_attrs.get("stepper")
+    if made_by and made_by != runner.stepper:
+        print(f"warning: {path} was run with the stepper {made_by}; it continues with {runner.stepper} "
+              "(same physics, not the same bits)", file=sys.stderr)
     writer = runfile.Writer(path, SERIES, frames=True)
     _Driver(runner, writer, t_end, progress).run()
     writer.finish(_totals(runner))
@@ -254,7 +261,8 @@ RAMP_SERIES = ("applied_stress", "strain", "elastic_energy", "shear_stress", "pr
                "iterations", "slip")
 
 
-def stress_ramp(path, params: SystemParams, *, stress_step=2e-4, strain_limit=10.0, max_points=2000,
+def stress_ramp(path, params: SystemParams, *, stress_step=RampDrive.stress_step, strain_limit=RampDrive.strain_limit,
+                max_points=RampDrive.max_points,
                 slip_factor=3.0, fire: FireSettings | None = None, ramp_fire: FireSettings | None = None,
                 overwrite=False, progress=None):
     """Static strain versus a stepwise raised wall stress, both signs (paper Fig. 6).

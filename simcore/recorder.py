@@ -16,7 +16,7 @@ import collections
 
 import numpy as np
 
-from .config import jit
+from .config import jit_glue
 
 #: one chunk's output buffers: rec_step (M,), rec_val (M, 5) t, strain, E, sigma, P;
 #: frame_step (F,), frame_time (F,), frames (F, n, d) unwrapped positions; counts (2,) samples, frames
@@ -30,13 +30,13 @@ def new_buffers(n, d, samples, frames, with_frames):
                    np.zeros((nf, n, d)), np.zeros(2, np.int64))
 
 
-@jit
+@jit_glue
 def buffers_full(buf, frame_every):
     """Whether the next step might not fit: flush first."""
     return buf.counts[0] >= buf.rec_step.size - 3 or (frame_every > 0 and buf.counts[1] >= buf.frame_step.size)
 
 
-@jit
+@jit_glue
 def _emit(buf, step, t, strain, e, sig, P):
     m = buf.counts[0]
     buf.rec_step[m] = step
@@ -48,7 +48,7 @@ def _emit(buf, step, t, strain, e, sig, P):
     buf.counts[0] = m + 1
 
 
-@jit
+@jit_glue
 def _extremum(s, e, sig):
     """Update the directions of E and sigma; whether the previous sample was an extremum of either."""
     ext = False
@@ -69,7 +69,7 @@ def _extremum(s, e, sig):
     return ext
 
 
-@jit
+@jit_glue
 def record(st, prm, grid, buf, e, sig, P, done):
     """Apply the recording rule to the step at ``st``'s time with observables ``e, sig, P``."""
     s = st[0]
@@ -99,7 +99,7 @@ def record(st, prm, grid, buf, e, sig, P, done):
     s.prev_pressure = P
 
 
-@jit
+@jit_glue
 def record_frame(st, prm, buf, pos, image, done):
     """Store the unwrapped positions when the frame rule asks for this step."""
     s = st[0]

@@ -164,15 +164,28 @@ class Runner:
     def _new_scheme(self):
         n, d = self.pos.shape
         if self.vector:
-            from .accel.steppers import run_loop_vector
+            try:
+                from .accel.steppers import run_loop_vector
 
-            self.scheme = vector_scheme(self.settings, self.geometry, self.radius, self.settings.skin)
-            self.posb = np.empty((n, d))
-            self._loop = run_loop_vector
-        else:
-            self.scheme = scalar_scheme(self.settings, n, d, self.geometry.n_bulk, self.pi.size, self.vel, self.drprev)
-            self.posb = np.empty((0, d))
-            self._loop = run_loop
+                with config.compiling("the vector stepper's tables"):
+                    self.scheme = vector_scheme(self.settings, self.geometry, self.radius, self.settings.skin)
+                self.posb = np.empty((n, d))
+                self._loop = run_loop_vector
+                return
+            except Exception as exc:  # the vector backend failing on an llvmlite it was not written for
+                self._fall_back(exc)
+        self.scheme = scalar_scheme(self.settings, n, d, self.geometry.n_bulk, self.pi.size, self.vel, self.drprev)
+        self.posb = np.empty((0, d))
+        self._loop = run_loop
+
+    def _fall_back(self, exc):
+        """Leave the vector backend after ``exc``, a failure to import or compile it (else re-raise)."""
+        if not (self.vector and _compile_failure(exc)):
+            raise exc
+        _VECTOR_FAILED.append(repr(exc))
+        print(f"simcore: the vector kernels failed to compile ({_VECTOR_FAILED[0][:200]}); "
+              "running on the scalar kernel (same physics, other summation order)", file=sys.stderr)
+        self.vector = False
 
     # -- state access
     @property
@@ -259,19 +272,14 @@ class Runner:
 
     def _chunk(self, prm):
         """One call of the time loop (the first one in a process may compile it; see :func:`config.compiling`)."""
-        with config.compiling(f"the {self.stepper} time loop"):
-            try:
+        try:
+            with config.compiling(f"the {self.stepper} time loop"):
                 status, self.pi, self.pj, self.scheme = self._loop(
                     self.pos, self.posb, self.image, self.ref, self.radius, self.group, self.pi, self.pj, prm,
                     self.state, self.grid, self.buffers, self.scheme)
-                return status
-            except Exception as exc:  # the vector IR failing on an llvmlite it was not written for
-                if not (self.vector and _compile_failure(exc)):
-                    raise
-                _VECTOR_FAILED.append(repr(exc))
-        print(f"simcore: the vector kernels failed to compile ({_VECTOR_FAILED[0][:200]}); "
-              "running on the scalar kernel (same physics, other summation order)", file=sys.stderr)
-        self.vector = False
+            return status
+        except Exception as exc:
+            self._fall_back(exc)  # re-raises anything but a vector compile failure
         self._new_scheme()
         return self._chunk(prm)
 

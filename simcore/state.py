@@ -87,8 +87,10 @@ def from_checkpoint(version: int, fields: dict) -> tuple[dict, np.ndarray]:
     if version != SCHEMA_VERSION:
         raise ValueError(f"checkpoint schema {version} is newer than this code's ({SCHEMA_VERSION}); update bubblemodel")
     rec = np.asarray(fields["state"]).reshape(1)
-    st = new_state(0.0, 0.0)
-    for name in rec.dtype.names:
-        if name in STATE_DTYPE.names:
-            st[name] = rec[name]
+    missing = [k for k in STATE_DTYPE.names if k not in (rec.dtype.names or ())]
+    if missing:
+        raise ValueError(f"checkpoint record lacks the fields {missing}; the file is damaged or not from bubblemodel")
+    st = np.zeros(1, STATE_DTYPE)
+    for name in STATE_DTYPE.names:
+        st[name] = rec[name]
     return arrays, st

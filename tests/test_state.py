@@ -90,3 +90,38 @@ def test_v2_checkpoint_resumes_bit_for_bit(tmp_path, one_go):
 def test_newer_schema_is_refused():
     with pytest.raises(ValueError, match="newer"):
         state.from_checkpoint(state.SCHEMA_VERSION + 1, {})
+
+
+class _Stop(Exception):
+    pass
+
+
+def _stop(runner):
+    raise _Stop
+
+
+@pytest.mark.parametrize("params,settings,strain,stepper", [
+    (dict(n=10, seed=1), dict(integrator="trapezoid-block"), 0.06, "VectorGroup"),
+    (dict(n=10, seed=1), dict(integrator="trapezoid-jacobi"), 0.06, "VectorJacobi"),
+    (dict(n=6, seed=1), dict(integrator="trapezoid-jacobi", kernel="scalar"), 0.06, "MFBlock"),
+    (dict(n=6, seed=1), dict(integrator="trapezoid", drag="contact"), 0.04, "Trapezoid"),
+    (dict(n=6, seed=1), dict(integrator="adaptive", tol=1e-7), 0.3, "Adaptive"),
+    (dict(n=4, seed=1, dim=3), dict(integrator="euler"), 0.04, "Explicit")])
+def test_every_stepper_resumes_bit_for_bit(tmp_path, params, settings, strain, stepper):
+    """Interrupted after its first chunk and resumed, each stepper ends on the bits of the run done in one go
+    (the warm starts ``vel``/``drprev`` and the adaptive step size travel through the checkpoint)."""
+    sp, st = SystemParams(**params), IntegratorSettings(**settings)
+    kw = dict(rate=1e-3, strain=strain, record=Recording(stride=20))
+    steady_shear(tmp_path / "one.h5", sp, st, **kw)
+    with pytest.raises(_Stop):
+        steady_shear(tmp_path / "cut.h5", sp, st, progress=_stop, **kw)
+    assert runfile.read_parameters(tmp_path / "cut.h5")["stepper"] == stepper
+    assert runfile.read_checkpoint(tmp_path / "cut.h5")[1]["state"]["step"][0] > 0
+    resume(tmp_path / "cut.h5")
+    _assert_same_bits(_series(tmp_path / "cut.h5"), _series(tmp_path / "one.h5"))
+
+
+def test_a_damaged_record_is_refused():
+    rec = np.zeros(1, [("t", "f8"), ("step", "i8")])
+    with pytest.raises(ValueError, match="lacks the fields"):
+        state.from_checkpoint(state.SCHEMA_VERSION, {"state": rec})

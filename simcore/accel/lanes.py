@@ -1,4 +1,4 @@
-"""Portable LLVM vector IR for the numba intrinsics of the hot loops (pairpass.py, cells.py).
+"""Portable LLVM vector IR for the numba intrinsics of the hot loops (pairpass.py, bubblepass.py, cells8.py).
 
 Building blocks only: vector types, splats and shuffles, gathers of the rows
 of an (n, 2) array, the 8 x 8 transpose, a segment-sum loop, and the

@@ -16,7 +16,7 @@ import collections
 import numpy as np
 
 from ..cells import rebuild_threshold2
-from ..config import jit
+from ..config import jit, jit_glue
 from ..loop import loop
 from ..steppers.common import BLOWUP, RUNNING, wall_observables
 from .cells8 import build_pairs_lanes
@@ -57,7 +57,7 @@ def run_loop_vector(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid,
     return loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme)
 
 
-@jit
+@jit_glue
 def _verdict(s, st, prm, h):
     """The rebuild test of the step about to be taken (at its end: strain + rate h): ``dgam1, thr2``."""
     dgam1 = st[0].strain + prm.rate * h - st[0].strain_ref
@@ -67,7 +67,7 @@ def _verdict(s, st, prm, h):
     return dgam1, thr2
 
 
-@jit
+@jit_glue
 def _observables(s, prm, nbad, nfin, far):
     s.verdict[2] = nfin
     s.verdict[3] = far
@@ -75,7 +75,7 @@ def _observables(s, prm, nbad, nfin, far):
     return s.eout[0], 1.0 if nbad > 0 else 0.0, sig, P
 
 
-@jit
+@jit_glue
 def _accept(s):
     """BLOWUP if a displacement was not finite; else the rebuild verdict of the next step."""
     if s.verdict[2] > 0:
@@ -83,13 +83,13 @@ def _accept(s):
     return RUNNING, 1 if s.verdict[3] > 0 or s.verdict[1] < 0.0 else 0, True
 
 
-@jit
+@jit_glue
 def group_refresh(s, pos, radius, pi, pj, prm):
     g = neighbour_groups(pi, pj, radius, pos.shape[0], prm.nb, pos, prm.L)
     return VectorGroup(s.kind, s.ycut, s.acc, s.eout, s.verdict, s.elanes, s.gcounts, *g)
 
 
-@jit
+@jit_glue
 def group_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     dgam1, thr2 = _verdict(s, st, prm, h)
     nbad, nfin, far = bubble_step(s.kind, pos, s.off, s.nbr, s.S, s.iS, s.X, s.perm, prm.L, prm.rate * h, s.acc,
@@ -98,13 +98,13 @@ def group_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     return _observables(s, prm, nbad, nfin, far)
 
 
-@jit
+@jit_glue
 def fused_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     status, due, swapped = _accept(s)
     return status, h, due, swapped
 
 
-@jit
+@jit_glue
 def jacobi_refresh(s, pos, radius, pi, pj, prm):
     g = neighbour_groups(pi, pj, radius, pos.shape[0], prm.nb, pos, prm.L)
     K, q = jacobi_tables(g[0])
@@ -112,7 +112,7 @@ def jacobi_refresh(s, pos, radius, pi, pj, prm):
     return VectorJacobi(s.kind, s.ycut, s.acc, s.eout, s.verdict, s.elanes, s.gcounts, *g, K, q, lag, s.du, s.du2)
 
 
-@jit
+@jit_glue
 def jacobi_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     dgam1, thr2 = _verdict(s, st, prm, h)
     nbad, nfin, far = jacobi_step(pos, s.off, s.nbr, s.S, s.iS, s.X, s.perm, prm.L, prm.rate * h, s.acc, s.eout, s.K,
@@ -121,13 +121,13 @@ def jacobi_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     return _observables(s, prm, nbad, nfin, far)
 
 
-@jit
+@jit_glue
 def rows_refresh(s, pos, radius, pi, pj, prm):
     r = pull_structure(pi, pj, radius, pos.shape[0])
     return VectorRows(s.kind, s.ycut, s.acc, s.eout, s.verdict, s.elanes, s.gcounts, *r, s.minv, s.du, s.du2)
 
 
-@jit
+@jit_glue
 def rows_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     _verdict(s, st, prm, h)
     nbad = pair_rows(pos, s.pi8, s.pj8, s.S, s.iS, prm.L, prm.rate * h, s.trows, s.eout)
@@ -135,7 +135,7 @@ def rows_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     return _observables(s, prm, nbad, 0, 0)
 
 
-@jit
+@jit_glue
 def rows_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     """Displacement, move and rebuild test in one pass (:func:`.pairpass.step_move`) into ``posb``."""
     kind = s.kind

@@ -18,8 +18,9 @@ A stepper module may also name ``BUILD_PAIRS``, the Verlet-list builder its
 loop uses (the vector steppers test the candidates in lanes); the others use
 :func:`simcore.cells.build_pairs`.  Every builder gives the same list.
 
-numba resolves the three by the scheme's class when it compiles
-:func:`simcore.loop.run_loop`, importing the stepper's module only then.
+numba resolves the three by the scheme's class when it compiles the loop
+(:func:`simcore.loop.run_loop` for these steppers, ``accel.steppers.run_loop_vector`` for the
+vector ones, cached apart), importing the stepper's module only then; they are inlined into it.
 
 Steppers: :mod:`.meanfield` (2-D mean-field scalar pass: explicit, block and
 Jacobi trapezoid), :mod:`.explicit`, :mod:`.block`, :mod:`.implicit` (full
@@ -60,7 +61,7 @@ def advance(scheme, pos, posb, ref, pi, pj, prm, st, h, clipped):
     raise NotImplementedError
 
 
-@overload(build_list, jit_options=NJIT_INNER)
+@overload(build_list, jit_options=NJIT_INNER, inline="always")
 def _build_list(scheme, pos, radius, L, skin, group):
     from ..cells import build_pairs
 
@@ -68,20 +69,20 @@ def _build_list(scheme, pos, radius, L, skin, group):
     return lambda scheme, pos, radius, L, skin, group: fn(pos, radius, L, skin, group)
 
 
-@overload(refresh, jit_options=NJIT_INNER)
+@overload(refresh, jit_options=NJIT_INNER, inline="always")
 def _refresh(scheme, pos, radius, pi, pj, prm):
     fn = _impl(scheme, 0)
     return lambda scheme, pos, radius, pi, pj, prm: fn(scheme, pos, radius, pi, pj, prm)
 
 
-@overload(evaluate, jit_options=NJIT_INNER)
+@overload(evaluate, jit_options=NJIT_INNER, inline="always")
 def _evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h):
     fn = _impl(scheme, 1)
     return lambda scheme, pos, posb, ref, radius, pi, pj, prm, st, h: fn(scheme, pos, posb, ref, radius, pi, pj, prm,
                                                                           st, h)
 
 
-@overload(advance, jit_options=NJIT_INNER)
+@overload(advance, jit_options=NJIT_INNER, inline="always")
 def _advance(scheme, pos, posb, ref, pi, pj, prm, st, h, clipped):
     fn = _impl(scheme, 2)
     return lambda scheme, pos, posb, ref, pi, pj, prm, st, h, clipped: fn(scheme, pos, posb, ref, pi, pj, prm, st, h,

@@ -4,7 +4,7 @@ from __future__ import annotations
 import collections
 
 from ..config import jit
-from .common import RUNNING, SOLVER_FAILED, move
+from .common import SOLVER_FAILED, move
 from .sparse import FIELDS, new_fields, pair_tables, sparse_evaluate, velocities
 
 Explicit = collections.namedtuple("Explicit", FIELDS)

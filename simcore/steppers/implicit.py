@@ -14,7 +14,7 @@ import numpy as np
 
 from ..config import jit
 from ..solvers import cg_solve
-from .common import BLOWUP, RUNNING, SOLVER_FAILED, move
+from .common import BLOWUP, SOLVER_FAILED, move
 from .sparse import FIELDS, drag, new_fields, pair_tables, sparse_evaluate, velocities
 
 Trapezoid = collections.namedtuple("Trapezoid", FIELDS)

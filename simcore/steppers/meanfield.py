@@ -15,7 +15,7 @@ import numpy as np
 from ..cells import min_image
 from ..config import jit
 from ..forces import reciprocal_block_2d, reciprocal_terms
-from .common import RUNNING, inverse_contact_distance, move, wall_observables
+from .common import inverse_contact_distance, move, wall_observables
 from ..solvers import block_solve_2x2
 
 #: explicit Euler, ``dr = h (F + v_aff)``
@@ -49,8 +49,8 @@ def mf_pass_2d(pos, radius, sinv, pi, pj, L, alpha, nb, nw, want_blocks, hr, f, 
     ``store`` the pair blocks go to ``kp`` (3, m): kxx, kxy, kyy (zero for
     pairs not in contact), for the Jacobi sweeps of 'trapezoid-jacobi'.  Scalar code
     with one square root and one division per contact (``sinv = 1/S`` is kept
-    per pair): the ``kernel='scalar'`` pass, and the one for alpha != 2 and
-    for large systems under ``'auto'``; ``simcore.accel`` holds the vector passes.
+    per pair): the ``kernel='scalar'`` pass, and the one for alpha != 2;
+    ``simcore.accel`` holds the vector passes.
     """
     n = pos.shape[0]
     for i in range(n):
