@@ -13,7 +13,7 @@ import collections
 import numpy as np
 
 from ..cells import min_image
-from ..config import jit
+from ..config import jit, jit_glue
 from ..forces import reciprocal_block_2d, reciprocal_terms
 from .common import inverse_contact_distance, move, wall_observables
 from ..solvers import block_solve_2x2
@@ -149,7 +149,7 @@ def explicit_refresh(s, pos, radius, pi, pj, prm):
     return MFExplicit(s.f, s.dr, s.drprev, inverse_contact_distance(radius, pi, pj))
 
 
-@jit
+@jit_glue
 def explicit_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     e, worst = mf_pass_2d(pos, radius, s.sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, False, prm.rate * h, s.f,
                           s.sinv, s.sinv, s.sinv, s.sinv, s.sinv, False, s.f)
@@ -157,7 +157,7 @@ def explicit_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     return e, worst, sig, P
 
 
-@jit
+@jit_glue
 def explicit_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     f, dr, rate, H = s.f, s.dr, prm.rate, prm.H
     for i in range(prm.nb):
@@ -173,7 +173,7 @@ def block_refresh(s, pos, radius, pi, pj, prm):
                    s.cx, s.cy, kp)
 
 
-@jit
+@jit_glue
 def block_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     e, worst = mf_pass_2d(pos, radius, s.sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, True, prm.rate * h, s.f,
                           s.bxx, s.bxy, s.byy, s.cx, s.cy, prm.sweeps > 0, s.kp)
@@ -181,21 +181,27 @@ def block_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     return e, worst, sig, P
 
 
-@jit
+@jit_glue
 def block_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
+    status = _block_step(pos, pi, pj, s.kp, s.f, s.du, s.dr, s.drprev, s.tmp, s.bxx, s.bxy, s.byy, s.cx, s.cy, prm, h)
+    return status, h, -1, False
+
+
+@jit
+def _block_step(pos, pi, pj, kp, f, du, dr, drprev, tmp, bxx, bxy, byy, cx, cy, prm, h):
     """Co-moving block trapezoid: ``dr = a + du``, ``(I - h/2 D_i) du_i = h F_i + h/2 c_i``, then the sweeps."""
     hh = 0.5 * h
-    f, du, rate, H = s.f, s.du, prm.rate, prm.H
+    rate, H = prm.rate, prm.H
     for i in range(prm.nb):
         # D_i holds d v_x / d y = rate too
-        du[i, 0], du[i, 1] = block_solve_2x2(1.0 - hh * s.bxx[i], -hh * (s.bxy[i] + rate), -hh * s.bxy[i],
-                                             1.0 - hh * s.byy[i], h * f[i, 0] + hh * s.cx[i], h * f[i, 1] + hh * s.cy[i])
+        du[i, 0], du[i, 1] = block_solve_2x2(1.0 - hh * bxx[i], -hh * (bxy[i] + rate), -hh * bxy[i],
+                                             1.0 - hh * byy[i], h * f[i, 0] + hh * cx[i], h * f[i, 1] + hh * cy[i])
     for sweep in range(prm.sweeps):
-        _jacobi_sweep(pi, pj, s.kp, prm.nb, hh, rate, h, f, s.cx, s.cy, s.bxx, s.bxy, s.byy, du, s.tmp)
+        _jacobi_sweep(pi, pj, kp, prm.nb, hh, rate, h, f, cx, cy, bxx, bxy, byy, du, tmp)
     for i in range(prm.nb):
-        s.dr[i, 0] = du[i, 0] + h * rate * (pos[i, 1] - 0.5 * H)
-        s.dr[i, 1] = du[i, 1]
-    return move(pos, s.dr, s.drprev, prm, h), h, -1, False
+        dr[i, 0] = du[i, 0] + h * rate * (pos[i, 1] - 0.5 * H)
+        dr[i, 1] = du[i, 1]
+    return move(pos, dr, drprev, prm, h)
 
 
 IMPL = {"MFExplicit": (explicit_refresh, explicit_evaluate, explicit_advance),
