@@ -10,7 +10,7 @@ import numpy as np
 
 from . import config
 from .cells import build_pairs
-from .forces import MAX_RELATIVE_OVERLAP
+from .forces import MAX_RELATIVE_OVERLAP, forces_and_stiffness
 from .loop import BLOWUP, BUFFER_FULL, SOLVER_FAILED, run_loop
 from .recorder import new_buffers
 from .settings import IntegratorSettings, check_positive, loop_params
@@ -35,8 +35,6 @@ def stable_step(pos, radius, pi, pj, L, alpha):
 
     ``lambda_max`` is bounded by Gershgorin: ``max_i 2 sum_j ||K_ij||_1``.
     """
-    from .forces import forces_and_stiffness
-
     n, d = pos.shape
     kb = np.zeros((pi.size, d, d))
     c = np.zeros(pi.size, np.bool_)
@@ -81,7 +79,7 @@ def scalar_scheme(settings, n, d, nb, m, vel, drprev):
     return implicit.new(integ == "adaptive", n, d, m, vel, drprev)
 
 
-def vector_scheme(settings, geometry, radius, skin):
+def vector_scheme(settings, geometry, radius):
     """The vector stepper of ``settings`` (``simcore.accel.steppers``): group kernels where they apply."""
     from .accel import GROUP_MIN_BUBBLES, steppers
     from .accel.bubblepass import fixed_images_valid
@@ -89,7 +87,7 @@ def vector_scheme(settings, geometry, radius, skin):
     integ = settings.integrator
     if integ == "trapezoid-jacobi" and settings.sweeps == 0:
         integ = "trapezoid-block"  # the same block solve without corrections
-    n = radius.size
+    n, skin = radius.size, settings.skin
     rmax = float(radius.max())
     grouped = fixed_images_valid(geometry.L, rmax, skin) and n >= GROUP_MIN_BUBBLES[integ]
     return steppers.new(integ, grouped, n, geometry.n_bulk, 2.0 * rmax + skin)
@@ -168,7 +166,7 @@ class Runner:
                 from .accel.steppers import run_loop_vector
 
                 with config.compiling("the vector stepper's tables"):
-                    self.scheme = vector_scheme(self.settings, self.geometry, self.radius, self.settings.skin)
+                    self.scheme = vector_scheme(self.settings, self.geometry, self.radius)
                 self.posb = np.empty((n, d))
                 self._loop = run_loop_vector
                 return

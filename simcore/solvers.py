@@ -95,6 +95,21 @@ def _precond(pi, pj, kb, contact, nb, beta, lap, hh, pinv):
 
 
 @jit
+def _precondition(pinv, r, z, nb):
+    """``z = P^-1 r`` with the block-Jacobi preconditioner ``pinv``; returns ``r . z`` (bulk rows)."""
+    d = r.shape[1]
+    rz = 0.0
+    for i in range(nb):
+        for a in range(d):
+            s = 0.0
+            for b in range(d):
+                s += pinv[i, a, b] * r[i, b]
+            z[i, a] = s
+            rz += r[i, a] * s
+    return rz
+
+
+@jit
 def cg_solve(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, rtol, maxit):
     """Preconditioned CG for ``(beta I + lap Lap - hh J) x = rhs`` (bulk rows); x is the warm start.
 
@@ -110,21 +125,16 @@ def cg_solve(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, rtol, maxit):
     q = np.zeros((n, d))
     _matvec(x, q, pi, pj, kb, contact, nb, beta, lap, hh)
     bnorm = 0.0
-    rz = 0.0
     for i in range(nb):
         for a in range(d):
             r[i, a] = rhs[i, a] - q[i, a]
             bnorm += rhs[i, a] * rhs[i, a]
     if bnorm == 0.0:
         bnorm = 1.0
+    rz = _precondition(pinv, r, z, nb)
     for i in range(nb):
         for a in range(d):
-            s = 0.0
-            for b in range(d):
-                s += pinv[i, a, b] * r[i, b]
-            z[i, a] = s
-            p[i, a] = s
-            rz += r[i, a] * s
+            p[i, a] = z[i, a]
     for it in range(maxit + 1):
         rr = 0.0
         for i in range(nb):
@@ -142,18 +152,11 @@ def cg_solve(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, rtol, maxit):
         if pq == 0.0:
             return -1
         al = rz / pq
-        rz_new = 0.0
         for i in range(nb):
             for a in range(d):
                 x[i, a] += al * p[i, a]
                 r[i, a] -= al * q[i, a]
-        for i in range(nb):
-            for a in range(d):
-                s = 0.0
-                for b in range(d):
-                    s += pinv[i, a, b] * r[i, b]
-                z[i, a] = s
-                rz_new += r[i, a] * s
+        rz_new = _precondition(pinv, r, z, nb)
         be = rz_new / rz
         rz = rz_new
         for i in range(nb):

@@ -33,6 +33,14 @@ def _assert_same_bits(a, b):
         assert np.array_equal(a[k].view(np.uint8), b[k].view(np.uint8)), k
 
 
+class _Stop(Exception):
+    pass
+
+
+def _stop(runner):
+    raise _Stop
+
+
 @pytest.fixture(scope="module")
 def one_go(tmp_path_factory):
     path = tmp_path_factory.mktemp("state") / "one_go.h5"
@@ -66,16 +74,9 @@ def test_v1_checkpoint_resumes_bit_for_bit(tmp_path, one_go):
 
 def test_v2_checkpoint_resumes_bit_for_bit(tmp_path, one_go):
     path = tmp_path / "cut.h5"
-
-    class Stop(Exception):
-        pass
-
-    def stop(runner):
-        raise Stop
-
-    with pytest.raises(Stop):
+    with pytest.raises(_Stop):
         steady_shear(path, SystemParams(n=6, seed=2), IntegratorSettings(), rate=1e-3, strain=0.1,
-                     record=Recording(stride=50), progress=stop)
+                     record=Recording(stride=50), progress=_stop)
     version, fields, _, _ = runfile.read_checkpoint(path)
     assert version == 2 and "fs" not in fields
     rec = fields["state"]
@@ -91,13 +92,6 @@ def test_newer_schema_is_refused():
     with pytest.raises(ValueError, match="newer"):
         state.from_checkpoint(state.SCHEMA_VERSION + 1, {})
 
-
-class _Stop(Exception):
-    pass
-
-
-def _stop(runner):
-    raise _Stop
 
 
 @pytest.mark.parametrize("params,settings,strain,stepper", [
