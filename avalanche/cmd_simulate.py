@@ -1,11 +1,12 @@
 """``avalanche simulate {step-strain,stress-ramp,steady-shear}``: run a protocol into a run file."""
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import time
 
-from simcore.settings import DEFAULT_DT, IntegratorSettings as _I, RampDrive, ShearDrive, StepDrive
+from simcore.settings import DEFAULT_DT, INTEGRATORS, IntegratorSettings as _I, RampDrive, ShearDrive, StepDrive
 
 from .cli import UsageError
 
@@ -24,11 +25,13 @@ def register(sub):
     d = p.add_argument_group("dynamics")
     d.add_argument("--drag", default="mean-field", choices=["mean-field", "contact"])
     d.add_argument("--integrator", default=None,
-                   choices=["euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive"],
+                   choices=list(INTEGRATORS),
                    help="default: trapezoid-jacobi (2-D mean-field), trapezoid otherwise")
-    d.add_argument("--dt", type=float, default=None,
-                   help="step (tau_d); default " + ", ".join(f"{v} for {k}" for k, v in DEFAULT_DT.items()))
-    d.add_argument("--tol", type=float, default=_I.tol, help="local error tolerance of --integrator adaptive")
+    d.add_argument("--dt", type=_dt, default=None,
+                   help="step (tau_d), or 'auto': the default step lowered to 0.8 of the scheme's stability bound "
+                        "where that is smaller; default " + ", ".join(f"{v} for {k}" for k, v in DEFAULT_DT.items())
+                        + "; a step above the bound is refused (docs/numerics.md)")
+    d.add_argument("--tol", type=float, default=_I.tol, help="local error tolerance of --integrator adaptive and rosenbrock (length units)")
     d.add_argument("--beta", type=float, default=_I.beta, help="background drag of the contact closure")
     pr = p.add_argument_group("protocol")
     pr.add_argument("--rate", type=float, default=ShearDrive.rate, help="strain rate (steady-shear)")
@@ -46,6 +49,16 @@ def register(sub):
     o.add_argument("--resume", metavar="RUN", help="continue an interrupted run file to its planned end")
     o.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
+
+
+def _dt(text):
+    """``--dt``: a step in tau_d, or 'auto'."""
+    if text == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a step in tau_d or 'auto', got {text!r}") from None
 
 
 class Progress:
@@ -114,7 +127,9 @@ def run(args):
     try:  # every parameter is checked by the object that owns it, before any work
         params = SystemParams(n=args.n, phi=args.phi, w=args.w, dim=args.dim, alpha=args.alpha, seed=args.seed)
         protocol = "step-strain" if args.protocol == "step-strain" else "steady-shear"
-        settings = default_settings(args.dim, args.drag, protocol=protocol, dt=args.dt, tol=args.tol, beta=args.beta,
+        auto = args.dt == "auto"
+        settings = default_settings(args.dim, args.drag, protocol=protocol, dt=None if auto else args.dt,
+                                    tol=args.tol, beta=args.beta, stability="auto" if auto else "check",
                                     **({"integrator": args.integrator} if args.integrator else {}))
         settings.check_dim(args.dim)
         if args.protocol == "steady-shear":
@@ -146,8 +161,15 @@ def run(args):
             kw = dict(gamma=args.gamma, t_end=args.t_end, progress=lambda r: bar(r.time, f"t {r.time:.4g}"))
             fn = protocols.step_strain
         run_protocol = lambda: fn(out, params, settings, record=record, overwrite=args.overwrite, **kw)  # noqa: E731
+    from simcore.runner import BlowUpError
+
     try:
         run_protocol()
+    except BlowUpError as err:
+        bar.close()
+        if os.path.exists(out):
+            raise RuntimeError(f"{err}\n{out} keeps what was recorded before step {err.valid_until}") from None
+        raise
     except KeyboardInterrupt:
         bar.close()
         if args.protocol != "stress-ramp" and os.path.exists(out):

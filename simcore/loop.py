@@ -14,10 +14,11 @@ from .cells import rebuild_due, wrap
 from .config import jit, jit_glue
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
+from .stability import unstable
 from .steppers import advance, build_list, evaluate, refresh
 
 # status codes of run_loop
-RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED = 0, 1, 2, 3, 4
+RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED, UNSTABLE = 0, 1, 2, 3, 4, 5
 
 
 @jit_glue
@@ -49,9 +50,10 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
     Returns
     -------
     status, pi, pj, scheme
-        ``DONE``, ``BUFFER_FULL`` (flush and call again), ``BLOWUP`` or
-        ``SOLVER_FAILED`` (the state is that of the step that failed, not yet
-        advanced); the current list and the scheme's tables.
+        ``DONE``, ``BUFFER_FULL`` (flush and call again), ``BLOWUP``,
+        ``SOLVER_FAILED`` or ``UNSTABLE`` (the watch of :func:`simcore.stability.unstable`;
+        the state is that of the step that failed, not yet advanced); the
+        current list and the scheme's tables.
     """
     rmax = 0.0
     for i in range(radius.size):
@@ -80,6 +82,9 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
         e += prm.e_wall
         if not np.isfinite(e) or worst > MAX_RELATIVE_OVERLAP:
             status = BLOWUP
+            break
+        if prm.watch and unstable(st, prm, e):
+            status = UNSTABLE
             break
         done = step >= prm.step_end or t >= prm.t_end
         record(st, prm, grid, buf, e, sig, P, done)

@@ -85,7 +85,8 @@ def _parameters(params, settings, protocol, **extra):
     d["h_over_l"] = params.h_over_l if params.h_over_l is not None else "default"
     d.update(dim=params.dim, L=params.L, H=params.H, protocol=protocol, drag=settings.drag,
              integrator=settings.integrator, dt=settings.dt, tolerance=settings.tol, dt_max=settings.dt_max,
-             beta=settings.beta, skin=settings.skin, sweeps=settings.sweeps, kernel=settings.kernel)
+             beta=settings.beta, skin=settings.skin, sweeps=settings.sweeps, kernel=settings.kernel,
+             stability=settings.stability)
     d.update(extra)
     return d
 
@@ -140,7 +141,8 @@ def _runner_protocol(path, params, settings, protocol, rate, t_end, strain0, rec
     frame_every = record.frame_every
     runner = Runner(system, settings, rate=rate, e_wall=e_wall, strain0=strain0, stride=record.stride,
                     frame_every=frame_every if frame_every else 10**18, grid=grid, extrema=extrema)
-    attrs = dict(stepper=runner.stepper, extrema=extrema, rate=rate, t_end=t_end, strain0=strain0, stride=record.stride, frame_every=frame_every,
+    attrs = dict(stepper=runner.stepper, stable_step=runner.guard.bound, dt_start=float(runner.state["h"][0]),
+                 extrema=extrema, rate=rate, t_end=t_end, strain0=strain0, stride=record.stride, frame_every=frame_every,
                  e_wall=e_wall, minimiser=(fire or FireSettings()).method,
                  minimiser_ftol=(fire or FireSettings()).ftol, **(extra_attrs or {}))
     attrs.update(_relax_attrs(reports))
@@ -223,7 +225,8 @@ def resume(path, progress=None):
                                   tol=float(params_attrs["tolerance"]), dt_max=float(params_attrs["dt_max"]),
                                   drag=params_attrs["drag"], beta=float(params_attrs["beta"]),
                                   skin=float(params_attrs["skin"]), sweeps=int(params_attrs.get("sweeps", 2)),
-                                  kernel=str(params_attrs.get("kernel", "auto")))
+                                  kernel=str(params_attrs.get("kernel", "auto")),
+                                  stability=str(params_attrs.get("stability", "check")))
     runfile.truncate_to_checkpoint(path, counts, SERIES, frames=True)
     system = build_system(params)
     t_end = float(params_attrs["t_end"])
@@ -231,7 +234,7 @@ def resume(path, progress=None):
     runner = Runner(system, settings, rate=float(params_attrs["rate"]), e_wall=float(params_attrs["e_wall"]),
                     strain0=float(params_attrs["strain0"]), stride=int(params_attrs["stride"]),
                     frame_every=fe if fe else 10**18, grid=_grid_of(params_attrs),
-                    extrema=bool(params_attrs.get("extrema", True)))
+                    extrema=bool(params_attrs.get("extrema", True)), guard=False)
     runner.restore(*from_checkpoint(version, fields))
     made_by = params_attrs.get("stepper")
     if made_by and made_by != runner.stepper:

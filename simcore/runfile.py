@@ -31,8 +31,9 @@ resizable: scalar series uncompressed in chunks of 1024 samples (48 bytes per
 sample for the four series of a shear run), positions gzip-compressed one
 frame per chunk.
 
-Checkpoint schema 2 (:data:`CHECKPOINT_SCHEMA`) holds whatever arrays the
-writer passes, under their names; schema 1 (slots without the attribute)
+Checkpoint schemas 2 and 3 (:data:`CHECKPOINT_SCHEMA`) hold whatever arrays the
+writer passes, under their names (3 adds the stability watch's fields to the
+state record, :data:`simcore.state.ADDED`); schema 1 (slots without the attribute)
 holds the arrays of :data:`CHECKPOINT_FIELDS_V1`, where ``fp``, ``ip``,
 ``fs`` and ``istate`` are numbered vectors.
 
@@ -57,7 +58,7 @@ import numpy as np
 
 SCHEMA = "bubblemodel-run/1"
 #: Version written to the ``checkpoint_schema`` attribute of every checkpoint slot.
-CHECKPOINT_SCHEMA = 2
+CHECKPOINT_SCHEMA = 3
 OBS_UNITS = {"elastic_energy": "F0 <R>", "shear_stress": "F0", "pressure": "F0", "strain": "1",
              "applied_stress": "F0", "residual_force": "F0", "iterations": "1", "slip": "1"}
 #: The arrays of a schema-1 checkpoint.

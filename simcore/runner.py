@@ -10,41 +10,51 @@ import numpy as np
 
 from . import config
 from .cells import build_pairs
-from .forces import MAX_RELATIVE_OVERLAP, forces_and_stiffness
-from .loop import BLOWUP, BUFFER_FULL, SOLVER_FAILED, run_loop
+from .forces import MAX_RELATIVE_OVERLAP
+from .loop import BLOWUP, BUFFER_FULL, DONE, SOLVER_FAILED, UNSTABLE, run_loop
 from .recorder import new_buffers
 from .settings import IntegratorSettings, check_positive, loop_params
+from .stability import CHECK_EVERY, Guard
 from .state import new_state
 
 
 class BlowUpError(RuntimeError):
-    """The integration produced NaN/inf or an impossible overlap.
+    """The integration produced NaN/inf or an impossible overlap, or the stability watch stopped it.
 
     Attributes ``step``, ``time``, ``integrator``, ``h`` and ``h_stable`` name
-    where it happened and a step size that the stiffness allows.
+    where it happened and the scheme's largest stable step for the packing
+    (:mod:`simcore.stability`, computed at the start of the run or at its
+    last check; inf for the A-stable schemes); ``partial`` holds what was
+    recorded before it, ``valid_until`` the first step whose record is not
+    sound (the failing step, or where the watch's window began).
     """
 
     def __init__(self, step, time, integrator, h, h_stable, reason):
         self.step, self.time, self.integrator, self.h, self.h_stable = step, time, integrator, h, h_stable
+        self.valid_until = step
+        if math.isfinite(h_stable):
+            advice = f"the largest stable step of '{integrator}' for this packing is {h_stable:.4g}"
+        else:
+            advice = f"'{integrator}' has no stability limit; a smaller step or tolerance resolves the overlap"
         super().__init__(f"{reason} at step {step} (t = {time:.6g} tau_d) with integrator '{integrator}' "
-                         f"and h = {h:.3g}; a step of h <= {h_stable:.3g} is stable for this packing")
+                         f"and h = {h:.3g}; {advice}")
 
 
-def stable_step(pos, radius, pi, pj, L, alpha):
-    """Largest explicit-Euler step the stiffness allows, ``2 / lambda_max``.
+class UnstableRunError(BlowUpError):
+    """The run's step became unstable: the watch saw a growing oscillation, or the bound fell below the step."""
 
-    ``lambda_max`` is bounded by Gershgorin: ``max_i 2 sum_j ||K_ij||_1``.
+
+def stable_step(pos, radius, pi, pj, L, alpha, n_bulk=None, integrator="euler", drag="mean-field", beta=1e-3,
+                sweeps=2):
+    """The largest stable step of ``integrator`` for this packing (:func:`simcore.stability.largest_stable_step`).
+
+    ``n_bulk`` (default: every bubble) bubbles come first and move; the rest are held.
     """
-    n, d = pos.shape
-    kb = np.zeros((pi.size, d, d))
-    c = np.zeros(pi.size, np.bool_)
-    forces_and_stiffness(pos, radius, pi, pj, L, alpha, np.zeros((n, d)), kb, c)
-    row = np.zeros(n)
-    norms = np.abs(kb).sum(axis=2).max(axis=1)
-    np.add.at(row, pi, 2 * norms)
-    np.add.at(row, pj, 2 * norms)
-    lam = row.max() if row.size else 0.0
-    return 2.0 / lam if lam > 0 else math.inf
+    from .stability import bulk_matrices, largest_stable_step
+
+    nb = pos.shape[0] if n_bulk is None else int(n_bulk)
+    K, A = bulk_matrices(pos, radius, pi, pj, L, alpha, nb, drag == "contact", beta)
+    return largest_stable_step(integrator, K, A, sweeps, pos.shape[1])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,7 +73,7 @@ class Geometry:
         return cls(p.L, p.H, p.alpha, p.n_bulk, p.n_wall)
 
 
-def scalar_scheme(settings, n, d, nb, m, vel, drprev):
+def scalar_scheme(settings, n, d, nb, m, vel, drprev, radius):
     """The scalar stepper of ``settings`` (``simcore.steppers``) for ``n`` bubbles, ``m`` listed pairs."""
     integ = settings.integrator
     if d == 2 and settings.drag == "mean-field" and integ in ("euler", "trapezoid-block", "trapezoid-jacobi"):
@@ -75,6 +85,11 @@ def scalar_scheme(settings, n, d, nb, m, vel, drprev):
     if integ == "trapezoid-block":
         from .steppers import block
         return block.new(n, d, m, nb, vel, drprev)
+    if integ == "rosenbrock":
+        from .steppers import rosenbrock
+        if d == 2 and settings.drag == "mean-field":
+            return rosenbrock.new_meanfield_2d(n, nb, vel, drprev, radius)
+        return rosenbrock.new(n, d, m, nb, vel, drprev, radius)
     from .steppers import implicit
     return implicit.new(integ == "adaptive", n, d, m, vel, drprev)
 
@@ -94,6 +109,7 @@ def vector_scheme(settings, geometry, radius):
 
 
 _VECTOR_FAILED = []  # the reason, once the vector backend failed to compile in this process
+_RAN = set()  # the stepper classes whose loop has run in this process: a later error of theirs is not a compile error
 
 
 def _compile_failure(exc) -> bool:
@@ -133,12 +149,18 @@ class Runner:
         Strain at t = 0 (the step of a step-strain run).
     stride, frame_every, grid, extrema
         The recording rule (:mod:`simcore.recorder`).
+    guard : bool
+        Check the step against the scheme's stability bound for ``system``'s
+        packing now (``settings.stability``; :class:`simcore.stability.Guard`):
+        a ``dt`` above it raises :class:`simcore.stability.UnstableStepError`
+        before any step.  A resumed run passes False (its checkpoint holds the
+        step it was checked with).
     """
 
     def __init__(self, system, settings: IntegratorSettings, rate: float = 0.0, e_wall: float = 0.0,
                  strain0: float = 0.0, stride: int = 0, frame_every: int = 0, grid=None,
                  buffer: int = 65536, frame_buffer: int = 64, geometry: Geometry | None = None,
-                 extrema: bool = True):
+                 extrema: bool = True, guard: bool = True):
         self.rate = check_positive("rate", rate, allow_zero=True)
         self.geometry = p = geometry or Geometry.of(system)
         self.system, self.settings = system, settings
@@ -153,7 +175,10 @@ class Runner:
         self.vel = np.zeros((n, d))
         self.drprev = np.zeros((n, d))
         self.e_wall, self.stride, self.frame_every, self.extrema = float(e_wall), int(stride), int(frame_every), extrema
-        self.state = new_state(settings.dt, strain0)
+        self.guard = Guard(settings, p, d)
+        self._start = self.pos.copy()  # the packing the run starts from (its bound is the one quoted)
+        h0 = self.guard.first_step(settings.dt, self.pos, self.radius, self.pi, self.pj) if guard else settings.dt
+        self.state = new_state(h0, strain0)
         self.grid = np.zeros(0) if grid is None else np.asarray(grid, np.float64)
         self.buffers = new_buffers(n, d, buffer, frame_buffer, bool(frame_every))
         self.vector = settings.uses_vector_kernel(d, p.alpha) and not _VECTOR_FAILED
@@ -172,13 +197,15 @@ class Runner:
                 return
             except Exception as exc:  # the vector backend failing on an llvmlite it was not written for
                 self._fall_back(exc)
-        self.scheme = scalar_scheme(self.settings, n, d, self.geometry.n_bulk, self.pi.size, self.vel, self.drprev)
+        self.scheme = scalar_scheme(self.settings, n, d, self.geometry.n_bulk, self.pi.size, self.vel, self.drprev,
+                                    self.radius)
         self.posb = np.empty((0, d))
         self._loop = run_loop
 
     def _fall_back(self, exc):
         """Leave the vector backend after ``exc``, a failure to import or compile it (else re-raise)."""
-        if not (self.vector and _compile_failure(exc)):
+        ran = type(getattr(self, "scheme", None)).__name__ in _RAN
+        if not (self.vector and not ran and _compile_failure(exc)):
             raise exc
         _VECTOR_FAILED.append(repr(exc))
         print(f"simcore: the vector kernels failed to compile ({_VECTOR_FAILED[0][:200]}); "
@@ -221,6 +248,7 @@ class Runner:
             else:
                 setattr(self, k, np.array(v, dtype=mine.dtype))
         self.state[...] = state
+        self._start = self.pos.copy()
 
     def unwrapped(self) -> np.ndarray:
         """Positions with the periodic images added back, (n, d)."""
@@ -246,10 +274,23 @@ class Runner:
         """
         if steps is None and until is None:
             raise ValueError("give steps or until")
-        prm = loop_params(self.settings, self.geometry, self.rate, self.e_wall, self.stride, self.frame_every,
-                          self.extrema, step_end=self.step + steps if steps is not None else np.iinfo(np.int64).max,
-                          t_end=until if until is not None else math.inf, final=final)
+        step_end = self.step + steps if steps is not None else np.iinfo(np.int64).max
+        t_end = until if until is not None else math.inf
         kept = []
+        while True:
+            # the guard's checks fall on multiples of CHECK_EVERY steps, so they do not depend on the chunking
+            checking = self.guard.mode != "off" and self.step // CHECK_EVERY < step_end // CHECK_EVERY
+            sub_end = (self.step // CHECK_EVERY + 1) * CHECK_EVERY if checking else step_end
+            prm = loop_params(self.settings, self.geometry, self.rate, self.e_wall, self.stride, self.frame_every,
+                              self.extrema, step_end=sub_end, t_end=t_end, final=final and not checking)
+            self._run_to(prm, kept, on_chunk)
+            if not checking or self.time >= t_end:
+                break
+            self._check(kept if on_chunk is None else None)
+        return _concat(kept) if on_chunk is None else None
+
+    def _run_to(self, prm, kept, on_chunk):
+        """Call the time loop until ``prm``'s end, handing each flushed buffer on; raise on a failure."""
         buf = self.buffers
         while True:
             status = self._chunk(prm)
@@ -257,16 +298,34 @@ class Runner:
             samples = (buf.rec_step[:m].copy(), buf.rec_val[:m].copy())
             frames = (buf.frame_step[:k].copy(), buf.frame_time[:k].copy(), buf.frames[:k].copy())
             buf.counts[:] = 0
+            if status == UNSTABLE:  # the watched window's samples are not sound: hand on what came before
+                first = int(min(self.state["osc_start"][0] if self.state["osc_count"][0] else self.step,
+                                self.state["rise_start"][0] if self.state["rise_count"][0] else self.step))
+                samples = tuple(x[samples[0] < first] for x in samples)
+                frames = tuple(x[frames[0] < first] for x in frames)
             if on_chunk is not None:
                 on_chunk(samples, frames)
             else:
                 kept.append((samples, frames))
             if status == BUFFER_FULL:
                 continue
-            if status in (BLOWUP, SOLVER_FAILED):
+            if status in (BLOWUP, SOLVER_FAILED, UNSTABLE):
                 raise self._blowup(status, kept if on_chunk is None else None)
-            break
-        return _concat(kept) if on_chunk is None else None
+            return
+
+    def _check(self, kept):
+        """The guard's check at a multiple of CHECK_EVERY steps (when the list was rebuilt since the last one)."""
+        if self.rebuilds == self.guard.checked_rebuilds:
+            return
+        self.guard.checked_rebuilds = self.rebuilds
+        h = float(self.state["h"][0])
+        new = self.guard.recheck(h, self.pos, self.radius, self.pi, self.pj)
+        if new is None:
+            err = UnstableRunError(self.step, self.time, self.settings.integrator, h, self.guard.bound,
+                                   "the contacts moved the stability bound below the step")
+            err.partial = _concat(kept) if kept is not None else None
+            raise err
+        self.state["h"] = new
 
     def _chunk(self, prm):
         """One call of the time loop (the first one in a process may compile it; see :func:`config.compiling`)."""
@@ -275,6 +334,7 @@ class Runner:
                 status, self.pi, self.pj, self.scheme = self._loop(
                     self.pos, self.posb, self.image, self.ref, self.radius, self.group, self.pi, self.pj, prm,
                     self.state, self.grid, self.buffers, self.scheme)
+            _RAN.add(self.stepper)
             return status
         except Exception as exc:
             self._fall_back(exc)  # re-raises anything but a vector compile failure
@@ -282,11 +342,20 @@ class Runner:
         return self._chunk(prm)
 
     def _blowup(self, status, kept):
-        p = self.geometry
-        reason = "non-finite positions or an overlap beyond %g (R_i + R_j)" % MAX_RELATIVE_OVERLAP \
-            if status == BLOWUP else "the sparse solve did not converge"
-        h_st = stable_step(self.pos, self.radius, self.pi, self.pj, p.L, p.alpha)
-        err = BlowUpError(self.step, self.time, self.settings.integrator, float(self.state["h"][0]), h_st, reason)
+        reasons = {BLOWUP: "non-finite positions or an overlap beyond %g (R_i + R_j)" % MAX_RELATIVE_OVERLAP,
+                   SOLVER_FAILED: "the sparse solve did not converge",
+                   UNSTABLE: "a growing step-to-step oscillation of E (or E rising at zero rate): a numerical "
+                             "instability"}
+        bound = self.guard.bound
+        if not math.isfinite(bound) and self.guard.bounded:  # not checked: the bound of the packing it started from
+            bound = self.guard.bound_of(self._start, self.radius, *build_pairs(
+                self._start, self.radius, self.geometry.L, self.settings.skin, self.group))
+        cls = UnstableRunError if status == UNSTABLE else BlowUpError
+        err = cls(self.step, self.time, self.settings.integrator, float(self.state["h"][0]), bound, reasons[status])
+        if status == UNSTABLE:
+            st = self.state[0]
+            err.valid_until = int(min(st["osc_start"] if st["osc_count"] else self.step,
+                                      st["rise_start"] if st["rise_count"] else self.step))
         # what was recorded before the failing step travels with the error, so nothing is lost
         err.partial = _concat(kept) if kept is not None else None
         return err

@@ -16,11 +16,16 @@ import math
 import numpy as np
 
 #: the schemes (each a stepper of :mod:`simcore.steppers`)
-INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive")
+INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive", "rosenbrock")
 #: the drag closures of Eq. 3 (docs/model.md "Equation of motion")
 CLOSURES = ("mean-field", "contact")
 #: how the 2-D mean-field harmonic steps evaluate their forces
 KERNELS = ("auto", "vector", "scalar")
+#: the fixed-step schemes with a stability limit (simcore.stability; the others are A-stable)
+BOUNDED_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
+#: what the stability guard does with a fixed step (simcore.stability.Guard): refuse one above the
+#: bound, take ``min(dt, SAFETY * bound)``, only watch the run for an instability, or nothing
+STABILITY_MODES = ("check", "auto", "watch", "off")
 #: the integrators with a vector stepper (2-D, mean-field, alpha = 2); 'auto' takes it for them at
 #: every size (benchmarks/results/step.csv)
 VECTOR_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
@@ -44,13 +49,13 @@ class IntegratorSettings:
 
     Parameters
     ----------
-    integrator : {'euler', 'trapezoid-block', 'trapezoid-jacobi', 'trapezoid', 'adaptive'}
+    integrator : {'euler', 'trapezoid-block', 'trapezoid-jacobi', 'trapezoid', 'adaptive', 'rosenbrock'}
     dt : float
-        Step size (tau_d); the first step for 'adaptive'.
+        Step size (tau_d); the first step for 'adaptive' and 'rosenbrock'.
     tol : float
-        Local error tolerance of 'adaptive' (length units, max over bubbles).
+        Local error tolerance of 'adaptive' and 'rosenbrock' (length units, max over bubbles).
     dt_max : float
-        Largest step 'adaptive' may take.
+        Largest step 'adaptive' and 'rosenbrock' may take.
     drag : {'mean-field', 'contact'}
     beta : float
         Background drag of the contact closure (Eq. 4's beta2 / b), > 0.
@@ -68,6 +73,14 @@ class IntegratorSettings:
         other summation order, no fused multiply-adds); 'auto' (default) the
         vector one (``VECTOR_INTEGRATORS``).  Other scenes have one kernel and
         ignore this.
+    stability : {'check', 'auto', 'watch', 'off'}
+        The guard of the fixed-step schemes (:class:`simcore.stability.Guard`):
+        'check' (default) refuses a ``dt`` above the scheme's stability bound
+        before any step and stops a run whose bound falls below its step;
+        'auto' takes ``min(dt, 0.8 bound)`` and lowers the step when the bound
+        falls (the command line's ``--dt auto``).  Both, and 'watch' alone,
+        run the time loop's detector of a numerical instability
+        (:func:`simcore.stability.unstable`); 'off' checks nothing.
     """
 
     integrator: str = "trapezoid-jacobi"
@@ -81,9 +94,10 @@ class IntegratorSettings:
     cg_maxit: int = 2000
     sweeps: int = 2
     kernel: str = "auto"
+    stability: str = "check"
 
     def __post_init__(self):
-        for name, allowed in (("kernel", KERNELS), ("integrator", INTEGRATORS), ("drag", CLOSURES)):
+        for name, allowed in (("stability", STABILITY_MODES), ("kernel", KERNELS), ("integrator", INTEGRATORS), ("drag", CLOSURES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
         if self.drag == "contact" and self.integrator in ("trapezoid-block", "trapezoid-jacobi"):
@@ -128,7 +142,7 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
 LoopParams = collections.namedtuple("LoopParams", [
     "L", "H", "alpha", "skin", "rate", "beta", "tol", "hmax", "t_end", "e_wall", "cgtol",  # float64
     "nb", "nw", "step_end", "stride", "frame_every", "cgmax", "sweeps",  # int64
-    "contact", "final", "extrema"])  # bool
+    "contact", "final", "extrema", "watch"])  # bool
 
 
 def loop_params(settings: IntegratorSettings, geometry, rate: float, e_wall: float, stride: int, frame_every: int,
@@ -139,7 +153,12 @@ def loop_params(settings: IntegratorSettings, geometry, rate: float, e_wall: flo
                       float(settings.tol), float(settings.dt_max), float(t_end), float(e_wall), float(settings.cg_tol),
                       int(g.n_bulk), int(g.n_wall), int(step_end), int(stride), int(frame_every),
                       int(settings.cg_maxit), int(settings.sweeps if settings.integrator == "trapezoid-jacobi" else 0),
-                      settings.drag == "contact", bool(final), bool(extrema))
+                      settings.drag == "contact", bool(final), bool(extrema), watches(settings))
+
+
+def watches(settings: IntegratorSettings) -> bool:
+    """Whether the time loop watches this run for a numerical instability (fixed steps, guard not 'off')."""
+    return settings.stability != "off" and settings.integrator in BOUNDED_INTEGRATORS
 
 
 @dataclasses.dataclass(frozen=True)

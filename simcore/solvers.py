@@ -119,10 +119,26 @@ def cg_solve(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, rtol, maxit):
     pinv = np.empty((nb, d, d))
     _precond(pi, pj, kb, contact, nb, beta, lap, hh, pinv)
     n = x.shape[0]
-    r = np.zeros((n, d))
-    z = np.zeros((n, d))
-    p = np.zeros((n, d))
-    q = np.zeros((n, d))
+    work = np.zeros((4, n, d))
+    return pcg(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, pinv, work, rtol, 0.0, maxit)
+
+
+@jit
+def preconditioner(pi, pj, kb, contact, nb, beta, lap, hh, pinv):
+    """The block-Jacobi preconditioner of :func:`pcg` into ``pinv`` (nb, d, d): the inverted diagonal blocks."""
+    _precond(pi, pj, kb, contact, nb, beta, lap, hh, pinv)
+
+
+@jit
+def pcg(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, pinv, work, rtol, atol, maxit):
+    """CG preconditioned by ``pinv`` for ``(beta I + lap Lap - hh J) x = rhs``; x is the warm start.
+
+    ``work`` (4, n, d) holds the residual and the search vectors.  Stops when
+    ``|r|_2 <= max(rtol |rhs|_2, atol)``.  Returns the iteration count, or -1
+    if it did not converge within ``maxit``.
+    """
+    d = x.shape[1]
+    r, z, p, q = work[0], work[1], work[2], work[3]
     _matvec(x, q, pi, pj, kb, contact, nb, beta, lap, hh)
     bnorm = 0.0
     for i in range(nb):
@@ -131,6 +147,7 @@ def cg_solve(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, rtol, maxit):
             bnorm += rhs[i, a] * rhs[i, a]
     if bnorm == 0.0:
         bnorm = 1.0
+    stop = max(rtol * rtol * bnorm, atol * atol)
     rz = _precondition(pinv, r, z, nb)
     for i in range(nb):
         for a in range(d):
@@ -140,7 +157,7 @@ def cg_solve(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, rtol, maxit):
         for i in range(nb):
             for a in range(d):
                 rr += r[i, a] * r[i, a]
-        if rr <= rtol * rtol * bnorm:
+        if rr <= stop:
             return it
         if it == maxit:
             break
@@ -163,3 +180,84 @@ def cg_solve(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, rtol, maxit):
             for a in range(d):
                 p[i, a] = z[i, a] + be * p[i, a]
     return -1
+
+
+@jit
+def _blocks_matvec_2d(x, y, pi, pj, kp, nb, bxx, bxy, byy, hh):
+    """``y = (I - hh J) x`` over the bulk, 2-D mean-field: ``J`` from the diagonal blocks ``b..`` and the pair
+    blocks ``kp`` (3, m) (``J_ij = -K_ij`` for the bulk pairs, the walls held)."""
+    for i in range(nb):
+        y[i, 0] = x[i, 0] - hh * (bxx[i] * x[i, 0] + bxy[i] * x[i, 1])
+        y[i, 1] = x[i, 1] - hh * (bxy[i] * x[i, 0] + byy[i] * x[i, 1])
+    for k in range(pi.size):
+        j = pj[k]
+        if j >= nb:
+            continue
+        kxx, kxy, kyy = kp[0, k], kp[1, k], kp[2, k]
+        if kxx == 0.0 and kxy == 0.0 and kyy == 0.0:
+            continue
+        i = pi[k]
+        y[i, 0] += hh * (kxx * x[j, 0] + kxy * x[j, 1])
+        y[i, 1] += hh * (kxy * x[j, 0] + kyy * x[j, 1])
+        y[j, 0] += hh * (kxx * x[i, 0] + kxy * x[i, 1])
+        y[j, 1] += hh * (kxy * x[i, 0] + kyy * x[i, 1])
+
+
+@jit
+def pcg_blocks_2d(x, rhs, pi, pj, kp, nb, bxx, bxy, byy, hh, work, rtol, atol, maxit):
+    """:func:`pcg` for ``(I - hh J) x = rhs`` in the 2-D mean-field form of the block steppers.
+
+    The preconditioner is the inverse of each bubble's block ``I - hh D_i``;
+    ``work`` (4, n, 2) holds the residual and search vectors; ``x`` is the warm
+    start.  Returns the iteration count, or -1 without convergence in ``maxit``.
+    """
+    r, z, p, q = work[0], work[1], work[2], work[3]
+    _blocks_matvec_2d(x, q, pi, pj, kp, nb, bxx, bxy, byy, hh)
+    bnorm = 0.0
+    for i in range(nb):
+        for a in range(2):
+            r[i, a] = rhs[i, a] - q[i, a]
+            bnorm += rhs[i, a] * rhs[i, a]
+    stop = max(rtol * rtol * (bnorm if bnorm > 0.0 else 1.0), atol * atol)
+    rz = _block_precondition_2d(r, z, nb, bxx, bxy, byy, hh)
+    for i in range(nb):
+        p[i, 0] = z[i, 0]
+        p[i, 1] = z[i, 1]
+    for it in range(maxit + 1):
+        rr = 0.0
+        for i in range(nb):
+            rr += r[i, 0] * r[i, 0] + r[i, 1] * r[i, 1]
+        if rr <= stop:
+            return it
+        if it == maxit:
+            break
+        _blocks_matvec_2d(p, q, pi, pj, kp, nb, bxx, bxy, byy, hh)
+        pq = 0.0
+        for i in range(nb):
+            pq += p[i, 0] * q[i, 0] + p[i, 1] * q[i, 1]
+        if pq == 0.0:
+            return -1
+        al = rz / pq
+        for i in range(nb):
+            for a in range(2):
+                x[i, a] += al * p[i, a]
+                r[i, a] -= al * q[i, a]
+        rz_new = _block_precondition_2d(r, z, nb, bxx, bxy, byy, hh)
+        be = rz_new / rz
+        rz = rz_new
+        for i in range(nb):
+            p[i, 0] = z[i, 0] + be * p[i, 0]
+            p[i, 1] = z[i, 1] + be * p[i, 1]
+    return -1
+
+
+@jit
+def _block_precondition_2d(r, z, nb, bxx, bxy, byy, hh):
+    """``z_i = (I - hh D_i)^-1 r_i``; returns ``r . z``."""
+    rz = 0.0
+    for i in range(nb):
+        z0, z1 = block_solve_2x2(1.0 - hh * bxx[i], -hh * bxy[i], -hh * bxy[i], 1.0 - hh * byy[i], r[i, 0], r[i, 1])
+        z[i, 0] = z0
+        z[i, 1] = z1
+        rz += r[i, 0] * z0 + r[i, 1] * z1
+    return rz

@@ -33,13 +33,22 @@ FIELDS = (
     ("cg_iterations", "i8", "conjugate-gradient iterations so far"),
     ("last_frame", "i8", "last step written as a frame (-1: none)"),
     ("drops", "i8", "completed decreasing runs of E (raw events, for progress)"),
+    ("prev_de", "f8", "the last change of E (the stability watch, simcore.stability.unstable)"),
+    ("osc_amp", "f8", "|dE| where the current window of alternating dE began"),
+    ("osc_count", "i8", "sign changes of dE in a row"),
+    ("osc_start", "i8", "step where that window began"),
+    ("rise_count", "i8", "rises of E in a row (zero strain rate)"),
+    ("rise_start", "i8", "step where that window began"),
+    ("err_prev", "f8", "the last accepted step's error over tol (the PI control of 'rosenbrock')"),
 )
+#: the fields each schema added (a checkpoint of an older schema starts them at zero)
+ADDED = {3: ("prev_de", "osc_amp", "osc_count", "osc_start", "rise_count", "rise_start", "err_prev")}
 STATE_DTYPE = np.dtype([(name, dt) for name, dt, _ in FIELDS])
 #: the arrays that travel with the record in a checkpoint
 ARRAY_FIELDS = ("pos", "image", "ref", "pi", "pj", "vel", "drprev")
-#: version of the checkpoint layout: 1 numbered vectors fp, ip, fs, istate; 2 this record by name
-#: (the run file writes it: simcore.runfile.CHECKPOINT_SCHEMA)
-SCHEMA_VERSION = 2
+#: version of the checkpoint layout: 1 numbered vectors fp, ip, fs, istate; 2 this record by name;
+#: 3 the record with the stability watch (:data:`ADDED`) (the run file writes it: simcore.runfile.CHECKPOINT_SCHEMA)
+SCHEMA_VERSION = 3
 
 
 def new_state(h: float, strain0: float) -> np.ndarray:
@@ -84,13 +93,15 @@ def from_checkpoint(version: int, fields: dict) -> tuple[dict, np.ndarray]:
     arrays = {k: fields[k] for k in ARRAY_FIELDS if k in fields}
     if version == 1:
         return arrays, from_v1(fields["fs"], fields["istate"])
-    if version != SCHEMA_VERSION:
+    if version > SCHEMA_VERSION:
         raise ValueError(f"checkpoint schema {version} is newer than this code's ({SCHEMA_VERSION}); update bubblemodel")
     rec = np.asarray(fields["state"]).reshape(1)
-    missing = [k for k in STATE_DTYPE.names if k not in (rec.dtype.names or ())]
+    later = {k for v, names in ADDED.items() if v > version for k in names}
+    missing = [k for k in STATE_DTYPE.names if k not in (rec.dtype.names or ()) and k not in later]
     if missing:
         raise ValueError(f"checkpoint record lacks the fields {missing}; the file is damaged or not from bubblemodel")
     st = np.zeros(1, STATE_DTYPE)
     for name in STATE_DTYPE.names:
-        st[name] = rec[name]
+        if name in (rec.dtype.names or ()):
+            st[name] = rec[name]
     return arrays, st

@@ -21,7 +21,7 @@ def _runner(pos, radius, roles, L, H, nb, nw, stride=1, **kw):
     return Runner(_custom(pos, radius, roles), st, geometry=Geometry(L, H, 2.0, nb, nw), stride=stride)
 
 
-@pytest.mark.parametrize("integrator", ["trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive"])
+@pytest.mark.parametrize("integrator", ["trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive", "rosenbrock"])
 @pytest.mark.parametrize("fixed", [False, True])
 def test_two_bubble_relaxation(integrator, fixed):
     # xi(t) = xi0 exp(-2 k t) for two free bubbles, exp(-k t) with one held (a wall bubble)
@@ -121,7 +121,8 @@ def test_contact_closure_velocities_match_dense_solve():
     assert np.max(np.abs((r.pos[: s.n_bulk] - p0[: s.n_bulk]) - 1e-4 * r.vel[: s.n_bulk])) <= 1e-14 * np.max(np.abs(p0))
 
 
-@pytest.mark.parametrize("integrator", ["euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive"])
+@pytest.mark.parametrize("integrator", ["euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive",
+                                        "rosenbrock"])
 def test_energy_never_rises_at_zero_rate(integrator):
     s = build_system(SystemParams(n=8, phi=0.95, w=0.75, seed=2))
     r = Runner(s, IntegratorSettings(integrator=integrator, dt=0.05, tol=1e-5), stride=1)
@@ -148,12 +149,12 @@ def test_same_seed_same_bits_different_seed_differs():
 def test_blowup_is_reported_with_a_stable_step():
     s = build_system(SystemParams(n=6, phi=1.0, seed=1))
     equilibrate(s)
-    r = Runner(s, IntegratorSettings(integrator="euler", dt=3.0), rate=1e-2, stride=1)
+    r = Runner(s, IntegratorSettings(integrator="euler", dt=3.0, stability="off"), rate=1e-2, stride=1)
     with pytest.raises(BlowUpError) as info:
         r.advance(steps=2000)
     err = info.value
     assert err.integrator == "euler" and err.step > 0 and 0 < err.h_stable < 3.0
-    assert "step" in str(err) and "h <=" in str(err)
+    assert "step" in str(err) and "largest stable step" in str(err)
 
 
 def test_chunked_advance_equals_one_advance():
@@ -189,7 +190,7 @@ def test_convergence_order_under_shear(integrator, order):
         assert e1 / e2 > 3.0
 
 
-@pytest.mark.parametrize("integrator", ["trapezoid", "adaptive"])
+@pytest.mark.parametrize("integrator", ["trapezoid", "adaptive", "rosenbrock"])
 @pytest.mark.parametrize("fixed", [False, True])
 def test_two_bubble_relaxation_contact_closure(integrator, fixed):
     # (beta I + Lap) v = F: two free bubbles relax at 2k / (2 + beta), one against a wall bubble at k / (1 + beta)
@@ -209,7 +210,7 @@ def test_two_bubble_relaxation_contact_closure(integrator, fixed):
     assert xi == pytest.approx(xi0 * math.exp(-rate_exp * r.time), rel=1e-6)
 
 
-@pytest.mark.parametrize("integrator", ["euler", "trapezoid-block", "trapezoid", "adaptive"])
+@pytest.mark.parametrize("integrator", ["euler", "trapezoid-block", "trapezoid", "adaptive", "rosenbrock"])
 def test_three_dimensional_dynamics(integrator):
     s = build_system(SystemParams(n=4, phi=0.9, w=0.5, dim=3, seed=1))
     equilibrate(s)

@@ -16,6 +16,7 @@ from avalanche.events import detect_events
 from avalanche.runio import read_series
 from simcore import protocols
 from simcore.protocols import Recording
+from simcore.settings import IntegratorSettings
 from simcore.system import SystemParams
 
 P = SystemParams(n=8, phi=1.0, w=0.75, seed=3)
@@ -210,13 +211,20 @@ def test_mdanalysis_reads_a_3d_run_file(tmp_path):
         np.testing.assert_allclose(ts.dimensions[:3], edges, rtol=1e-6)
 
 
-def test_blowup_stops_with_a_message_and_keeps_the_record(tmp_path, capsys):
+def test_unstable_step_is_refused_and_a_blowup_keeps_the_record(tmp_path, capsys):
     out = tmp_path / "bu.h5"
     code = main(["simulate", "steady-shear", "--n", "6", "--integrator", "euler", "--dt", "3", "--rate", "1e-2",
                  "--strain", "1", "--stride", "1", "-o", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 3 and len(err) == 1 and err[0].startswith("error:")
-    assert "euler" in err[0] and "h <=" in err[0] and "at step" in err[0]
+    assert code == 2 and len(err) == 1 and err[0].startswith("error:")
+    assert "euler" in err[0] and "largest stable step" in err[0] and not out.exists()
+    # with the guard off the run blows up, and the file keeps every step before the failure
+    from simcore.runner import BlowUpError
+
+    with pytest.raises(BlowUpError) as info:
+        protocols.steady_shear(out, SystemParams(n=6), IntegratorSettings(integrator="euler", dt=3.0, stability="off"),
+                               rate=1e-2, strain=1.0, record=Recording(stride=1))
+    assert "at step" in str(info.value) and "largest stable step" in str(info.value)
     with h5py.File(out, "r") as f:
         steps = f["observables/elastic_energy/step"][...]
         assert steps.size >= 2 and steps[0] == 0  # the steps before the failure are kept

@@ -55,7 +55,7 @@ def test_checkpoint_by_name_reads_back_bitwise(tmp_path):
     ck2 = dict(ck, state=_state(1), pi=np.arange(11, dtype=np.int32))  # longer, and another dtype
     _chunk(w, 1, ck2, {"note": "second"})
     version, state, counts, extra = runfile.read_checkpoint(path)
-    assert version == runfile.CHECKPOINT_SCHEMA == 2
+    assert version == runfile.CHECKPOINT_SCHEMA == 3
     assert set(state) == set(ck2)
     for name in ck2["state"].dtype.names:
         assert np.array_equal(_bits(state["state"][name]), _bits(ck2["state"][name]))
@@ -66,7 +66,7 @@ def test_checkpoint_by_name_reads_back_bitwise(tmp_path):
     with h5py.File(path, "r") as f:  # any HDF5 tool reads the fields by name
         slot = f["checkpoint/slot1"]
         assert int(f["checkpoint/current"][0]) == 1
-        assert slot.attrs["checkpoint_schema"] == 2
+        assert slot.attrs["checkpoint_schema"] == runfile.CHECKPOINT_SCHEMA
         assert slot["state"].dtype.names == ck2["state"].dtype.names
         assert slot["state"].fields(["step"])[0]["step"] == 2**62 + 1
         assert f["checkpoint/slot0"]["pi"].shape == (7,)
@@ -90,12 +90,12 @@ def test_schema1_slot_reads_as_version_1_and_is_replaced_slot_by_slot(tmp_path):
     assert np.array_equal(state["ip"], v1["ip"])
     new = {"state": _state(2), "pos": np.zeros((N, D))}
     _chunk(w, 1, new)  # writes slot1; the old complete slot0 stays as it was
-    assert runfile.read_checkpoint(path)[0] == 2
+    assert runfile.read_checkpoint(path)[0] == runfile.CHECKPOINT_SCHEMA
     with h5py.File(path, "r") as f:
         assert "fp" in f["checkpoint/slot0"] and "checkpoint_schema" not in f["checkpoint/slot0"].attrs
     _chunk(w, 2, new)
     version, state, counts, _ = runfile.read_checkpoint(path)
-    assert version == 2 and set(state) == {"state", "pos"} and list(counts) == [9, 3]
+    assert version == runfile.CHECKPOINT_SCHEMA and set(state) == {"state", "pos"} and list(counts) == [9, 3]
 
 
 def test_checkpoint_refusals(tmp_path):
@@ -111,8 +111,8 @@ def test_checkpoint_refusals(tmp_path):
     assert path.read_bytes() == before  # refused before the file is opened
     _chunk(w, 0, {"pos": np.zeros(3)})
     with h5py.File(path, "r+") as f:
-        f["checkpoint/slot0"].attrs["checkpoint_schema"] = 3
-    with pytest.raises(runfile.RunFileError, match="schema 3"):
+        f["checkpoint/slot0"].attrs["checkpoint_schema"] = runfile.CHECKPOINT_SCHEMA + 1
+    with pytest.raises(runfile.RunFileError, match=f"schema {runfile.CHECKPOINT_SCHEMA + 1}"):
         runfile.read_checkpoint(path)
 
 

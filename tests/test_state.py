@@ -69,16 +69,16 @@ def test_v1_checkpoint_resumes_bit_for_bit(tmp_path, one_go):
     resume(path)
     _assert_same_bits(_series(path), one_go)
     version, fields, _, _ = runfile.read_checkpoint(path)
-    assert version == 2 and fields["state"].dtype.names == state.STATE_DTYPE.names  # stored by name now
+    assert version == state.SCHEMA_VERSION and fields["state"].dtype.names == state.STATE_DTYPE.names  # by name now
 
 
-def test_v2_checkpoint_resumes_bit_for_bit(tmp_path, one_go):
+def test_checkpoint_by_name_resumes_bit_for_bit(tmp_path, one_go):
     path = tmp_path / "cut.h5"
     with pytest.raises(_Stop):
         steady_shear(path, SystemParams(n=6, seed=2), IntegratorSettings(), rate=1e-3, strain=0.1,
                      record=Recording(stride=50), progress=_stop)
     version, fields, _, _ = runfile.read_checkpoint(path)
-    assert version == 2 and "fs" not in fields
+    assert version == state.SCHEMA_VERSION and "fs" not in fields
     rec = fields["state"]
     assert rec.dtype.names == state.STATE_DTYPE.names and 0 < rec["step"][0] < 1000
     with h5py.File(path, "r") as f:  # other tools read the record field by field
@@ -100,7 +100,9 @@ def test_newer_schema_is_refused():
     (dict(n=6, seed=1), dict(integrator="trapezoid-jacobi", kernel="scalar"), 0.06, "MFBlock"),
     (dict(n=6, seed=1), dict(integrator="trapezoid", drag="contact"), 0.04, "Trapezoid"),
     (dict(n=6, seed=1), dict(integrator="adaptive", tol=1e-7), 0.3, "Adaptive"),
-    (dict(n=4, seed=1, dim=3), dict(integrator="euler"), 0.04, "Explicit")])
+    (dict(n=4, seed=1, dim=3), dict(integrator="euler"), 0.04, "Explicit"),
+    (dict(n=6, seed=1), dict(integrator="rosenbrock", tol=1e-6), 0.3, "MFROS2"),
+    (dict(n=6, seed=1), dict(integrator="rosenbrock", tol=1e-6, drag="contact"), 0.3, "ROS2")])
 def test_every_stepper_resumes_bit_for_bit(tmp_path, params, settings, strain, stepper):
     """Interrupted after its first chunk and resumed, each stepper ends on the bits of the run done in one go
     (the warm starts ``vel``/``drprev`` and the adaptive step size travel through the checkpoint)."""

@@ -65,7 +65,7 @@ def test_blowup_leaves_the_state_of_the_failing_step(foam, integrator):
     or k - 1 and then 1: the buffers' parities differ), and state k is not state k - 1."""
     from simcore.integrate import BlowUpError
 
-    settings = IntegratorSettings(integrator=integrator, dt=4.0, kernel="vector")
+    settings = IntegratorSettings(integrator=integrator, dt=4.0, kernel="vector", stability="off")
     r = Runner(foam, settings, rate=1e-2, stride=1)
     with pytest.raises(BlowUpError) as info:
         r.advance(steps=500)

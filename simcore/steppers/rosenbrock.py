@@ -1,0 +1,330 @@
+"""``rosenbrock``: the error-controlled default for long runs, a two-stage Rosenbrock-W method (ROS2).
+
+For ``A dr/dt = f(r, t)`` (Eq. 3; ``f = F + beta v_aff + w``, ``A`` the drag
+matrix) and ``W = A - gamma h J`` (``J`` the force Jacobian at the step's
+start, without the affine term), one step is
+
+    W k1 = f(r_n, t_n) + gamma h f_t
+    W k2 = f(r_n + h k1, t_n + h) - 2 A k1 - gamma h f_t
+    r_{n+1} = r_n + 3/2 h k1 + 1/2 h k2,       gamma = 1 + 1/sqrt(2)
+
+(Verwer, Spee, Blom and Hundsdorfer, SIAM J. Sci. Comput. 20, 1456 (1999)):
+second order for any ``W`` (a W-method, so the affine term and the list of
+contacts may be frozen over the step), L-stable.  ``f_t``, the change of the
+forces as the walls move, makes the step exact for a stiff mode that tracks a
+moving wall (without it, slow shear would be resolved only at steps below
+the relaxation time).  The embedded first-order
+solution ``r_n + h k1`` gives the local error estimate
+``err = max_i |h/2 (k1 + k2)_i|`` (length units, max over bubbles).  The
+step follows a PI controller on ``err / tol`` (docs/numerics.md), and is
+rejected (and shrunk) when ``err > tol`` or when a bubble would move more
+than a quarter skin in it.  Both solves are CG with the block-Jacobi
+preconditioner of :func:`simcore.solvers.pcg`, stopped at a residual that
+follows the tolerance (:data:`SOLVE_FRACTION`), warm-started from the
+previous step's ``k1`` (kept in ``vel``, so a checkpoint holds it) and
+from ``-k1``.  The list is rebuilt on the half-skin rule for half the skin,
+so that no bubble moves more than half a skin between a build and any force
+evaluation of a step.
+"""
+from __future__ import annotations
+
+import collections
+import math
+
+import numpy as np
+
+from numba.extending import overload
+
+from ..cells import rebuild_due
+from ..config import NJIT_INNER, jit, jit_glue
+from ..forces import forces
+from ..solvers import block_solve_2x2, pcg, pcg_blocks_2d, preconditioner
+from .common import BLOWUP, RUNNING, SOLVER_FAILED, inverse_contact_distance, move, wall_observables
+from .meanfield import mf_pass_2d
+from .sparse import drag, pair_tables, sparse_evaluate
+
+GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+#: the solves stop at a residual of this fraction of ``tol / h`` (times the drag's smallest scale)
+SOLVE_FRACTION = 0.25
+#: the PI controller's exponents on ``tol / err`` and on the previous ``err / tol`` (error of order h^2)
+K_I, K_P = 0.35, 0.2
+#: ``err / tol`` below this counts as this in the controller (an error of zero says nothing of the next step)
+RATIO_FLOOR = 1e-4
+#: the largest and smallest factor between two steps, and the safety factor
+GROW, SHRINK, SAFETY = 5.0, 0.2, 0.9
+
+ROS2 = collections.namedtuple("ROS2", ["f", "kb", "contact", "rhs", "dr", "vel", "drprev", "k0", "k2", "f2",
+                                       "pos2", "pinv", "work", "radius", "ycut"])
+
+
+def new(n, d, m, nb, vel, drprev, radius):
+    """A :class:`ROS2` stepper for ``n`` bubbles (``nb`` bulk), ``m`` listed pairs; ``vel`` holds ``k1``."""
+    z = lambda: np.zeros((n, d))  # noqa: E731
+    return ROS2(z(), np.zeros((m, d, d)), np.zeros(m, np.bool_), z(), z(), vel, drprev, z(), z(), z(), z(),
+                np.zeros((nb, d, d)), np.zeros((4, n, d)), radius, 0.0)
+
+
+#: the 2-D mean-field form on the scalar pass of :mod:`.meanfield`: diagonal blocks ``b..`` and pair blocks ``kp``
+MFROS2 = collections.namedtuple("MFROS2", ["f", "dr", "drprev", "vel", "k0", "k2", "f2", "pos2", "rhs", "work",
+                                           "sinv", "bxx", "bxy", "byy", "cx", "cy", "kp", "radius", "ycut"])
+
+
+def new_meanfield_2d(n, nb, vel, drprev, radius):
+    """A :class:`MFROS2` stepper (2-D, mean-field drag) for ``n`` bubbles, ``nb`` of them bulk."""
+    z = lambda: np.zeros((n, 2))  # noqa: E731
+    b = lambda: np.zeros(nb)  # noqa: E731
+    return MFROS2(z(), z(), drprev, vel, z(), z(), z(), z(), z(), np.zeros((4, n, 2)), np.zeros(0), b(), b(), b(),
+                  b(), b(), np.zeros((3, 0)), radius, 0.0)
+
+
+@jit
+def mf_refresh(s, pos, radius, pi, pj, prm):
+    return MFROS2(s.f, s.dr, s.drprev, s.vel, s.k0, s.k2, s.f2, s.pos2, s.rhs, s.work,
+                  inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)),
+                  radius, 2.0 * radius.max() + prm.skin)
+
+
+@jit_glue
+def mf_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
+    e, worst = mf_pass_2d(pos, radius, s.sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, True, 0.0, s.f,
+                          s.bxx, s.bxy, s.byy, s.cx, s.cy, True, s.kp)
+    sig, P = wall_observables(s.f, prm.nb, prm.nw)
+    return e, worst, sig, P
+
+
+@jit
+def _mf_rhs(f, pos, pi, pj, kp, prm, scale, rhs):
+    """``rhs = F + v_aff + scale f_t`` over the bulk (``f_t,i = sum_{wall j} K_ij v_j``, 2-D mean-field)."""
+    nb = prm.nb
+    for i in range(nb):
+        rhs[i, 0] = f[i, 0] + prm.rate * (pos[i, 1] - 0.5 * prm.H)
+        rhs[i, 1] = f[i, 1]
+    vw_top = 0.5 * prm.rate * prm.H
+    if vw_top != 0.0 and scale != 0.0:
+        for k in range(pi.size):
+            j = pj[k]
+            if j >= nb:
+                v = scale * (-vw_top if j < nb + prm.nw else vw_top)
+                rhs[pi[k], 0] -= kp[0, k] * v
+                rhs[pi[k], 1] -= kp[1, k] * v
+
+
+@jit
+def mf_attempt(s, pos, pi, pj, prm, h):
+    """:func:`sparse_attempt` in the 2-D mean-field form (``A = I``)."""
+    nb = prm.nb
+    hh = GAMMA * h
+    atol = SOLVE_FRACTION * prm.tol / h
+    _mf_rhs(s.f, pos, pi, pj, s.kp, prm, hh, s.rhs)
+    it1 = pcg_blocks_2d(s.vel, s.rhs, pi, pj, s.kp, nb, s.bxx, s.bxy, s.byy, hh, s.work, prm.cgtol, atol, prm.cgmax)
+    if it1 < 0:
+        return -1, 0.0, 0.0
+    big = _stage_positions(pos, s.vel, h, prm, s.pos2)
+    mf_pass_2d(s.pos2, s.radius, s.sinv, pi, pj, prm.L, prm.alpha, nb, prm.nw, False, 0.0, s.f2, s.bxx, s.bxx,
+               s.bxx, s.bxx, s.bxx, False, s.kp)
+    _mf_rhs(s.f2, s.pos2, pi, pj, s.kp, prm, -hh, s.rhs)
+    for i in range(nb):
+        for a in range(2):
+            s.rhs[i, a] -= 2.0 * s.vel[i, a]
+            s.k2[i, a] = -s.vel[i, a]
+    it2 = pcg_blocks_2d(s.k2, s.rhs, pi, pj, s.kp, nb, s.bxx, s.bxy, s.byy, hh, s.work, prm.cgtol, atol, prm.cgmax)
+    if it2 < 0:
+        return -1, 0.0, 0.0
+    err = 0.0
+    for i in range(nb):
+        m = 0.0
+        for a in range(2):
+            u = h * (1.5 * s.vel[i, a] + 0.5 * s.k2[i, a])
+            s.dr[i, a] = u
+            m += u * u
+        big = max(big, np.sqrt(m))
+        e0, e1 = block_solve_2x2(1.0 - hh * s.bxx[i], -hh * s.bxy[i], -hh * s.bxy[i], 1.0 - hh * s.byy[i],
+                                 0.5 * h * (s.vel[i, 0] + s.k2[i, 0]), 0.5 * h * (s.vel[i, 1] + s.k2[i, 1]))
+        err = max(err, e0 * e0 + e1 * e1)
+    return it1 + it2, np.sqrt(err), big
+
+
+@jit
+def ros2_refresh(s, pos, radius, pi, pj, prm):
+    kb, contact = pair_tables(s, pi)
+    ycut = 2.0 * radius.max() + prm.skin
+    return ROS2(s.f, kb, contact, s.rhs, s.dr, s.vel, s.drprev, s.k0, s.k2, s.f2, s.pos2, s.pinv, s.work, radius,
+                ycut)
+
+
+@jit
+def _rhs(f, pos, pi, pj, contact, prm, rhs):
+    """``f = F + beta v_aff + w`` over the bulk into ``rhs`` (``w``: the walls' velocities through the contacts)."""
+    nb, d = prm.nb, pos.shape[1]
+    lap, bet = drag(prm)
+    vw_top = 0.5 * prm.rate * prm.H
+    for i in range(nb):
+        for a in range(d):
+            rhs[i, a] = f[i, a]
+        rhs[i, 0] += bet * prm.rate * (pos[i, 1] - 0.5 * prm.H)
+    if lap != 0.0:
+        for k in range(pi.size):
+            if contact[k] and pj[k] >= nb:
+                rhs[pi[k], 0] += -vw_top if pj[k] < nb + prm.nw else vw_top
+
+
+@jit
+def _add_forcing(kb, contact, pi, pj, prm, scale, rhs):
+    """``rhs += scale f_t``: the rate of change of the forces at fixed bulk positions, from the moving walls
+    (``f_t,i = -sum_{wall j} K_ij v_j``)."""
+    nb, d = prm.nb, rhs.shape[1]
+    vw_top = 0.5 * prm.rate * prm.H
+    if vw_top == 0.0:
+        return
+    for k in range(pi.size):
+        if contact[k] and pj[k] >= nb:
+            v = -vw_top if pj[k] < nb + prm.nw else vw_top
+            for a in range(d):
+                rhs[pi[k], a] -= scale * kb[k, a, 0] * v
+
+
+@jit
+def _drag_times(k1, pi, pj, contact, prm, out):
+    """``out -= 2 A k1`` (``A = I`` for the mean-field drag, ``beta I + Lap`` for the contact drag)."""
+    nb, d = prm.nb, k1.shape[1]
+    lap, bet = drag(prm)
+    for i in range(nb):
+        for a in range(d):
+            out[i, a] -= 2.0 * bet * k1[i, a]
+    if lap != 0.0:
+        for k in range(pi.size):
+            if contact[k]:
+                i, j = pi[k], pj[k]
+                for a in range(d):
+                    t = k1[i, a] - (k1[j, a] if j < nb else 0.0)
+                    out[i, a] -= 2.0 * t
+                    if j < nb:
+                        out[j, a] += 2.0 * t
+
+
+@jit
+def _stage_positions(pos, k, h, prm, out):
+    """``out = pos + h k`` over the bulk, the walls where they are at ``t + h``; the largest bulk move."""
+    n, d = pos.shape
+    nb, nw = prm.nb, prm.nw
+    big = 0.0
+    for i in range(nb):
+        q = 0.0
+        for a in range(d):
+            u = h * k[i, a]
+            out[i, a] = pos[i, a] + u
+            q += u * u
+        big = max(big, q)
+    dw = 0.5 * prm.rate * prm.H * h
+    for i in range(nb, n):
+        for a in range(d):
+            out[i, a] = pos[i, a]
+        out[i, 0] += -dw if i < nb + nw else dw
+    return np.sqrt(big)
+
+
+@jit
+def sparse_attempt(s, pos, pi, pj, prm, h):
+    """Both stages at step ``h`` into ``s.vel`` (k1) and ``s.k2``; ``(iterations, err, largest move)``, -1 on failure."""
+    lap, bet = drag(prm)
+    nb = prm.nb
+    hh = GAMMA * h
+    atol = SOLVE_FRACTION * prm.tol / h * min(1.0, bet)
+    preconditioner(pi, pj, s.kb, s.contact, nb, bet, lap, hh, s.pinv)
+    _rhs(s.f, pos, pi, pj, s.contact, prm, s.rhs)
+    _add_forcing(s.kb, s.contact, pi, pj, prm, hh, s.rhs)
+    it1 = pcg(s.vel, s.rhs, pi, pj, s.kb, s.contact, nb, bet, lap, hh, s.pinv, s.work, prm.cgtol, atol, prm.cgmax)
+    if it1 < 0:
+        return -1, 0.0, 0.0
+    move1 = _stage_positions(pos, s.vel, h, prm, s.pos2)
+    forces(s.pos2, s.radius, pi, pj, prm.L, prm.alpha, s.f2)
+    _rhs(s.f2, s.pos2, pi, pj, s.contact, prm, s.rhs)
+    _drag_times(s.vel, pi, pj, s.contact, prm, s.rhs)
+    _add_forcing(s.kb, s.contact, pi, pj, prm, -hh, s.rhs)
+    d = pos.shape[1]
+    for i in range(nb):
+        for a in range(d):
+            s.k2[i, a] = -s.vel[i, a]
+    it2 = pcg(s.k2, s.rhs, pi, pj, s.kb, s.contact, nb, bet, lap, hh, s.pinv, s.work, prm.cgtol, atol, prm.cgmax)
+    if it2 < 0:
+        return -1, 0.0, 0.0
+    big = move1 * move1
+    for i in range(nb):
+        m = 0.0
+        for a in range(d):
+            u = h * (1.5 * s.vel[i, a] + 0.5 * s.k2[i, a])
+            s.dr[i, a] = u
+            s.rhs[i, a] = 0.0
+            s.f2[i, a] = 0.5 * h * (s.vel[i, a] + s.k2[i, a])  # the raw estimate r_{n+1} - (r_n + h k1)
+            m += u * u
+        big = max(big, m)
+    # the estimate filtered by the block diagonal of W^-1 A (Shampine's filter with the preconditioner's blocks):
+    # the stiff components of the raw estimate are the lag of the embedded first-order solution (which is not
+    # L-stable), not an error of the step
+    _drag_times(s.f2, pi, pj, s.contact, prm, s.rhs)
+    err = 0.0
+    for i in range(nb):
+        q = 0.0
+        for a in range(d):
+            e = 0.0
+            for b in range(d):
+                e -= 0.5 * s.pinv[i, a, b] * s.rhs[i, b]
+            q += e * e
+        err = max(err, q)
+    return it1 + it2, np.sqrt(err), np.sqrt(big)
+
+
+def attempt(s, pos, pi, pj, prm, h):
+    """One try of a step of size ``h``: ``(CG iterations or -1, filtered error, largest move)`` (numba only)."""
+    raise NotImplementedError
+
+
+@overload(attempt, jit_options=NJIT_INNER, inline="always")
+def _attempt(s, pos, pi, pj, prm, h):
+    fn = mf_attempt if s.instance_class.__name__ == "MFROS2" else sparse_attempt
+    return lambda s, pos, pi, pj, prm, h: fn(s, pos, pi, pj, prm, h)
+
+
+@jit
+def ros2_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
+    """Shrink ``h`` until the estimate meets ``prm.tol`` (and no bubble moves a quarter skin), take the step,
+    propose the next ``h`` (PI control); the rebuild verdict on the half-skin rule for half the skin."""
+    rec = st[0]
+    quarter = 0.25 * prm.skin
+    s.k0[:, :] = s.vel
+    rejected = False
+    while True:
+        it, err, big = attempt(s, pos, pi, pj, prm, h)
+        if it < 0:
+            return SOLVER_FAILED, h, -1, False
+        rec.cg_iterations += it
+        if not np.isfinite(err):
+            return BLOWUP, h, -1, False
+        if err <= prm.tol and big <= quarter:
+            break
+        rec.rejected += 1
+        fac = SHRINK if err == 0.0 else min(1.0, max(SHRINK, SAFETY * (prm.tol / err) ** 0.5))
+        if big > quarter:
+            fac = min(fac, 0.9 * quarter / big)
+        h *= fac
+        rec.h = h
+        rejected = True
+        s.vel[:, :] = s.k0  # the warm start of the retry
+    ratio = max(err / prm.tol, RATIO_FLOOR)
+    if not clipped:
+        prev = rec.err_prev if rec.err_prev > 0.0 else ratio
+        fac = min(1.0 if rejected else GROW, max(SHRINK, SAFETY * ratio ** (-K_I) * prev ** K_P))
+        if big > 0.0:
+            fac = min(fac, 0.9 * quarter / big)  # the next step too moves no bubble a quarter skin
+        rec.h = min(prm.hmax, h * fac)
+    rec.err_prev = ratio
+    status = move(pos, s.dr, s.drprev, prm, h)
+    if status != RUNNING:
+        return status, h, -1, False
+    due = 1 if rebuild_due(pos, ref, rec.strain + prm.rate * h - rec.strain_ref, prm.H, 0.5 * prm.skin,
+                           s.ycut) else 0
+    return RUNNING, h, due, False
+
+
+IMPL = {"ROS2": (ros2_refresh, sparse_evaluate, ros2_advance),
+       "MFROS2": (mf_refresh, mf_evaluate, ros2_advance)}

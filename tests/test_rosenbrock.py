@@ -1,0 +1,83 @@
+"""The error-controlled stepper ``rosenbrock`` (ROS2 with PI control): accuracy against references.
+
+Analytic checks (two-bubble relaxation, the energy at zero rate, 3-D) are in
+test_dynamics.py with the other steppers; here: the error follows the
+tolerance, both forms (2-D mean-field, general) agree, the stiff tracking of a
+moving wall is exact, and slow shear keeps every rearrangement the fixed step sees.
+"""
+import numpy as np
+import pytest
+
+from simcore.minimize import equilibrate
+from simcore.runner import Runner
+from simcore.settings import IntegratorSettings
+from simcore.system import SystemParams, build_system
+
+
+@pytest.fixture(scope="module")
+def foam():
+    s = build_system(SystemParams(n=8, phi=1.0, seed=6))
+    equilibrate(s)
+    return s
+
+
+def _final(s, rate, until, **kw):
+    r = Runner(s, IntegratorSettings(**kw), rate=rate, stride=0)
+    r.advance(until=until)
+    return r
+
+
+def test_error_follows_the_tolerance(foam):
+    ref = _final(foam, 1e-3, 20.0, integrator="trapezoid", dt=2e-3).unwrapped()[: foam.n_bulk]
+    errs = [np.abs(_final(foam, 1e-3, 20.0, integrator="rosenbrock", tol=t).unwrapped()[: foam.n_bulk] - ref).max()
+            for t in (1e-5, 1e-7)]
+    assert errs[1] < errs[0] / 10
+    assert errs[0] < 1e-3 and errs[1] < 1e-5
+
+
+def test_mean_field_form_matches_the_general_form(foam):
+    """The 2-D mean-field stepper (MFROS2, scalar pass) and the general one (ROS2, any drag) at the contact
+    drag's mean-field limit are the same scheme: equal to within the tolerance."""
+    a = _final(foam, 1e-3, 10.0, integrator="rosenbrock", tol=1e-8)
+    assert a.stepper == "MFROS2"
+    from simcore.steppers import rosenbrock
+    b = Runner(foam, IntegratorSettings(integrator="rosenbrock", tol=1e-8), rate=1e-3, stride=0)
+    b.scheme = rosenbrock.new(*b.pos.shape, b.pi.size, foam.n_bulk, b.vel, b.drprev, b.radius)
+    b.advance(until=10.0)
+    assert b.stepper == "ROS2"
+    assert np.abs(a.unwrapped() - b.unwrapped()).max() < 1e-6
+
+
+def test_quasistatic_loading_takes_long_steps(foam):
+    """Between rearrangements a stiff packing tracks the walls: with the walls' forcing term the step is exact
+    for that motion, so the steps grow to dt_max."""
+    r = _final(foam, 1e-6, 500.0, integrator="rosenbrock", tol=1e-6, dt_max=50.0)
+    assert r.step < 40
+
+
+def _drops(e, floor):
+    """Sizes of the decreasing runs of ``e`` larger than ``floor``."""
+    d = np.sign(np.diff(e))
+    out, start = [], None
+    for k, v in enumerate(d):
+        if v < 0 and start is None:
+            start = k
+        if v > 0 and start is not None:
+            out.append(e[start] - e[k])
+            start = None
+    out = np.array(out)
+    return out[out > floor]
+
+
+def test_slow_shear_keeps_every_rearrangement(foam):
+    """Every energy drop the fixed step sees (above round-off) is seen, with its size to 2 %."""
+    def series(**kw):
+        r = Runner(foam, IntegratorSettings(**kw), rate=1e-4, stride=0)
+        return r, r.advance(until=1e4)["energy"]
+
+    _, e_fixed = series(integrator="trapezoid-jacobi", dt=0.1)
+    r, e_ros = series(integrator="rosenbrock", tol=1e-4)
+    a, b = _drops(e_fixed, 1e-4), _drops(e_ros, 1e-4)
+    assert a.size >= 3 and a.size == b.size
+    np.testing.assert_allclose(b, a, rtol=0.02)
+    assert r.step < 100001 / 5
