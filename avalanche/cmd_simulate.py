@@ -6,7 +6,7 @@ import os
 import sys
 import time
 
-from simcore.settings import DEFAULT_DT, INTEGRATORS, IntegratorSettings as _I, RampDrive, ShearDrive, StepDrive
+from simcore.settings import DEFAULT_DT, DEFAULT_TOL, INTEGRATORS, IntegratorSettings as _I, RampDrive, ShearDrive, StepDrive
 
 from .cli import UsageError
 
@@ -26,12 +26,15 @@ def register(sub):
     d.add_argument("--drag", default="mean-field", choices=["mean-field", "contact"])
     d.add_argument("--integrator", default=None,
                    choices=list(INTEGRATORS),
-                   help="default: trapezoid-jacobi (2-D mean-field), trapezoid otherwise")
+                   help="default: rosenbrock (error-controlled) for step-strain; trapezoid-jacobi (2-D mean-field) or "
+                        "trapezoid for steady-shear (docs/numerics.md)")
     d.add_argument("--dt", type=_dt, default=None,
                    help="step (tau_d), or 'auto': the default step lowered to 0.8 of the scheme's stability bound "
                         "where that is smaller; default " + ", ".join(f"{v} for {k}" for k, v in DEFAULT_DT.items())
                         + "; a step above the bound is refused (docs/numerics.md)")
-    d.add_argument("--tol", type=float, default=_I.tol, help="local error tolerance of --integrator adaptive and rosenbrock (length units)")
+    d.add_argument("--tol", type=float, default=None,
+                   help="local error tolerance of rosenbrock and adaptive (length units); default for rosenbrock "
+                        + ", ".join(f"{v:g} for {k}" for k, v in DEFAULT_TOL.items()) + " (times |gamma|)")
     d.add_argument("--beta", type=float, default=_I.beta, help="background drag of the contact closure")
     pr = p.add_argument_group("protocol")
     pr.add_argument("--rate", type=float, default=ShearDrive.rate, help="strain rate (steady-shear)")
@@ -128,7 +131,7 @@ def run(args):
         params = SystemParams(n=args.n, phi=args.phi, w=args.w, dim=args.dim, alpha=args.alpha, seed=args.seed)
         protocol = "step-strain" if args.protocol == "step-strain" else "steady-shear"
         auto = args.dt == "auto"
-        settings = default_settings(args.dim, args.drag, protocol=protocol, dt=None if auto else args.dt,
+        settings = default_settings(args.dim, args.drag, protocol=protocol, gamma=args.gamma, dt=None if auto else args.dt,
                                     tol=args.tol, beta=args.beta, stability="auto" if auto else "check",
                                     **({"integrator": args.integrator} if args.integrator else {}))
         settings.check_dim(args.dim)

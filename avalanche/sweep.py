@@ -155,8 +155,8 @@ def _dynamics(task: Task) -> dict:
     from simcore.integrate import default_settings
 
     protocol = "step-strain" if task.protocol == "step-strain" else "steady-shear"
-    st = task.settings or default_settings(task.params.dim, protocol=protocol)
-    return {"integrator": st.integrator, "dt": st.dt, "drag": st.drag}
+    st = task.settings or default_settings(task.params.dim, protocol=protocol, gamma=dict(task.options).get("gamma"))
+    return {"integrator": st.integrator, "dt": st.dt, "drag": st.drag, "tolerance": st.tol}
 
 
 def _start(task: Task, overwrite: bool):

@@ -186,7 +186,7 @@ def step_strain(path, params: SystemParams, settings: IntegratorSettings | None 
     round-off), the equilibrium positions before the step and the positions
     right after it and at the end.
     """
-    settings = settings or default_settings(params.dim, protocol="step-strain")
+    settings = settings or default_settings(params.dim, protocol="step-strain", gamma=gamma)
     StepDrive(gamma, t_end)
     record = record or Recording(stride=0)
     grid = log_grid(t_end, record.points_per_decade)

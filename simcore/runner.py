@@ -347,7 +347,7 @@ class Runner:
                    UNSTABLE: "a growing step-to-step oscillation of E (or E rising at zero rate): a numerical "
                              "instability"}
         bound = self.guard.bound
-        if not math.isfinite(bound) and self.guard.bounded:  # not checked: the bound of the packing it started from
+        if math.isnan(bound):  # not computed: the limit at the packing the run started from
             bound = self.guard.bound_of(self._start, self.radius, *build_pairs(
                 self._start, self.radius, self.geometry.L, self.settings.skin, self.group))
         cls = UnstableRunError if status == UNSTABLE else BlowUpError

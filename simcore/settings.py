@@ -47,6 +47,10 @@ def check_positive(name, value, allow_zero=False):
 class IntegratorSettings:
     """How Eq. 3 is integrated.
 
+    The field defaults are the fixed-step ``trapezoid-jacobi`` at ``dt = 0.1``;
+    what the command line, the protocols and the sweeps take when no settings
+    are given is :func:`default_settings` (per protocol: :func:`default_integrator`).
+
     Parameters
     ----------
     integrator : {'euler', 'trapezoid-block', 'trapezoid-jacobi', 'trapezoid', 'adaptive', 'rosenbrock'}
@@ -77,7 +81,7 @@ class IntegratorSettings:
         The guard of the fixed-step schemes (:class:`simcore.stability.Guard`):
         'check' (default) refuses a ``dt`` above the scheme's stability bound
         before any step and stops a run whose bound falls below its step;
-        'auto' takes ``min(dt, 0.8 bound)`` and lowers the step when the bound
+        'auto' takes ``min(dt, 0.9 limit)`` and lowers the step when the bound
         falls (the command line's ``--dt auto``).  Both, and 'watch' alone,
         run the time loop's detector of a numerical instability
         (:func:`simcore.stability.unstable`); 'off' checks nothing.
@@ -124,17 +128,41 @@ class IntegratorSettings:
         return self.kernel in ("auto", "vector")
 
 
-def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "steady-shear", **kw) -> IntegratorSettings:
-    """The recommended integrator for a scene (docs/integrators.md).
+#: the local error tolerance of 'rosenbrock' when none is given: length units for steady shear; for a
+#: step strain, per unit of the step (the displacements of the relaxation scale with it)
+DEFAULT_TOL = {"steady-shear": 1e-4, "step-strain": 1e-3}
 
-    2-D mean-field: 'trapezoid-jacobi' (second order at about twice the cost
-    of an Euler step); otherwise (3-D, contact drag) the full 'trapezoid',
-    whose sparse solve handles both.  The step is the protocol's
-    :data:`DEFAULT_DT` unless ``dt`` is given.
+
+def default_integrator(dim: int, drag: str, protocol: str) -> str:
+    """The recommended scheme of a scene (docs/numerics.md, "Which scheme where").
+
+    Step strain: 'rosenbrock', whose steps grow with the relaxation.  Steady
+    shear: the fixed step, 'trapezoid-jacobi' in 2-D mean-field and
+    'trapezoid' otherwise, which keeps the event sequence of the paper's runs
+    ('rosenbrock' is faster there but moves events at its default tolerance).
     """
-    name = "trapezoid-jacobi" if (dim == 2 and drag == "mean-field") else "trapezoid"
+    if protocol == "step-strain":
+        return "rosenbrock"
+    return "trapezoid-jacobi" if (dim == 2 and drag == "mean-field") else "trapezoid"
+
+
+def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "steady-shear", gamma: float | None = None,
+                     **kw) -> IntegratorSettings:
+    """The recommended settings for a scene: :func:`default_integrator` unless ``integrator`` is given.
+
+    The step (the first step of the error-controlled schemes) is the
+    protocol's :data:`DEFAULT_DT` unless ``dt`` is given; the tolerance of
+    'rosenbrock' is :data:`DEFAULT_TOL` (times ``|gamma|``, default
+    ``StepDrive.gamma``, for a step strain) unless ``tol`` is given.
+    """
     if kw.get("dt") is None:
         kw["dt"] = DEFAULT_DT[protocol]
+    name = kw.pop("integrator", None) or default_integrator(dim, drag, protocol)
+    if kw.get("tol") is None:
+        kw.pop("tol", None)
+        if name == "rosenbrock":
+            step = abs(StepDrive.gamma if gamma is None else gamma) if protocol == "step-strain" else 1.0
+            kw["tol"] = DEFAULT_TOL[protocol] * step
     return IntegratorSettings(**{"integrator": name, "drag": drag, **kw})
 
 

@@ -230,7 +230,7 @@ class Guard:
         self.settings, self.geometry, self.d = settings, geometry, d
         self.bounded = settings.integrator in BOUNDED
         self.mode = settings.stability if self.bounded and settings.stability in ("check", "auto") else "off"
-        self.bound = math.inf
+        self.bound = math.inf if not self.bounded else math.nan  # nan: not computed (a check passed without it)
         self.checked_rebuilds = -1
 
     def matrices(self, pos, radius, pi, pj):
@@ -243,15 +243,19 @@ class Guard:
         return largest_stable_step(self.settings.integrator, K, A, self.settings.sweeps, self.d)
 
     def first_step(self, h, pos, radius, pi, pj):
-        """The step to start with: ``h`` (checked), or the guarded one for 'auto'."""
+        """The step to start with: ``h`` (checked), or the guarded one for 'auto'.  'check' verifies ``h``
+        with one eigenvalue computation and finds the limit (a bisection) only to quote it when refusing."""
         if self.mode == "off":
             return h
-        self.bound = self.bound_of(pos, radius, pi, pj)
-        if self.mode == "auto":
-            return min(h, SAFETY * self.bound)
-        if h > self.bound:
+        if self.mode == "check":
+            K, A = self.matrices(pos, radius, pi, pj)
+            s = self.settings
+            if step_is_stable(s.integrator, h / FRACTION[s.integrator], K, A, s.sweeps, self.d):
+                return h
+            self.bound = largest_stable_step(s.integrator, K, A, s.sweeps, self.d)
             raise UnstableStepError(self.settings.integrator, h, self.bound)
-        return h
+        self.bound = self.bound_of(pos, radius, pi, pj)
+        return min(h, SAFETY * self.bound)
 
     def recheck(self, h, pos, radius, pi, pj):
         """The step after a check: ``h``, a lower one ('auto'), or None when ``h`` is no longer stable."""
