@@ -1,13 +1,15 @@
-"""Slow shear side by side: the fixed-step default against the error-controlled ``rosenbrock``.
+"""Slow shear side by side: the fixed step against the error-controlled ``rosenbrock`` and ``rosenbrock3``.
 
 For each size, one equilibrated packing is sheared at ``--rate`` to ``--strain`` by
-``trapezoid-jacobi`` at ``dt = 0.1`` and by ``rosenbrock`` at each ``--tol``, alternating
-(``--repeats`` rounds; medians of the wall times).  The events of each run
-(:func:`avalanche.events.detect_events`) are compared with the fixed step's: their number,
-the mean and median of ``dE / E_b`` and a two-sample Kolmogorov-Smirnov test of the sizes.
+``trapezoid-jacobi`` at ``dt = 0.1``, by ``rosenbrock`` at each ``--tols`` and by ``rosenbrock3`` at
+each ``--tols3``, alternating
+on ``--seeds`` packings (the fastest of ``--repeats`` timings of each run).  The events of each
+scheme (:func:`avalanche.events.detect_events`), pooled over the seeds, are compared with the
+fixed step's: their number, the mean and median of ``dE / E_b`` with bootstrap standard errors,
+and a two-sample Kolmogorov-Smirnov test of the sizes.
 
-    python benchmarks/bench_slow_shear.py                       # 12 x 12 and 30 x 30, strain 2
-    python benchmarks/bench_slow_shear.py --sizes 12 --strain 0.5 --repeats 1
+    python benchmarks/bench_slow_shear.py                       # 12 x 12 and 30 x 30, strain 2, seed 0
+    python benchmarks/bench_slow_shear.py --sizes 12 --seeds 5 -o benchmarks/results/slow_shear_seeds.csv
 
 Writes ``benchmarks/results/slow_shear.csv`` (the CPU model on its first line).
 """
@@ -55,12 +57,49 @@ def events_of(out, n):
     return ev["x"].to_numpy()
 
 
-def compare(x, ref):
+def compare(x, ref, rng):
+    """Event statistics of ``x`` beside ``ref``: counts, mean and median with bootstrap standard errors, KS p."""
     from scipy.stats import ks_2samp
 
+    def se(v, fn):
+        return float(np.std([fn(rng.choice(v, v.size)) for _ in range(400)])) if v.size > 1 else float("nan")
+
     p = ks_2samp(x, ref).pvalue if x.size and ref.size else float("nan")
-    return {"N_e": x.size, "mean": float(np.mean(x)) if x.size else float("nan"),
-            "median": float(np.median(x)) if x.size else float("nan"), "ks_p": float(p)}
+    return {"N_e": x.size, "mean": float(np.mean(x)), "mean_se": se(x, np.mean),
+            "median": float(np.median(x)), "median_se": se(x, np.median), "ks_p": float(p)}
+
+
+def schemes(args):
+    """The runs of one size: (name, parameter, settings)."""
+    runs = [("trapezoid-jacobi", "dt=0.1", IntegratorSettings(integrator="trapezoid-jacobi", dt=0.1))]
+    runs += [("rosenbrock", f"tol={t:g}", IntegratorSettings(integrator="rosenbrock", tol=t)) for t in args.tols]
+    runs += [("rosenbrock3", f"tol={t:g}", IntegratorSettings(integrator="rosenbrock3", tol=t)) for t in args.tols3]
+    return runs
+
+
+def one_size(n, args):
+    """Every scheme on every seed of size ``n``, alternating; per scheme: wall times, steps, pooled events."""
+    runs = schemes(args)
+    acc = {k: {"wall": [], "steps": 0, "rejected": 0, "cg": 0, "x": []} for k in range(len(runs))}
+    for seed in range(args.seed, args.seed + args.seeds):
+        s = build_system(SystemParams(n=n, phi=1.0, w=0.75, seed=seed))
+        equilibrate(s)
+        ew = wall_energy(s)
+        for _, _, st in runs:  # compile and warm up outside the timings
+            shear(s, ew, st, args.rate, 1e-3)
+        for rep in range(args.repeats):
+            for k, (_, _, st) in enumerate(runs):
+                w, r, out = shear(s, ew, st, args.rate, args.strain)
+                a = acc[k]
+                if rep > 0:
+                    a["wall"][-1] = min(a["wall"][-1], w)
+                    continue
+                a["wall"].append(w)
+                a["steps"] += r.step
+                a["rejected"] += int(r.state["rejected"][0])
+                a["cg"] += int(r.state["cg_iterations"][0])
+                a["x"].append(events_of(out, n))
+    return runs, acc
 
 
 def main(argv=None):
@@ -68,40 +107,34 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[12, 30])
     ap.add_argument("--rate", type=float, default=1e-5)
     ap.add_argument("--strain", type=float, default=2.0)
-    ap.add_argument("--tols", type=float, nargs="+", default=[3e-4, 1e-4])
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--tols", type=float, nargs="+", default=[1e-4], help="tolerances of 'rosenbrock'")
+    ap.add_argument("--tols3", type=float, nargs="+", default=[1e-5, 1e-6], help="tolerances of 'rosenbrock3'")
+    ap.add_argument("--repeats", type=int, default=1, help="timings per run (the fastest is kept)")
+    ap.add_argument("--seed", type=int, default=0, help="first seed")
+    ap.add_argument("--seeds", type=int, default=1, help="packings per size; events pooled over them")
     ap.add_argument("-o", "--output", default=os.path.join(HERE, "results", "slow_shear.csv"))
     args = ap.parse_args(argv)
+    rng = np.random.default_rng(0)
     rows = []
     for n in args.sizes:
-        s = build_system(SystemParams(n=n, phi=1.0, w=0.75, seed=args.seed))
-        equilibrate(s)
-        ew = wall_energy(s)
-        runs = [("trapezoid-jacobi", "dt=0.1", IntegratorSettings(integrator="trapezoid-jacobi", dt=0.1))]
-        runs += [("rosenbrock", f"tol={t:g}", IntegratorSettings(integrator="rosenbrock", tol=t)) for t in args.tols]
-        for _, _, st in runs:  # compile outside the timings
-            shear(s, ew, st, args.rate, 1e-3)
-        walls = {k: [] for k in range(len(runs))}
-        kept = {}
-        for _ in range(args.repeats):
-            for k, (_, _, st) in enumerate(runs):
-                w, r, out = shear(s, ew, st, args.rate, args.strain)
-                walls[k].append(w)
-                kept[k] = (r, out)
-        ref = events_of(kept[0][1], n)
-        base = float(np.median(walls[0]))
+        runs, acc = one_size(n, args)
+        ref = np.concatenate(acc[0]["x"])
+        base = sum(acc[0]["wall"])
         for k, (name, par, _) in enumerate(runs):
-            r, out = kept[k]
-            c = compare(events_of(out, n), ref)
-            wall = float(np.median(walls[k]))
-            rows.append(dict(n=n, scheme=name, param=par, wall_s=wall, speedup=base / wall, steps=r.step,
-                             rejected=int(r.state["rejected"][0]), cg_iterations=int(r.state["cg_iterations"][0]),
-                             **c))
+            a = acc[k]
+            wall = sum(a["wall"])
+            rows.append(dict(n=n, seeds=args.seeds, scheme=name, param=par, wall_s=wall, speedup=base / wall,
+                             steps=a["steps"], rejected=a["rejected"], cg_iterations=a["cg"],
+                             **compare(np.concatenate(a["x"]), ref, rng)))
             print(rows[-1], flush=True)
+    write(rows, args)
+
+
+def write(rows, args):
     os.makedirs(os.path.dirname(args.output), exist_ok=True)
     with open(args.output, "w") as fh:
-        fh.write(f"# CPU: {cpu_model()}; rate {args.rate:g}, strain {args.strain:g}, medians of {args.repeats}\n")
+        fh.write(f"# CPU: {cpu_model()}; rate {args.rate:g}, strain {args.strain:g}, seeds {args.seed}.."
+                 f"{args.seed + args.seeds - 1}, wall = sum over seeds of the fastest of {args.repeats}\n")
         keys = list(rows[0])
         fh.write(",".join(keys) + "\n")
         for row in rows:

@@ -33,6 +33,16 @@ def _refresh_list(scheme, pos, image, ref, radius, group, prm, st):
     return pi, pj
 
 
+@jit_glue
+def _landing(grid, g, t, h):
+    """The grid time inside the step ``(t, t + h)`` that an error-controlled step stops at, or -1."""
+    while g < grid.size and grid[g] <= t:
+        g += 1
+    if g < grid.size and grid[g] < t + h:
+        return grid[g]
+    return -1.0
+
+
 @jit
 def run_loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme):
     """:func:`loop` for the scalar steppers (cached here; the vector ones: ``accel.steppers.run_loop_vector``)."""
@@ -78,6 +88,10 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
         clipped = t + h > prm.t_end
         if clipped:
             h = prm.t_end - t
+        land = _landing(grid, s.grid_index, t, h) if prm.land else -1.0
+        if land > 0.0:
+            h = land - t
+            clipped = True
         e, worst, sig, P = evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h)
         e += prm.e_wall
         if not np.isfinite(e) or worst > MAX_RELATIVE_OVERLAP:
@@ -98,7 +112,7 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
         if swapped:
             pos, posb = posb, pos
             flips += 1
-        s.t = t + h
+        s.t = land if (land > 0.0 and h == land - t) else t + h
         s.strain = strain + prm.rate * h
         s.step = step + 1
     if flips % 2 == 1:

@@ -14,7 +14,7 @@ from .forces import MAX_RELATIVE_OVERLAP
 from .loop import BLOWUP, BUFFER_FULL, DONE, SOLVER_FAILED, UNSTABLE, run_loop
 from .recorder import new_buffers
 from .settings import IntegratorSettings, check_positive, loop_params
-from .stability import CHECK_EVERY, Guard
+from .stability import Guard, check_every
 from .state import new_state
 
 
@@ -85,6 +85,9 @@ def scalar_scheme(settings, n, d, nb, m, vel, drprev, radius):
     if integ == "trapezoid-block":
         from .steppers import block
         return block.new(n, d, m, nb, vel, drprev)
+    if integ == "rosenbrock3":
+        from .steppers import rosenbrock
+        return rosenbrock.new_ros34_2d(n, nb, vel, drprev, radius)
     if integ == "rosenbrock":
         from .steppers import rosenbrock
         if d == 2 and settings.drag == "mean-field":
@@ -278,9 +281,10 @@ class Runner:
         t_end = until if until is not None else math.inf
         kept = []
         while True:
-            # the guard's checks fall on multiples of CHECK_EVERY steps, so they do not depend on the chunking
-            checking = self.guard.mode != "off" and self.step // CHECK_EVERY < step_end // CHECK_EVERY
-            sub_end = (self.step // CHECK_EVERY + 1) * CHECK_EVERY if checking else step_end
+            # the guard's checks fall on multiples of `every` steps, so they do not depend on the chunking
+            every = check_every(self.geometry.n_bulk)
+            checking = self.guard.mode != "off" and self.step // every < step_end // every
+            sub_end = (self.step // every + 1) * every if checking else step_end
             prm = loop_params(self.settings, self.geometry, self.rate, self.e_wall, self.stride, self.frame_every,
                               self.extrema, step_end=sub_end, t_end=t_end, final=final and not checking)
             self._run_to(prm, kept, on_chunk)
@@ -314,7 +318,7 @@ class Runner:
             return
 
     def _check(self, kept):
-        """The guard's check at a multiple of CHECK_EVERY steps (when the list was rebuilt since the last one)."""
+        """The guard's check at a multiple of :func:`check_every` steps (when the list was rebuilt since the last one)."""
         if self.rebuilds == self.guard.checked_rebuilds:
             return
         self.guard.checked_rebuilds = self.rebuilds

@@ -16,13 +16,16 @@ import math
 import numpy as np
 
 #: the schemes (each a stepper of :mod:`simcore.steppers`)
-INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive", "rosenbrock")
+INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive", "rosenbrock", "rosenbrock3")
 #: the drag closures of Eq. 3 (docs/model.md "Equation of motion")
 CLOSURES = ("mean-field", "contact")
 #: how the 2-D mean-field harmonic steps evaluate their forces
 KERNELS = ("auto", "vector", "scalar")
 #: the fixed-step schemes with a stability limit (simcore.stability; the others are A-stable)
 BOUNDED_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
+#: the error-controlled schemes: their steps stop at each time of a recording grid (a step-strain
+#: relaxation is sampled where the fixed step samples it), the fixed steps keep theirs
+ADAPTIVE_INTEGRATORS = ("adaptive", "rosenbrock", "rosenbrock3")
 #: what the stability guard does with a fixed step (simcore.stability.Guard): refuse one above the
 #: bound, take ``min(dt, SAFETY * bound)``, only watch the run for an instability, or nothing
 STABILITY_MODES = ("check", "auto", "watch", "off")
@@ -104,7 +107,7 @@ class IntegratorSettings:
         for name, allowed in (("stability", STABILITY_MODES), ("kernel", KERNELS), ("integrator", INTEGRATORS), ("drag", CLOSURES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
-        if self.drag == "contact" and self.integrator in ("trapezoid-block", "trapezoid-jacobi"):
+        if self.drag == "contact" and self.integrator in ("trapezoid-block", "trapezoid-jacobi", "rosenbrock3"):
             raise ValueError(f"{self.integrator} is defined for the mean-field drag only; "
                              "use integrator='trapezoid' (full sparse Jacobian) with drag='contact'")
         for name in ("sweeps", "cg_maxit"):
@@ -118,8 +121,8 @@ class IntegratorSettings:
 
     def check_dim(self, dim: int):
         """Refuse the schemes that have no stepper in ``dim`` dimensions."""
-        if self.integrator == "trapezoid-jacobi" and dim != 2:
-            raise ValueError("trapezoid-jacobi is implemented in 2-D; use 'trapezoid' in 3-D")
+        if self.integrator in ("trapezoid-jacobi", "rosenbrock3") and dim != 2:
+            raise ValueError(f"{self.integrator} is implemented in 2-D; use 'trapezoid' or 'rosenbrock' in 3-D")
 
     def uses_vector_kernel(self, dim: int, alpha: float) -> bool:
         """Whether this run's forces come from the vector steppers (:mod:`simcore.accel`)."""
@@ -130,19 +133,20 @@ class IntegratorSettings:
 
 #: the local error tolerance of 'rosenbrock' when none is given: length units for steady shear; for a
 #: step strain, per unit of the step (the displacements of the relaxation scale with it)
-DEFAULT_TOL = {"steady-shear": 1e-4, "step-strain": 1e-3}
+DEFAULT_TOL = {"steady-shear": 1e-4, "step-strain": 1e-4}
 
 
 def default_integrator(dim: int, drag: str, protocol: str) -> str:
     """The recommended scheme of a scene (docs/numerics.md, "Which scheme where").
 
-    Step strain: 'rosenbrock', whose steps grow with the relaxation.  Steady
-    shear: the fixed step, 'trapezoid-jacobi' in 2-D mean-field and
-    'trapezoid' otherwise, which keeps the event sequence of the paper's runs
-    ('rosenbrock' is faster there but moves events at its default tolerance).
+    Step strain: the error-controlled steps, which grow with the relaxation:
+    'rosenbrock3' (third order) in 2-D mean-field, 'rosenbrock' otherwise.
+    Steady shear: the fixed step, 'trapezoid-jacobi' in 2-D mean-field and
+    'trapezoid' otherwise (benchmarks/results/slow_shear.csv: the
+    error-controlled steppers either move events or are not faster there).
     """
     if protocol == "step-strain":
-        return "rosenbrock"
+        return "rosenbrock3" if (dim == 2 and drag == "mean-field") else "rosenbrock"
     return "trapezoid-jacobi" if (dim == 2 and drag == "mean-field") else "trapezoid"
 
 
@@ -152,7 +156,7 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
 
     The step (the first step of the error-controlled schemes) is the
     protocol's :data:`DEFAULT_DT` unless ``dt`` is given; the tolerance of
-    'rosenbrock' is :data:`DEFAULT_TOL` (times ``|gamma|``, default
+    'rosenbrock' and 'rosenbrock3' is :data:`DEFAULT_TOL` (times ``|gamma|``, default
     ``StepDrive.gamma``, for a step strain) unless ``tol`` is given.
     """
     if kw.get("dt") is None:
@@ -160,7 +164,7 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
     name = kw.pop("integrator", None) or default_integrator(dim, drag, protocol)
     if kw.get("tol") is None:
         kw.pop("tol", None)
-        if name == "rosenbrock":
+        if name in ("rosenbrock", "rosenbrock3"):
             step = abs(StepDrive.gamma if gamma is None else gamma) if protocol == "step-strain" else 1.0
             kw["tol"] = DEFAULT_TOL[protocol] * step
     return IntegratorSettings(**{"integrator": name, "drag": drag, **kw})
@@ -170,7 +174,7 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
 LoopParams = collections.namedtuple("LoopParams", [
     "L", "H", "alpha", "skin", "rate", "beta", "tol", "hmax", "t_end", "e_wall", "cgtol",  # float64
     "nb", "nw", "step_end", "stride", "frame_every", "cgmax", "sweeps",  # int64
-    "contact", "final", "extrema", "watch"])  # bool
+    "contact", "final", "extrema", "watch", "land"])  # bool
 
 
 def loop_params(settings: IntegratorSettings, geometry, rate: float, e_wall: float, stride: int, frame_every: int,
@@ -181,7 +185,8 @@ def loop_params(settings: IntegratorSettings, geometry, rate: float, e_wall: flo
                       float(settings.tol), float(settings.dt_max), float(t_end), float(e_wall), float(settings.cg_tol),
                       int(g.n_bulk), int(g.n_wall), int(step_end), int(stride), int(frame_every),
                       int(settings.cg_maxit), int(settings.sweeps if settings.integrator == "trapezoid-jacobi" else 0),
-                      settings.drag == "contact", bool(final), bool(extrema), watches(settings))
+                      settings.drag == "contact", bool(final), bool(extrema), watches(settings),
+                      settings.integrator in ADAPTIVE_INTEGRATORS)
 
 
 def watches(settings: IntegratorSettings) -> bool:

@@ -27,7 +27,7 @@ it is a shear of size ``rate`` against stiffnesses of order one.  Modes with
 not numerics, and do not limit the step.
 
 :class:`Guard` applies the bound to a run: before the first step, and again
-every :data:`CHECK_EVERY` steps once the neighbour list has been rebuilt (the
+every :func:`check_every` steps once the neighbour list has been rebuilt (the
 bound moves with the contacts).  Between checks the time loop watches for
 what a linear bound misses (``simcore.loop``: a growing step-to-step
 oscillation of E, or E rising at zero strain rate).
@@ -39,7 +39,7 @@ import math
 import numpy as np
 
 from .config import jit_glue
-from .forces import forces_and_stiffness, jacobian_sparse
+from .forces import forces_and_stiffness
 from .settings import BOUNDED_INTEGRATORS as BOUNDED
 #: the guarded limit of each scheme as a fraction of its linear bound: below the smallest step at
 #: which the stability map saw a sheared packing fail (benchmarks/results/stability_map.csv;
@@ -48,8 +48,16 @@ from .settings import BOUNDED_INTEGRATORS as BOUNDED
 FRACTION = {"euler": 0.85, "trapezoid-block": 0.85, "trapezoid-jacobi": 0.6}
 #: ``--dt auto`` takes this fraction of the guarded limit
 SAFETY = 0.9
-#: steps between two checks of the bound (made only when the list was rebuilt since the last one)
-CHECK_EVERY = 50_000
+#: bubble-steps between two checks of the bound (made only when the list was rebuilt since the last one):
+#: a check costs about as much as this many bubble-steps of a fixed-step run over a hundred
+CHECK_BUBBLE_STEPS = 200_000_000
+#: the checks fall on multiples of this many steps
+CHECK_GRAIN = 10_000
+
+
+def check_every(n_bulk: int) -> int:
+    """Steps between two checks of the bound for ``n_bulk`` moving bubbles (a multiple of CHECK_GRAIN)."""
+    return max(1, CHECK_BUBBLE_STEPS // max(int(n_bulk), 1) // CHECK_GRAIN) * CHECK_GRAIN
 #: problems up to this many coordinates are solved densely (LAPACK), larger ones by ARPACK
 DENSE_MAX = 700
 #: relative width to which the bisections locate the bound
@@ -67,22 +75,33 @@ class UnstableStepError(ValueError):
 
 
 def bulk_matrices(pos, radius, pi, pj, L, alpha, nb, contact_drag=False, beta=1e-3):
-    """``(K, A)``: the bulk stiffness matrix (scipy CSR, ``nb d`` square) and the drag matrix (None for ``I``)."""
+    """``(K, A)``: the bulk stiffness matrix (scipy CSR, ``nb d`` square) and the drag matrix (None for ``I``).
+
+    ``K`` is minus :func:`simcore.forces.jacobian_sparse` at zero rate over the bulk, assembled from the
+    pair blocks with array operations.
+    """
     import scipy.sparse as sp
 
-    d = pos.shape[1]
-    K = -jacobian_sparse(pos, radius, pi, pj, L, alpha, 0.0, dofs=np.arange(nb))
-    K = (0.5 * (K + K.T)).tocsr()
-    if not contact_drag:
-        return K, None
-    f = np.zeros(pos.shape)
+    n, d = pos.shape
+    f = np.zeros((n, d))
     kb = np.zeros((pi.size, d, d))
     c = np.zeros(pi.size, np.bool_)
     forces_and_stiffness(pos, radius, pi, pj, L, alpha, f, kb, c)
-    i, j = pi[c], pj[c]
-    deg = np.bincount(i, minlength=pos.shape[0]) + np.bincount(j, minlength=pos.shape[0])
-    both = j < nb
-    i, j = i[both & (i < nb)], j[both & (i < nb)]
+    i, j, blk = pi[c], pj[c], kb[c]
+    a = np.arange(d)
+    rows, cols, vals = [], [], []
+    for p, q, sgn in ((i, i, -1.0), (j, j, -1.0), (i, j, 1.0), (j, i, 1.0)):  # J_ii = +kb, J_ij = -kb; K = -J
+        keep = (p < nb) & (q < nb)
+        rows.append((p[keep, None, None] * d + a[None, :, None]).repeat(d, axis=2).ravel())
+        cols.append((q[keep, None, None] * d + a[None, None, :]).repeat(d, axis=1).ravel())
+        vals.append((sgn * blk[keep]).ravel())
+    K = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(nb * d, nb * d))
+    K = (0.5 * (K + K.T)).tocsr()
+    if not contact_drag:
+        return K, None
+    deg = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
+    both = (j < nb) & (i < nb)
+    i, j = i[both], j[both]
     lap = sp.coo_matrix((-np.ones(2 * i.size), (np.r_[i, j], np.r_[j, i])), shape=(nb, nb)).tocsr()
     lap = lap + sp.diags(deg[:nb].astype(float) + beta)
     return K, sp.kron(lap, sp.identity(d)).tocsr()

@@ -21,7 +21,8 @@ def _runner(pos, radius, roles, L, H, nb, nw, stride=1, **kw):
     return Runner(_custom(pos, radius, roles), st, geometry=Geometry(L, H, 2.0, nb, nw), stride=stride)
 
 
-@pytest.mark.parametrize("integrator", ["trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive", "rosenbrock"])
+@pytest.mark.parametrize("integrator", ["trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive", "rosenbrock",
+                                        "rosenbrock3"])
 @pytest.mark.parametrize("fixed", [False, True])
 def test_two_bubble_relaxation(integrator, fixed):
     # xi(t) = xi0 exp(-2 k t) for two free bubbles, exp(-k t) with one held (a wall bubble)
@@ -122,7 +123,7 @@ def test_contact_closure_velocities_match_dense_solve():
 
 
 @pytest.mark.parametrize("integrator", ["euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive",
-                                        "rosenbrock"])
+                                        "rosenbrock", "rosenbrock3"])
 def test_energy_never_rises_at_zero_rate(integrator):
     s = build_system(SystemParams(n=8, phi=0.95, w=0.75, seed=2))
     r = Runner(s, IntegratorSettings(integrator=integrator, dt=0.05, tol=1e-5), stride=1)

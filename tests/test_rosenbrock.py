@@ -27,12 +27,41 @@ def _final(s, rate, until, **kw):
     return r
 
 
-def test_error_follows_the_tolerance(foam):
+@pytest.mark.parametrize("integrator", ["rosenbrock", "rosenbrock3"])
+def test_error_follows_the_tolerance(foam, integrator):
     ref = _final(foam, 1e-3, 20.0, integrator="trapezoid", dt=2e-3).unwrapped()[: foam.n_bulk]
-    errs = [np.abs(_final(foam, 1e-3, 20.0, integrator="rosenbrock", tol=t).unwrapped()[: foam.n_bulk] - ref).max()
+    errs = [np.abs(_final(foam, 1e-3, 20.0, integrator=integrator, tol=t).unwrapped()[: foam.n_bulk] - ref).max()
             for t in (1e-5, 1e-7)]
     assert errs[1] < errs[0] / 10
     assert errs[0] < 1e-3 and errs[1] < 1e-5
+
+
+def test_ros34pw2_is_third_order():
+    """The ROS34PW2 tableau (transformed here from the published one) on a stiff non-autonomous test
+    problem at fixed steps: the error falls by 2^3 per halving, to within the pre-asymptotic spread."""
+    from simcore.steppers.rosenbrock import A3, ALPHA3, C3, G3, GAMMA3, M3
+    from scipy.integrate import solve_ivp
+
+    lam = np.array([1.0, 50.0])
+    f = lambda t, y: -lam * (y - np.cos(t)) + np.array([0.1 * y[1] ** 2, 0.0])  # noqa: E731
+
+    def run(h):
+        t, y = 0.0, np.array([1.0, 0.5])
+        for _ in range(int(round(1.0 / h))):
+            W = np.eye(2) - G3 * h * np.array([[-lam[0], 0.2 * y[1]], [0.0, -lam[1]]])
+            u = []
+            for i in range(4):
+                yi = y + sum(A3[i][j] * u[j] for j in range(i))
+                rhs = G3 * h * f(t + ALPHA3[i] * h, yi) + G3 * sum(C3[i][j] * u[j] for j in range(i)) \
+                    + G3 * GAMMA3[i] * h * h * (-lam * np.sin(t))
+                u.append(np.linalg.solve(W, rhs))
+            y = y + sum(M3[i] * u[i] for i in range(4))
+            t += h
+        return y
+
+    ref = solve_ivp(f, (0, 1), [1.0, 0.5], method="Radau", rtol=1e-13, atol=1e-14).y[:, -1]
+    e = [np.abs(run(h) - ref).max() for h in (0.02, 0.01, 0.005)]
+    assert e[0] / e[1] > 6.5 and e[1] / e[2] > 7.0
 
 
 def test_mean_field_form_matches_the_general_form(foam):
@@ -69,14 +98,15 @@ def _drops(e, floor):
     return out[out > floor]
 
 
-def test_slow_shear_keeps_every_rearrangement(foam):
+@pytest.mark.parametrize("integrator,tol", [("rosenbrock", 1e-4), ("rosenbrock3", 1e-5)])
+def test_slow_shear_keeps_every_rearrangement(foam, integrator, tol):
     """Every energy drop the fixed step sees (above round-off) is seen, with its size to 2 %."""
     def series(**kw):
         r = Runner(foam, IntegratorSettings(**kw), rate=1e-4, stride=0)
         return r, r.advance(until=1e4)["energy"]
 
     _, e_fixed = series(integrator="trapezoid-jacobi", dt=0.1)
-    r, e_ros = series(integrator="rosenbrock", tol=1e-4)
+    r, e_ros = series(integrator=integrator, tol=tol)
     a, b = _drops(e_fixed, 1e-4), _drops(e_ros, 1e-4)
     assert a.size >= 3 and a.size == b.size
     np.testing.assert_allclose(b, a, rtol=0.02)

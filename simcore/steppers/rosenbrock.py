@@ -46,8 +46,9 @@ from .sparse import drag, pair_tables, sparse_evaluate
 GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 #: the solves stop at a residual of this fraction of ``tol / h`` (times the drag's smallest scale)
 SOLVE_FRACTION = 0.25
-#: the PI controller's exponents on ``tol / err`` and on the previous ``err / tol`` (error of order h^2)
-K_I, K_P = 0.35, 0.2
+#: the PI controller's exponents on ``tol / err`` and on the previous ``err / tol``, times the order of the
+#: estimate (``err ~ h^k``: 0.35 and 0.2 for k = 2)
+K_I, K_P = 0.7, 0.4
 #: ``err / tol`` below this counts as this in the controller (an error of zero says nothing of the next step)
 RATIO_FLOOR = 1e-4
 #: the largest and smallest factor between two steps, and the safety factor
@@ -274,6 +275,116 @@ def sparse_attempt(s, pos, pi, pj, prm, h):
     return it1 + it2, np.sqrt(err), np.sqrt(big)
 
 
+def _ros34pw2():
+    """ROS34PW2 (Rang and Angermann, BIT 45, 761 (2005)) in the form ``W u_i = gamma h f(r + sum a_ij u_j)
+    + gamma sum c_ij u_j + gamma gamma_i h^2 f_t``, ``W = I - gamma h J``: ``(a, c, m, e, alpha_i, gamma_i)``
+    from the published ``alpha``, ``Gamma``, ``b`` and ``b_hat`` (``u = Gamma k``)."""
+    g = 0.435866521508459
+    al = np.zeros((4, 4))
+    gm = g * np.eye(4)
+    al[1, 0] = 0.87173304301691801
+    al[2, 0], al[2, 1] = 0.84457060015369423, -0.11299064236484185
+    al[3, 2] = 1.0
+    gm[1, 0] = -0.87173304301691801
+    gm[2, 0], gm[2, 1] = -0.90338057013044082, 0.054180672388095326
+    gm[3, 0], gm[3, 1], gm[3, 2] = 0.24212380706095346, -1.2232505839045147, 0.54526025533510214
+    b = np.array([0.24212380706095346, -1.2232505839045147, 1.5452602553351020, g])
+    bh = np.array([0.37810903145819369, -0.096042292212423178, 0.5, 0.21793326075422950])
+    gi = np.linalg.inv(gm)
+    a, c, m = al @ gi, np.diag(1.0 / np.diag(gm)) - gi, b @ gi
+    return (g, tuple(map(tuple, np.tril(a, -1))), tuple(map(tuple, np.tril(c, -1))), tuple(m), tuple(m - bh @ gi),
+            tuple(al.sum(axis=1)), tuple(gm.sum(axis=1)))
+
+
+G3, A3, C3, M3, E3, ALPHA3, GAMMA3 = _ros34pw2()
+
+#: ROS34PW2 in the 2-D mean-field form: the MFROS2 arrays and the four stage displacements ``u`` (4, n, 2)
+MFROS34 = collections.namedtuple("MFROS34", list(MFROS2._fields) + ["u"])
+
+
+def new_ros34_2d(n, nb, vel, drprev, radius):
+    """A :class:`MFROS34` stepper (2-D, mean-field drag)."""
+    return MFROS34(*new_meanfield_2d(n, nb, vel, drprev, radius), np.zeros((4, n, 2)))
+
+
+@jit
+def mf3_refresh(s, pos, radius, pi, pj, prm):
+    return MFROS34(s.f, s.dr, s.drprev, s.vel, s.k0, s.k2, s.f2, s.pos2, s.rhs, s.work,
+                   inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)),
+                   radius, 2.0 * radius.max() + prm.skin, s.u)
+
+
+@jit_glue
+def mf3_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
+    return mf_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h)
+
+
+@jit
+def mf3_attempt(s, pos, pi, pj, prm, h):
+    """The four stages of ROS34PW2 at step ``h`` (2-D mean-field); ``(iterations, error, largest move)``."""
+    nb = prm.nb
+    gh = G3 * h
+    atol = SOLVE_FRACTION * prm.tol
+    u = s.u
+    its = 0
+    big = 0.0
+    for i in range(4):
+        if i == 0:
+            fi, pos_i = s.f, pos
+        else:
+            big = max(big, _combine(pos, u, A3[i], i, ALPHA3[i] * h, prm, s.pos2))
+            mf_pass_2d(s.pos2, s.radius, s.sinv, pi, pj, prm.L, prm.alpha, nb, prm.nw, False, 0.0, s.f2, s.bxx,
+                       s.bxx, s.bxx, s.bxx, s.bxx, False, s.kp)
+            fi, pos_i = s.f2, s.pos2
+        _mf_rhs(fi, pos_i, pi, pj, s.kp, prm, GAMMA3[i] * h, s.rhs)
+        for q in range(nb):
+            for a in range(2):
+                r = gh * s.rhs[q, a]
+                for j in range(i):
+                    r += G3 * C3[i][j] * u[j, q, a]
+                s.rhs[q, a] = r
+                u[i, q, a] = gh * s.vel[q, a] if i == 0 else (GAMMA3[i] / G3) * u[0, q, a]
+        it = pcg_blocks_2d(u[i], s.rhs, pi, pj, s.kp, nb, s.bxx, s.bxy, s.byy, gh, s.work, prm.cgtol, atol,
+                           prm.cgmax)
+        if it < 0:
+            return -1, 0.0, 0.0
+        its += it
+    err = 0.0
+    for q in range(nb):
+        e0, e1, d0, d1 = 0.0, 0.0, 0.0, 0.0
+        for i in range(4):
+            e0 += E3[i] * u[i, q, 0]
+            e1 += E3[i] * u[i, q, 1]
+            d0 += M3[i] * u[i, q, 0]
+            d1 += M3[i] * u[i, q, 1]
+        s.dr[q, 0], s.dr[q, 1] = d0, d1
+        s.vel[q, 0], s.vel[q, 1] = u[0, q, 0] / gh, u[0, q, 1] / gh
+        big = max(big, np.sqrt(d0 * d0 + d1 * d1))
+        err = max(err, e0 * e0 + e1 * e1)
+    return its, np.sqrt(err), big
+
+
+@jit
+def _combine(pos, u, a, i, dt, prm, out):
+    """``out = pos + sum_{j<i} a_j u_j`` over the bulk, the walls where they are after ``dt``; the largest move."""
+    n = pos.shape[0]
+    nb, nw = prm.nb, prm.nw
+    big = 0.0
+    for q in range(nb):
+        x, y = 0.0, 0.0
+        for j in range(i):
+            x += a[j] * u[j, q, 0]
+            y += a[j] * u[j, q, 1]
+        out[q, 0] = pos[q, 0] + x
+        out[q, 1] = pos[q, 1] + y
+        big = max(big, x * x + y * y)
+    dw = 0.5 * prm.rate * prm.H * dt
+    for q in range(nb, n):
+        out[q, 0] = pos[q, 0] + (-dw if q < nb + nw else dw)
+        out[q, 1] = pos[q, 1]
+    return np.sqrt(big)
+
+
 def attempt(s, pos, pi, pj, prm, h):
     """One try of a step of size ``h``: ``(CG iterations or -1, filtered error, largest move)`` (numba only)."""
     raise NotImplementedError
@@ -281,14 +392,27 @@ def attempt(s, pos, pi, pj, prm, h):
 
 @overload(attempt, jit_options=NJIT_INNER, inline="always")
 def _attempt(s, pos, pi, pj, prm, h):
-    fn = mf_attempt if s.instance_class.__name__ == "MFROS2" else sparse_attempt
+    fn = {"MFROS2": mf_attempt, "MFROS34": mf3_attempt, "ROS2": sparse_attempt}[s.instance_class.__name__]
     return lambda s, pos, pi, pj, prm, h: fn(s, pos, pi, pj, prm, h)
 
 
 @jit
 def ros2_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
+    """The step of the two-stage methods (error estimate of order h^2)."""
+    return control(s, pos, ref, pi, pj, prm, st, h, clipped, 2.0)
+
+
+@jit
+def ros3_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
+    """The step of ROS34PW2 (error estimate of order h^3)."""
+    return control(s, pos, ref, pi, pj, prm, st, h, clipped, 3.0)
+
+
+@jit_glue
+def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
     """Shrink ``h`` until the estimate meets ``prm.tol`` (and no bubble moves a quarter skin), take the step,
-    propose the next ``h`` (PI control); the rebuild verdict on the half-skin rule for half the skin."""
+    propose the next ``h`` (PI control for an estimate of order ``h^k``); the rebuild verdict on the
+    half-skin rule for half the skin."""
     rec = st[0]
     quarter = 0.25 * prm.skin
     s.k0[:, :] = s.vel
@@ -303,7 +427,7 @@ def ros2_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
         if err <= prm.tol and big <= quarter:
             break
         rec.rejected += 1
-        fac = SHRINK if err == 0.0 else min(1.0, max(SHRINK, SAFETY * (prm.tol / err) ** 0.5))
+        fac = SHRINK if err == 0.0 else min(1.0, max(SHRINK, SAFETY * (prm.tol / err) ** (1.0 / k)))
         if big > quarter:
             fac = min(fac, 0.9 * quarter / big)
         h *= fac
@@ -313,7 +437,7 @@ def ros2_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     ratio = max(err / prm.tol, RATIO_FLOOR)
     if not clipped:
         prev = rec.err_prev if rec.err_prev > 0.0 else ratio
-        fac = min(1.0 if rejected else GROW, max(SHRINK, SAFETY * ratio ** (-K_I) * prev ** K_P))
+        fac = min(1.0 if rejected else GROW, max(SHRINK, SAFETY * ratio ** (-K_I / k) * prev ** (K_P / k)))
         if big > 0.0:
             fac = min(fac, 0.9 * quarter / big)  # the next step too moves no bubble a quarter skin
         rec.h = min(prm.hmax, h * fac)
@@ -327,4 +451,5 @@ def ros2_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
 
 
 IMPL = {"ROS2": (ros2_refresh, sparse_evaluate, ros2_advance),
-       "MFROS2": (mf_refresh, mf_evaluate, ros2_advance)}
+       "MFROS2": (mf_refresh, mf_evaluate, ros2_advance),
+       "MFROS34": (mf3_refresh, mf3_evaluate, ros3_advance)}
