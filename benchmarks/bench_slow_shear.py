@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
+import sys
 import time
 
 import numpy as np
@@ -30,17 +30,8 @@ from simcore.settings import IntegratorSettings
 from simcore.system import SystemParams, build_system
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+sys.path.insert(0, HERE)
+from bench_step import cpu_model  # noqa: E402
 
 
 def shear(system, e_wall, settings, rate, strain):

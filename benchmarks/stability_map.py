@@ -56,6 +56,8 @@ from simcore.settings import IntegratorSettings  # noqa: E402
 from simcore.system import SystemParams  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+from bench_step import cpu_model  # noqa: E402
 CSV = os.path.join(HERE, "results", "stability_map.csv")
 FIGURE = os.path.join(HERE, "..", "docs", "figures", "stability_map.png")
 
@@ -221,17 +223,6 @@ def map_point(packings, point, scheme, log, stress_dev=True):
         dev = abs(s - s_ref) / abs(s_ref) if s_ref else math.nan
     return dict(bound=bound, measured=measured, criterion=why, first_fail=first_fail, scan=" ".join(scan),
                 stress_dev=dev)
-
-
-def cpu_model():
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
 
 
 COLUMNS = ("scheme,phi,w,alpha,rate,n,bound,measured,ratio,first_fail,first_fail_ratio,criterion,stress_dev,"

@@ -61,6 +61,8 @@ import numpy as np  # noqa: E402
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
+sys.path.insert(0, HERE)
+from bench_step import cpu_model  # noqa: E402
 
 from simcore import protocols  # noqa: E402
 from simcore.cells import build_pairs  # noqa: E402
@@ -471,18 +473,6 @@ def errors(scene, run, ref, ctx):
 
 
 # -- a scene ----------------------------------------------------------------------------------------------
-
-def cpu_model():
-    """The CPU's model name from /proc/cpuinfo."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
-
 
 def stepper_hash():
     """A short hash of the rosenbrock stepper's source (it is being tuned: the CSV says which version ran)."""

@@ -1,30 +1,32 @@
-"""``rosenbrock``: the error-controlled default for long runs, a two-stage Rosenbrock-W method (ROS2).
+"""The error-controlled steppers: Rosenbrock-W methods with PI step control (docs/numerics.md).
 
-For ``A dr/dt = f(r, t)`` (Eq. 3; ``f = F + beta v_aff + w``, ``A`` the drag
-matrix) and ``W = A - gamma h J`` (``J`` the force Jacobian at the step's
-start, without the affine term), one step is
+``rosenbrock`` is ROS2 (Verwer, Spee, Blom and Hundsdorfer, SIAM J. Sci. Comput. 20, 1456
+(1999)).  For ``A dr/dt = f(r, t)`` (Eq. 3; ``f = F + beta v_aff + w``, ``A`` the drag matrix)
+and ``W = A - gamma h J`` (``J`` the force Jacobian at the step's start, without the affine
+term), one step is
 
     W k1 = f(r_n, t_n) + gamma h f_t
     W k2 = f(r_n + h k1, t_n + h) - 2 A k1 - gamma h f_t
     r_{n+1} = r_n + 3/2 h k1 + 1/2 h k2,       gamma = 1 + 1/sqrt(2)
 
-(Verwer, Spee, Blom and Hundsdorfer, SIAM J. Sci. Comput. 20, 1456 (1999)):
-second order for any ``W`` (a W-method, so the affine term and the list of
-contacts may be frozen over the step), L-stable.  ``f_t``, the change of the
-forces as the walls move, makes the step exact for a stiff mode that tracks a
-moving wall (without it, slow shear would be resolved only at steps below
-the relaxation time).  The embedded first-order
-solution ``r_n + h k1`` gives the local error estimate
-``err = max_i |h/2 (k1 + k2)_i|`` (length units, max over bubbles).  The
-step follows a PI controller on ``err / tol`` (docs/numerics.md), and is
-rejected (and shrunk) when ``err > tol`` or when a bubble would move more
-than a quarter skin in it.  Both solves are CG with the block-Jacobi
-preconditioner of :func:`simcore.solvers.pcg`, stopped at a residual that
-follows the tolerance (:data:`SOLVE_FRACTION`), warm-started from the
-previous step's ``k1`` (kept in ``vel``, so a checkpoint holds it) and
-from ``-k1``.  The list is rebuilt on the half-skin rule for half the skin,
-so that no bubble moves more than half a skin between a build and any force
-evaluation of a step.
+second order for any ``W`` (a W-method, so the affine term and the list of contacts may be
+frozen over the step), L-stable.  ``f_t``, the change of the forces as the walls move, makes
+the step exact for a stiff mode that tracks a moving wall.  The embedded first-order solution
+``r_n + h k1`` gives the estimate ``h/2 (k1 + k2)``, filtered by the block diagonal of
+``W^-1 A``.  Forms: :class:`MFROS2` (2-D mean-field, the scalar pass of :mod:`.meanfield`) and
+:class:`ROS2` (any dimension and drag, the general sparse pass).
+
+``rosenbrock3`` is ROS34PW2 (Rang and Angermann, BIT 45, 761 (2005)), 2-D mean-field
+(:class:`MFROS34`): four stages on the same kind of ``W``, third order for any ``W``, L-stable,
+with an embedded second-order solution (an estimate of order ``h^3``).
+
+Common to both (:func:`control`): a step is rejected and shrunk when the estimate (length
+units, max over bubbles) exceeds ``tol`` or a bubble would move more than a quarter skin; the
+next step follows a PI controller; the solves are CG with block-Jacobi preconditioning,
+stopped at a residual that follows the tolerance (:data:`SOLVE_FRACTION`), warm-started from
+the previous step's first stage (kept in ``vel``, so a checkpoint holds it); the list is
+rebuilt on the half-skin rule for half the skin, so no bubble moves more than half a skin
+between a build and any force evaluation of a step.
 """
 from __future__ import annotations
 
