@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from simcore.settings import ShearDrive
+from simcore.settings import INTEGRATORS, ShearDrive
 
 from .cli import UsageError
 
@@ -43,6 +43,9 @@ def register(subparsers) -> None:
     p.add_argument("--strain-scale", type=float, default=1.0, metavar="F",
                    help="multiply the paper's total strains (116, 40, 22.8, 11.2) by F (default 1)")
     p.add_argument("--rate", type=float, default=1e-5, help="strain rate (default 1e-5)")
+    p.add_argument("--integrator", default=None, choices=list(INTEGRATORS),
+                   help="default: the steady-shear default (trapezoid-jacobi, dt 0.1; docs/numerics.md)")
+    p.add_argument("--tol", type=float, default=None, help="tolerance of --integrator rosenbrock/rosenbrock3")
     p.add_argument("--skip-strain", type=float, default=0.0, metavar="S",
                    help="discard the first S of strain of every run (default 0, as the paper)")
     p.add_argument("--runs-dir", default=os.path.join("data", "results", "runs"),
@@ -83,16 +86,29 @@ def _check(args):
         raise UsageError("bootstrap replicates must be >= 0")
     if args.skip_strain < 0:
         raise UsageError("--skip-strain must be >= 0")
+    return _settings(args)
+
+
+def _settings(args):
+    """The integrator settings of the runs (None: the protocol's default), checked before any work."""
+    if args.integrator is None and args.tol is None:
+        return None
+    from simcore.settings import default_settings
+
+    try:
+        return default_settings(2, protocol="steady-shear", integrator=args.integrator, tol=args.tol)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def run(args: argparse.Namespace) -> int:
     from . import reproduce as rp
     from .sweep import run_sweep, summarize
 
-    _check(args)
+    settings = _check(args)
     seeds = list(range(args.seed0, args.seed0 + args.seeds))
     tasks = rp.shear_tasks(args.runs_dir, args.sizes, seeds=seeds, strain_scale=args.strain_scale,
-                           rate=args.rate)
+                           rate=args.rate, settings=settings)
     t0 = time.perf_counter()
     print(f"table1: {len(tasks)} steady-shear runs (N = {', '.join(map(str, sorted(args.sizes)))}; "
           f"seeds {seeds[0]}..{seeds[-1]}; strain scale {args.strain_scale:g}) in {args.runs_dir}",

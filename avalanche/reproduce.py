@@ -70,7 +70,7 @@ def shear_run_path(runs_dir, n: int, seed: int, strain: float, phi: float = 1.0,
 
 
 def shear_tasks(runs_dir, sizes=TABLE1_SIZES, *, seeds=(0,), strain_scale: float = 1.0,
-                rate: float = 1e-5, phi: float = 1.0, w: float = 0.75) -> list[Task]:
+                rate: float = 1e-5, phi: float = 1.0, w: float = 0.75, settings=None) -> list[Task]:
     """The steady-shear runs of Table I, largest N first (the longest tasks start first).
 
     Parameters
@@ -82,6 +82,8 @@ def shear_tasks(runs_dir, sizes=TABLE1_SIZES, *, seeds=(0,), strain_scale: float
     seeds : sequence of int
     strain_scale : float
         Multiplies the paper's total strains.
+    settings : IntegratorSettings or None
+        None: the protocol's default (``simcore.settings.default_settings``).
     """
     tasks = []
     for n in sorted(sizes, reverse=True):
@@ -90,7 +92,7 @@ def shear_tasks(runs_dir, sizes=TABLE1_SIZES, *, seeds=(0,), strain_scale: float
             tasks.append(Task(
                 name=f"N{n}-seed{s}", path=shear_run_path(runs_dir, n, s, strain, phi, w, rate),
                 protocol="steady-shear", params=SystemParams(n=int(n), phi=phi, w=w, seed=int(s)),
-                options=(("rate", rate), ("strain", strain))))
+                settings=settings, options=(("rate", rate), ("strain", strain))))
     return tasks
 
 

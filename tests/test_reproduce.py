@@ -183,3 +183,14 @@ def test_melting_point_near_the_papers(tmp_path):
     f = pd.read_csv(tmp_path / "out" / "melt_fits.csv").iloc[0]
     assert abs(f["G_phi_c"] - 0.835) < 0.02
     assert 0.2 < f["G_theta"] < 1.0
+
+
+def test_table1_takes_an_integrator_and_refuses_a_bad_one_before_any_work(tmp_path, capsys):
+    from simcore.settings import IntegratorSettings
+
+    st = IntegratorSettings(integrator="rosenbrock", tol=1e-4)
+    tasks = rp.shear_tasks(tmp_path, [6], settings=st)
+    assert tasks[0].settings == st
+    rc = main(["table1", "--sizes", "6", "--integrator", "rosenbrock", "--tol", "0", "--runs-dir",
+               str(tmp_path / "runs"), "--out-dir", str(tmp_path)])
+    assert rc == 2 and "tol" in capsys.readouterr().err and not (tmp_path / "runs").exists()
