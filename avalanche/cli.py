@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import socket
 import sys
+from urllib.parse import urlsplit
 
 #: Subcommand modules, in the order they appear in ``avalanche --help``.
 COMMANDS = ("simulate", "detect", "fit", "table1", "melt")
@@ -18,6 +21,40 @@ COMMANDS = ("simulate", "detect", "fit", "table1", "melt")
 
 class UsageError(Exception):
     """A problem with the user's input, reported without a traceback."""
+
+
+def check_output(path, what="output"):
+    """Refuse, before any work, an output file that cannot be written: a directory, or one in a directory
+    that does not exist or is not writable."""
+    if os.path.isdir(path):
+        raise UsageError(f"{what} {path} is a directory")
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise UsageError(f"cannot write {what} {path}: directory {directory} does not exist")
+    if not os.access(directory, os.W_OK):
+        raise UsageError(f"cannot write {what} {path}: directory {directory} is not writable")
+
+
+def check_output_dir(path, what="output directory"):
+    """Refuse, before any work, a directory that neither exists writable nor can be created (its nearest
+    existing ancestor must be a writable directory)."""
+    here = os.path.abspath(path)
+    while not os.path.exists(here):
+        here = os.path.dirname(here)
+    if not os.path.isdir(here) or not os.access(here, os.W_OK):
+        raise UsageError(f"cannot write {what} {path}: {here} is not a writable directory")
+
+
+def check_scheduler(address, timeout=5.0):
+    """Refuse, before any work, a Dask scheduler address where nothing listens (None and 'serial' pass)."""
+    if address in (None, "serial"):
+        return
+    url = urlsplit(address if "://" in address else f"tcp://{address}")
+    try:
+        host, port = url.hostname, url.port or 8786
+        socket.create_connection((host, port), timeout=timeout).close()
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"no Dask scheduler answers at {address} ({exc})") from None
 
 
 class _Parser(argparse.ArgumentParser):

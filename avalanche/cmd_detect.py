@@ -15,7 +15,7 @@ import os
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError
+from .cli import UsageError, check_output
 from .events import DEFAULT_THRESHOLD_FACTOR, detect_events
 from .runio import read_parameters, read_series
 from .stats import table_row
@@ -114,6 +114,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--bootstrap must be >= 0")
     if args.threshold_factor < 0:
         raise UsageError("--threshold-factor must be >= 0")
+    if args.output:
+        check_output(args.output, "events table")
     params, window, events = load_events(args.run, threshold_factor=args.threshold_factor,
                                          skip=args.skip_strain)
     n = params["n"]

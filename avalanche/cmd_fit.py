@@ -22,7 +22,7 @@ import os
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError
+from .cli import UsageError, check_output
 from .events import DEFAULT_THRESHOLD_FACTOR
 from .fits import Fit
 from .stats import log_binned_pdf, plot_pdf
@@ -228,6 +228,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"--xmin must be a number or 'ks', got {args.xmin!r}") from None
     if not 0 < args.level < 1:
         raise UsageError("--level must lie in (0, 1)")
+    if args.figure:
+        check_output(args.figure, "figure")
     groups: list[tuple[str, np.ndarray]] = []
     for path in args.inputs:
         groups.extend(_read_input(path, args))

@@ -25,7 +25,7 @@ import pandas as pd
 
 from simcore.settings import StepDrive
 
-from .cli import UsageError
+from .cli import UsageError, check_output_dir, check_scheduler
 
 __all__ = ["register", "run", "fractal_near_transition"]
 
@@ -85,6 +85,9 @@ def _check(args):
         raise UsageError("--workers must be >= 1")
     if args.fractal_n < 0:
         raise UsageError("--fractal-n must be >= 0")
+    check_output_dir(args.out_dir)
+    check_output_dir(args.runs_dir, "runs directory")
+    check_scheduler(args.scheduler)
 
 
 def _fits(df: pd.DataFrame, n_boot: int, rng) -> dict:

@@ -24,7 +24,7 @@ import numpy as np
 
 from simcore.settings import INTEGRATORS, ShearDrive
 
-from .cli import UsageError
+from .cli import UsageError, check_output_dir, check_scheduler
 
 __all__ = ["register", "run"]
 
@@ -86,7 +86,11 @@ def _check(args):
         raise UsageError("bootstrap replicates must be >= 0")
     if args.skip_strain < 0:
         raise UsageError("--skip-strain must be >= 0")
-    return _settings(args)
+    settings = _settings(args)
+    check_output_dir(args.out_dir)
+    check_output_dir(args.runs_dir, "runs directory")
+    check_scheduler(args.scheduler)
+    return settings
 
 
 def _settings(args):

@@ -245,3 +245,23 @@ def test_detect_and_fit_print_the_same_errors_twice(tmp_path, capsys):
         assert cli_main(["fit", str(path), "--bootstrap", "20", "--gof", "0"]) == 0
         outs.append(capsys.readouterr().out)
     assert outs[0] == outs[1]
+
+
+@pytest.mark.parametrize("argv", [
+    ["detect", "RUN", "-o", "missing_dir/ev.csv"],
+    ["fit", "RUN", "--figure", "missing_dir/f.png"],
+    ["table1", "--sizes", "6", "--out-dir", "AFILE/x"],
+    ["table1", "--sizes", "6", "--scheduler", "tcp://127.0.0.1:1"],
+    ["melt", "--scheduler", "127.0.0.1:1"],
+])
+def test_outputs_and_scheduler_are_checked_before_any_work(tmp_path, capsys, monkeypatch, argv):
+    """One error line and exit 2, before the run file is read or any run starts (issue 14, item 3)."""
+    from avalanche.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "AFILE").write_text("a file, not a directory")
+    argv = [a.replace("RUN", str(tmp_path / "absent.h5")) for a in argv]
+    rc = main(argv + (["--runs-dir", str(tmp_path / "runs")] if argv[0] in ("table1", "melt") else []))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("error:")
+    assert "absent.h5" not in err[0] and not (tmp_path / "runs").exists()
