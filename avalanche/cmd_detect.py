@@ -11,6 +11,7 @@ import argparse
 import json
 import math
 import os
+import sys
 
 import numpy as np
 import pandas as pd
@@ -74,6 +75,7 @@ def load_events(path, *, threshold_factor: float, skip: float):
         Per-event table, with an extra column ``n`` (bubbles per side).
     """
     params = read_parameters(path)
+    _warn_if_not_table1(path, params)
     n = params["n"]
     dim = int(params.get("dim", 2))
     series = read_series(path)
@@ -85,6 +87,18 @@ def load_events(path, *, threshold_factor: float, skip: float):
     events = events.assign(n=n)
     events.attrs.update(attrs)
     return params, window, events
+
+
+def _warn_if_not_table1(path, params) -> None:
+    """Say on stderr when a run's events are not those of a finished steady shear (issue 14, item 4)."""
+    name = os.fspath(path)
+    protocol = params.get("protocol")
+    if protocol not in (None, "steady-shear"):
+        print(f"warning: {name} is a {protocol} run; its energy drops are not the steady-shear events of "
+              "Table I", file=sys.stderr)
+    if not params.get("complete", True):
+        print(f"warning: {name} is incomplete (interrupted or still running; continue it with avalanche "
+              f"simulate --resume {name}); the numbers cover what it has recorded so far", file=sys.stderr)
 
 
 def write_table(df: pd.DataFrame, path: str) -> None:

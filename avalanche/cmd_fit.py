@@ -230,6 +230,12 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--level must lie in (0, 1)")
     if args.figure:
         check_output(args.figure, "figure")
+    seen = {}
+    for path in args.inputs:
+        key = os.path.realpath(path)
+        if key in seen:
+            raise UsageError(f"{path} is given twice (as {seen[key]}): its events would be pooled twice")
+        seen[key] = path
     groups: list[tuple[str, np.ndarray]] = []
     for path in args.inputs:
         groups.extend(_read_input(path, args))

@@ -265,3 +265,34 @@ def test_outputs_and_scheduler_are_checked_before_any_work(tmp_path, capsys, mon
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and err[0].startswith("error:")
     assert "absent.h5" not in err[0] and not (tmp_path / "runs").exists()
+
+
+def test_fit_refuses_the_same_input_twice(tmp_path, capsys):
+    from avalanche.cli import main
+
+    x = sample_truncated_powerlaw(200, 0.7, 5.0, 0.05, rng=np.random.default_rng(0))
+    pd.DataFrame({"x": x}).to_csv(tmp_path / "ev.csv", index=False)
+    rc = main(["fit", str(tmp_path / "ev.csv"), str(tmp_path / ".." / tmp_path.name / "ev.csv")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "twice" in err[0]
+
+
+def test_detect_warns_on_an_incomplete_run(tmp_path, capsys):
+    from avalanche.cli import main
+    from simcore import protocols
+    from simcore.protocols import Recording
+    from simcore.system import SystemParams
+
+    class Stop(Exception):
+        pass
+
+    def stop(runner):
+        raise Stop
+
+    path = tmp_path / "cut.h5"
+    with pytest.raises(Stop):
+        protocols.steady_shear(path, SystemParams(n=6, seed=1), rate=1e-2, strain=2.0,
+                               record=Recording(stride=10), progress=stop)
+    rc = main(["detect", str(path), "--bootstrap", "10"])
+    err = capsys.readouterr().err
+    assert rc == 0 and "warning:" in err and "incomplete" in err and "--resume" in err
