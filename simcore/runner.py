@@ -11,7 +11,7 @@ import numpy as np
 from . import config
 from .cells import build_pairs
 from .forces import MAX_RELATIVE_OVERLAP
-from .loop import BLOWUP, BUFFER_FULL, DONE, SOLVER_FAILED, UNSTABLE, run_loop
+from .loop import BLOWUP, BUFFER_FULL, SOLVER_FAILED, UNSTABLE, run_loop
 from .recorder import new_buffers
 from .settings import IntegratorSettings, check_positive, loop_params
 from .stability import Guard, check_every
@@ -303,8 +303,7 @@ class Runner:
             frames = (buf.frame_step[:k].copy(), buf.frame_time[:k].copy(), buf.frames[:k].copy())
             buf.counts[:] = 0
             if status == UNSTABLE:  # the watched window's samples are not sound: hand on what came before
-                first = int(min(self.state["osc_start"][0] if self.state["osc_count"][0] else self.step,
-                                self.state["rise_start"][0] if self.state["rise_count"][0] else self.step))
+                first = self._watch_start()
                 samples = tuple(x[samples[0] < first] for x in samples)
                 frames = tuple(x[frames[0] < first] for x in frames)
             if on_chunk is not None:
@@ -316,6 +315,12 @@ class Runner:
             if status in (BLOWUP, SOLVER_FAILED, UNSTABLE):
                 raise self._blowup(status, kept if on_chunk is None else None)
             return
+
+    def _watch_start(self) -> int:
+        """The first step of the watch's open windows (the current step if none is open)."""
+        st = self.state[0]
+        return int(min(st["osc_start"] if st["osc_count"] else self.step,
+                       st["rise_start"] if st["rise_count"] else self.step))
 
     def _check(self, kept):
         """The guard's check at a multiple of :func:`check_every` steps (when the list was rebuilt since the last one)."""
@@ -357,9 +362,7 @@ class Runner:
         cls = UnstableRunError if status == UNSTABLE else BlowUpError
         err = cls(self.step, self.time, self.settings.integrator, float(self.state["h"][0]), bound, reasons[status])
         if status == UNSTABLE:
-            st = self.state[0]
-            err.valid_until = int(min(st["osc_start"] if st["osc_count"] else self.step,
-                                      st["rise_start"] if st["rise_count"] else self.step))
+            err.valid_until = self._watch_start()
         # what was recorded before the failing step travels with the error, so nothing is lost
         err.partial = _concat(kept) if kept is not None else None
         return err

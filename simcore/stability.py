@@ -267,12 +267,9 @@ class Guard:
         if self.mode == "off":
             return h
         if self.mode == "check":
-            K, A = self.matrices(pos, radius, pi, pj)
-            s = self.settings
-            if step_is_stable(s.integrator, h / FRACTION[s.integrator], K, A, s.sweeps, self.d):
-                return h
-            self.bound = largest_stable_step(s.integrator, K, A, s.sweeps, self.d)
-            raise UnstableStepError(self.settings.integrator, h, self.bound)
+            if self.recheck(h, pos, radius, pi, pj) is None:
+                raise UnstableStepError(self.settings.integrator, h, self.bound)
+            return h
         self.bound = self.bound_of(pos, radius, pi, pj)
         return min(h, SAFETY * self.bound)
 

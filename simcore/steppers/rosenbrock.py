@@ -316,11 +316,6 @@ def mf3_refresh(s, pos, radius, pi, pj, prm):
                    radius, 2.0 * radius.max() + prm.skin, s.u)
 
 
-@jit_glue
-def mf3_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
-    return mf_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h)
-
-
 @jit
 def mf3_attempt(s, pos, pi, pj, prm, h):
     """The four stages of ROS34PW2 at step ``h`` (2-D mean-field); ``(iterations, error, largest move)``."""
@@ -454,4 +449,4 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
 
 IMPL = {"ROS2": (ros2_refresh, sparse_evaluate, ros2_advance),
        "MFROS2": (mf_refresh, mf_evaluate, ros2_advance),
-       "MFROS34": (mf3_refresh, mf3_evaluate, ros3_advance)}
+       "MFROS34": (mf3_refresh, mf_evaluate, ros3_advance)}
