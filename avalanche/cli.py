@@ -16,7 +16,7 @@ import sys
 from urllib.parse import urlsplit
 
 #: Subcommand modules, in the order they appear in ``avalanche --help``.
-COMMANDS = ("simulate", "detect", "fit", "table1", "melt")
+COMMANDS = ("simulate", "detect", "fit", "table1", "melt", "ramp", "flow")
 
 
 class UsageError(Exception):

@@ -36,7 +36,11 @@ from simcore.system import SystemParams
 __all__ = ["Task", "TaskResult", "run_status", "run_task", "run_sweep", "PROTOCOLS"]
 
 #: protocol name -> function name in :mod:`simcore.protocols`
-PROTOCOLS = {"steady-shear": "steady_shear", "step-strain": "step_strain"}
+PROTOCOLS = {"steady-shear": "steady_shear", "step-strain": "step_strain", "stress-ramp": "stress_ramp",
+             "stress-flow": "stress_flow"}
+#: the constant-stress protocols (:mod:`simcore.stress`): settings are ``RampSettings``; an
+#: incomplete ramp continues from its last static point, an incomplete flow run restarts
+STRESS = ("stress-ramp", "stress-flow")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,7 +53,7 @@ class Task:
         Label for progress lines and tables (unique within a sweep).
     path : str
         Run file to write.
-    protocol : {"steady-shear", "step-strain"}
+    protocol : {"steady-shear", "step-strain", "stress-ramp", "stress-flow"}
     params : SystemParams
     settings : IntegratorSettings or None
         None: the protocol's default.
@@ -128,6 +132,10 @@ def run_task(task: Task) -> TaskResult:
         state = run_status(task.path, _dynamics(task))
         if state == "complete":
             status = "skipped"
+        elif task.protocol in STRESS:
+            os.makedirs(os.path.dirname(os.path.abspath(task.path)), exist_ok=True)
+            _start(task, overwrite=state != "missing", resume=state != "stale")
+            status = "run" if state == "missing" else "restarted"
         elif state == "resumable":
             try:
                 protocols.resume(task.path)
@@ -154,16 +162,22 @@ def _dynamics(task: Task) -> dict:
     """What a run file must say about its dynamics to count as this task's run."""
     from simcore.integrate import default_settings
 
+    if task.protocol in STRESS:
+        from simcore.stress import RampSettings
+
+        rs = task.settings or RampSettings()
+        return {"minimiser": rs.method, "ramp_dt": rs.dt, "ramp_ftol": rs.ftol}
     protocol = "step-strain" if task.protocol == "step-strain" else "steady-shear"
     st = task.settings or default_settings(task.params.dim, protocol=protocol, gamma=dict(task.options).get("gamma"))
     return {"integrator": st.integrator, "dt": st.dt, "drag": st.drag, "tolerance": st.tol}
 
 
-def _start(task: Task, overwrite: bool):
-    from simcore import protocols
+def _start(task: Task, overwrite: bool, resume: bool = False):
+    from simcore import protocols, stress
 
-    fn = getattr(protocols, PROTOCOLS[task.protocol])
-    fn(task.path, task.params, task.settings, overwrite=overwrite, **dict(task.options))
+    fn = getattr(stress if task.protocol in STRESS else protocols, PROTOCOLS[task.protocol])
+    extra = {"resume": resume} if task.protocol == "stress-ramp" else {}
+    fn(task.path, task.params, task.settings, overwrite=overwrite, **dict(task.options), **extra)
 
 
 def _print_progress(k: int, total: int, res: TaskResult, stream=None) -> None:

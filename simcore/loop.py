@@ -94,7 +94,7 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
             clipped = True
         e, worst, sig, P = evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h)
         e += prm.e_wall
-        if not np.isfinite(e) or worst > MAX_RELATIVE_OVERLAP:
+        if not np.isfinite(e) or (worst > MAX_RELATIVE_OVERLAP and not prm.deep):
             status = BLOWUP
             break
         if prm.watch and unstable(st, prm, e):

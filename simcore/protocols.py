@@ -86,7 +86,7 @@ def _parameters(params, settings, protocol, **extra):
     d.update(dim=params.dim, L=params.L, H=params.H, protocol=protocol, drag=settings.drag,
              integrator=settings.integrator, dt=settings.dt, tolerance=settings.tol, dt_max=settings.dt_max,
              beta=settings.beta, skin=settings.skin, sweeps=settings.sweeps, kernel=settings.kernel,
-             stability=settings.stability)
+             stability=settings.stability, allow_deep_overlaps=settings.allow_deep_overlaps)
     d.update(extra)
     return d
 
@@ -226,7 +226,8 @@ def resume(path, progress=None):
                                   drag=params_attrs["drag"], beta=float(params_attrs["beta"]),
                                   skin=float(params_attrs["skin"]), sweeps=int(params_attrs.get("sweeps", 2)),
                                   kernel=str(params_attrs.get("kernel", "auto")),
-                                  stability=str(params_attrs.get("stability", "check")))
+                                  stability=str(params_attrs.get("stability", "check")),
+                                  allow_deep_overlaps=bool(params_attrs.get("allow_deep_overlaps", False)))
     runfile.truncate_to_checkpoint(path, counts, SERIES, frames=True)
     system = build_system(params)
     t_end = float(params_attrs["t_end"])

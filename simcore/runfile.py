@@ -263,6 +263,12 @@ class Writer:
         f["checkpoint/current"][0] = target
         f.flush()
 
+    def annotate(self, attrs: dict):
+        """Add ``attrs`` to the parameters (a result known before the run is complete)."""
+        with _open(self.path, "r+") as f:
+            for k, v in attrs.items():
+                f["parameters"].attrs[k] = v
+
     def finish(self, attrs: dict | None = None):
         """Add ``attrs`` to the parameters and mark the run complete."""
         with _open(self.path, "r+") as f:

@@ -88,6 +88,12 @@ class IntegratorSettings:
         falls (the command line's ``--dt auto``).  Both, and 'watch' alone,
         run the time loop's detector of a numerical instability
         (:func:`simcore.stability.unstable`); 'off' checks nothing.
+    allow_deep_overlaps : bool
+        False (default): a pair overlapping by more than
+        ``forces.MAX_RELATIVE_OVERLAP`` of ``R_i + R_j`` stops the run as a
+        blow-up.  True: only non-finite positions do; for fast shear
+        (``rate tau_d >~ 0.1``), where the drag pushes bubbles through each
+        other and the deformation becomes affine (paper Sec. VI A).
     """
 
     integrator: str = "trapezoid-jacobi"
@@ -102,6 +108,7 @@ class IntegratorSettings:
     sweeps: int = 2
     kernel: str = "auto"
     stability: str = "check"
+    allow_deep_overlaps: bool = False
 
     def __post_init__(self):
         for name, allowed in (("stability", STABILITY_MODES), ("kernel", KERNELS), ("integrator", INTEGRATORS), ("drag", CLOSURES)):
@@ -174,7 +181,7 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
 LoopParams = collections.namedtuple("LoopParams", [
     "L", "H", "alpha", "skin", "rate", "beta", "tol", "hmax", "t_end", "e_wall", "cgtol",  # float64
     "nb", "nw", "step_end", "stride", "frame_every", "cgmax", "sweeps",  # int64
-    "contact", "final", "extrema", "watch", "land"])  # bool
+    "contact", "final", "extrema", "watch", "land", "deep"])  # bool
 
 
 def loop_params(settings: IntegratorSettings, geometry, rate: float, e_wall: float, stride: int, frame_every: int,
@@ -186,7 +193,7 @@ def loop_params(settings: IntegratorSettings, geometry, rate: float, e_wall: flo
                       int(g.n_bulk), int(g.n_wall), int(step_end), int(stride), int(frame_every),
                       int(settings.cg_maxit), int(settings.sweeps if settings.integrator == "trapezoid-jacobi" else 0),
                       settings.drag == "contact", bool(final), bool(extrema), watches(settings),
-                      settings.integrator in ADAPTIVE_INTEGRATORS)
+                      settings.integrator in ADAPTIVE_INTEGRATORS, bool(settings.allow_deep_overlaps))
 
 
 def watches(settings: IntegratorSettings) -> bool:

@@ -1,0 +1,215 @@
+"""``avalanche flow``: the flow curve of paper Sec. VI A (Fig. 7) and constant-stress flow (Eq. 6-7).
+
+One steady-shear run per strain rate of the same equilibrated packing (one seed, as the
+paper), each to ``--strain``; from each the average, maximum and rms of the wall stress beyond
+``--skip-strain`` with block-bootstrap errors; then Bingham and Herschel-Bulkley fits of the
+maximum and of the average with 95 % intervals and their AIC, and the curve of Eq. 7.  With
+``--stresses``, constant-stress runs of the same packing give the mean strain rate against
+the applied stress beside the rate-controlled curve.
+
+Example::
+
+    avalanche flow                              # 12 x 12, phi = 1, w = 0.75, 13 rates 1e-5..10
+    avalanche flow --drag contact               # the same with bubble-bubble dissipation
+    avalanche flow --dim 3 --n 6 --rates 1e-4 1e-3 1e-2 1e-1
+    avalanche flow --stresses 0.012 0.015 0.02 0.03
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+
+from .cli import UsageError, check_output_dir, check_scheduler
+
+__all__ = ["register", "run", "flow_tasks", "rate_settings", "DEFAULT_RATES"]
+
+DEFAULT_RATES = tuple(float(f"{r:.3g}") for r in np.logspace(-5, 1, 13))
+#: strain per step of the fast runs, and strain between uniform samples
+STRAIN_PER_STEP = 1e-3
+SAMPLE_STRAIN = 1e-3
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "flow", help="reproduce the flow curve (Fig. 7): wall stress vs strain rate, Bingham and HB fits",
+        description="Steady shear of one packing over a grid of strain rates; average, maximum and rms "
+                    "wall stress with block-bootstrap errors; Bingham and Herschel-Bulkley fits; "
+                    "optionally constant-stress runs (docs/rheology.md).")
+    p.add_argument("--n", type=int, default=12, help="bubbles per side (default 12, as the paper)")
+    p.add_argument("--phi", type=float, default=1.0, help="gas fraction (default 1.0)")
+    p.add_argument("--w", type=float, default=0.75, help="radius distribution width (default 0.75)")
+    p.add_argument("--seed", type=int, default=0, help="the packing (default 0)")
+    p.add_argument("--dim", type=int, default=2, choices=[2, 3])
+    p.add_argument("--drag", default="mean-field", choices=["mean-field", "contact"])
+    p.add_argument("--rates", type=float, nargs="+", default=None, metavar="RATE",
+                   help="strain rates (tau_d units; default 13 log-spaced 1e-5..10)")
+    p.add_argument("--strain", type=float, default=3.0, help="strain of each run (default 3)")
+    p.add_argument("--skip-strain", type=float, default=0.5, help="transient left out (default 0.5)")
+    p.add_argument("--fit-max-rate", type=float, default=0.1,
+                   help="fit the rates up to this one (default 0.1; docs/rheology.md)")
+    p.add_argument("--stresses", type=float, nargs="+", default=(), metavar="SIGMA",
+                   help="applied stresses of constant-stress runs (default none)")
+    p.add_argument("--stress-time", type=float, default=2e4, help="duration of each constant-stress run")
+    p.add_argument("--runs-dir", default=os.path.join("data", "results", "runs"))
+    p.add_argument("--out-dir", default=os.path.join("data", "results"))
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="Dask scheduler address, or 'serial' (default: a LocalCluster)")
+    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes")
+    p.add_argument("--bootstrap", type=int, default=500, metavar="B", help="bootstrap replicates (default 500)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    p.add_argument("--no-figures", action="store_true", help="skip the figure")
+    p.set_defaults(func=run)
+
+
+def _check(args):
+    if args.n < 3:
+        raise UsageError("--n must be >= 3")
+    rates = args.rates or DEFAULT_RATES
+    if any(not (np.isfinite(r) and r > 0) for r in rates):
+        raise UsageError("--rates must be positive")
+    if not args.strain > args.skip_strain >= 0:
+        raise UsageError("--strain must exceed --skip-strain >= 0")
+    if any(not (np.isfinite(s) and s > 0) for s in args.stresses) or not args.stress_time > 0:
+        raise UsageError("--stresses and --stress-time must be positive")
+    if not 0 < args.phi <= 1.2 or not 0 <= args.w < 1:
+        raise UsageError("--phi must lie in (0, 1.2] and --w in [0, 1)")
+    check_output_dir(args.out_dir)
+    check_output_dir(args.runs_dir, "runs directory")
+    check_scheduler(args.scheduler)
+    return sorted(set(rates))
+
+
+def rate_settings(rate: float, dim: int, drag: str):
+    """The settings of one flow run: the default scheme, a step of at most 1e-3 strain."""
+    from simcore.settings import DEFAULT_DT, default_settings
+
+    dt = min(DEFAULT_DT["steady-shear"], STRAIN_PER_STEP / rate)
+    return default_settings(dim, drag, dt=float(f"{dt:.6g}"), allow_deep_overlaps=True)
+
+
+def _suffix(dim, drag):
+    return ("" if dim == 2 else "_3d") + ("" if drag == "mean-field" else "_contact")
+
+
+def flow_tasks(runs_dir, params, rates, strain, drag, stresses=(), stress_time=2e4):
+    """Steady-shear tasks, one per rate (and constant-stress ones, one per stress)."""
+    from simcore.protocols import Recording
+    from simcore.stress import RampSettings
+
+    from .sweep import Task
+
+    p = params
+    base = os.path.join(os.fspath(runs_dir), "flow", f"{p.dim}d_{drag}", f"N{p.n:02d}_phi{p.phi:.4f}_w{p.w:g}_seed{p.seed}")
+    tasks = []
+    for r in rates:
+        st = rate_settings(r, p.dim, drag)
+        stride = max(1, int(round(SAMPLE_STRAIN / (r * st.dt))))
+        tasks.append(Task(name=f"rate{r:g}", path=os.path.join(base, f"rate{r:g}_strain{strain:g}.h5"),
+                          protocol="steady-shear", params=p, settings=st,
+                          options=(("rate", r), ("strain", strain), ("record", Recording(stride=stride)))))
+    for s in stresses:
+        tasks.append(Task(name=f"stress{s:g}", path=os.path.join(base, f"stress{s:g}_t{stress_time:g}.h5"),
+                          protocol="stress-flow", params=p, settings=RampSettings(),
+                          options=(("stress", s), ("t_end", stress_time), ("strain_max", 20.0))))
+    return tasks
+
+
+def _points(tasks, results, skip, n_boot, rng):
+    from .rheology import flow_point, flow_rate
+
+    rows, srows = [], []
+    for t, r in zip(tasks, results):
+        if r.status == "failed":
+            print(f"FAILED {r.name}: {r.error}")
+            continue
+        if t.protocol == "steady-shear":
+            rows.append({**flow_point(t.path, skip_strain=skip, n_boot=n_boot, rng=rng), "wall_s": r.wall_s})
+        else:
+            srows.append({**flow_rate(t.path, n_boot=n_boot, rng=rng), "wall_s": r.wall_s})
+    return pd.DataFrame(rows), pd.DataFrame(srows)
+
+
+def _fits(df, max_rate):
+    from .rheology import fit_bingham, fit_herschel_bulkley
+
+    d = df[df["rate"] <= max_rate]
+    out = {}
+    for what in ("max", "mean"):
+        for name, fn in (("bingham", fit_bingham), ("herschel_bulkley", fit_herschel_bulkley)):
+            try:
+                out[f"{name}_{what}"] = {**fn(d["rate"], d[what], d[f"{what}_err"]), "max_rate": max_rate}
+            except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
+                out[f"{name}_{what}"] = {"error": str(exc)}
+    return out
+
+
+def _print(df, sdf, fits):
+    cols = ["rate", "mean", "mean_err", "max", "max_err", "rms", "drift", "samples", "wall_s"]
+    print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    if len(sdf):
+        print(sdf[["stress", "rate", "rate_err", "static", "strain_final", "wall_s"]].to_string(
+            index=False, float_format=lambda v: f"{v:.4g}"))
+    for key, f in fits.items():
+        if "error" in f:
+            print(f"{key}: {f['error']}")
+            continue
+        names = [k for k in ("sigma_y", "mu_p", "k", "n") if k in f]
+        body = ", ".join(f"{k} = {f[k]:.4g} [{f[k + '_lo']:.4g}, {f[k + '_hi']:.4g}]" for k in names)
+        print(f"{key} (rates <= {f['max_rate']:g}): {body}; chi2/dof = {f['chi2']:.3g}/{f['dof']}, "
+              f"AIC = {f['aic']:.4g}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """The command; with ``--json`` the tables and progress go to stderr and only the JSON to stdout."""
+    if not args.json:
+        return _run(args)
+    with contextlib.redirect_stdout(sys.stderr):
+        code, summary = _run(args)
+    print(json.dumps(summary, default=float))
+    return code
+
+
+def _run(args):
+    from simcore.system import SystemParams
+
+    from .sweep import run_sweep, summarize
+
+    rates = _check(args)
+    params = SystemParams(n=args.n, phi=args.phi, w=args.w, dim=args.dim, seed=args.seed)
+    tasks = flow_tasks(args.runs_dir, params, rates, args.strain, args.drag, args.stresses, args.stress_time)
+    t0 = time.perf_counter()
+    print(f"flow: {len(rates)} rates, {len(args.stresses)} stresses, {args.dim}-D {args.drag}, N = {args.n}, "
+          f"strain {args.strain:g} per rate", flush=True)
+    results = run_sweep(tasks, scheduler=args.scheduler, workers=args.workers)
+    print(f"{summarize(results)}; {time.perf_counter() - t0:.1f} s wall", flush=True)
+    rng = np.random.default_rng(12345)
+    df, sdf = _points(tasks, results, args.skip_strain, args.bootstrap, rng)
+    if not len(df):
+        raise UsageError("every run failed; nothing to analyse")
+    fits = _fits(df, args.fit_max_rate)
+    sfx = _suffix(args.dim, args.drag)
+    os.makedirs(args.out_dir, exist_ok=True)
+    df.to_csv(os.path.join(args.out_dir, f"flow{sfx}.csv"), index=False)
+    if len(sdf):
+        sdf.to_csv(os.path.join(args.out_dir, f"flow_stress{sfx}.csv"), index=False)
+    pd.DataFrame([{"fit": k, **v} for k, v in fits.items()]).to_csv(
+        os.path.join(args.out_dir, f"flow_fits{sfx}.csv"), index=False)
+    _print(df, sdf, fits)
+    if not args.no_figures:
+        from .rheology_plots import plot_fig7
+
+        fig = os.path.join(args.out_dir, f"fig7{sfx}.png")
+        plot_fig7(df, sdf, fits, [t.path for t in tasks if t.protocol == "steady-shear"], fig)
+        print(f"figure: {fig}")
+    code = 1 if any(r.status == "failed" for r in results) else 0
+    if not args.json:
+        return code
+    return code, {"points": df.to_dict("records"), "stress_controlled": sdf.to_dict("records"), "fits": fits,
+                  "wall_s": time.perf_counter() - t0}
