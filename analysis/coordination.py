@@ -17,7 +17,7 @@ from simcore.config import jit
 from simcore.cells import contact_pairs
 
 from . import _pebble, plotting
-from .network import _validate
+from .network import _validate, configuration
 
 
 @jit
@@ -95,16 +95,19 @@ class Coordination:
         self.z_min = z_min
         self._done = False
 
-    def compute(self, pos: np.ndarray, radius: np.ndarray, role: np.ndarray, L: float) -> "Coordination":
+    def compute(self, pos, radius: np.ndarray | None = None, role: np.ndarray | None = None,
+                L: float | None = None) -> "Coordination":
         """Contacts from ``simcore.cells.contact_pairs``, then :meth:`compute_bonds`.
 
         Parameters
         ----------
-        pos : (n, d) float64
+        pos : (n, d) float64, or a configuration object given alone
+            (``avalanche.Run(...).frame(k)``; :func:`analysis.network.configuration`)
         radius : (n,) float64
         role : (n,) int8
         L : float
         """
+        pos, radius, role, L, _ = configuration(pos, radius, role, L)
         pos, radius, role = _validate(pos, radius, role)
         pi, pj, _ = contact_pairs(pos, radius, float(L))
         return self.compute_bonds(pi, pj, role, dim=pos.shape[1])

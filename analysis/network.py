@@ -45,6 +45,34 @@ def _validate(pos, radius, role=None):
     return pos, radius, role
 
 
+_CONFIG_FIELDS = ("pos", "radius", "role", "L")
+
+
+def configuration(config, radius=None, role=None, L=None, H=None):
+    """``(pos, radius, role, L, H)`` of a configuration given as arrays or as one object.
+
+    ``config`` is either the positions ``(n, d)`` (then ``radius``, ``role``
+    and ``L`` are the other arrays) or any object with attributes ``pos``,
+    ``radius``, ``role``, ``L`` and optionally ``H``: a frame of a run file
+    (``avalanche.Run.frame``) or a :class:`simcore.system.System`.  An object
+    given with arrays beside it is refused.
+    """
+    if all(hasattr(config, a) for a in _CONFIG_FIELDS):
+        if any(x is not None for x in (radius, role, L)):
+            raise ValueError("pass a configuration object alone, or the arrays pos, radius, role, L")
+        return config.pos, config.radius, config.role, float(config.L), getattr(config, "H", H)
+    missing = [name for name, x in (("radius", radius), ("role", role), ("L", L)) if x is None]
+    if missing:
+        raise TypeError(f"missing {', '.join(missing)}: pass arrays pos, radius, role, L, "
+                        "or one object with those attributes (e.g. avalanche.Run(...).frame(k))")
+    return pos_array(config), radius, role, float(L), H
+
+
+def pos_array(x):
+    """The positions of ``x``: its ``pos`` attribute when it has one, else ``x`` itself."""
+    return getattr(x, "pos", x)
+
+
 @jit
 def _periodic_rows(d, L, out):
     """``out = d`` with :func:`simcore.cells.min_image` applied to every column but 1 (after ``fmod`` by L)."""
@@ -211,13 +239,16 @@ class ContactNetwork:
         self.merge_walls = bool(merge_walls)
         self._graph = None
 
-    def compute(self, pos: np.ndarray, radius: np.ndarray, role: np.ndarray, L: float,
-                H: float | None = None) -> "ContactNetwork":
+    def compute(self, pos, radius: np.ndarray | None = None, role: np.ndarray | None = None,
+                L: float | None = None, H: float | None = None) -> "ContactNetwork":
         """Find the contacts and build the graph.
 
         Parameters
         ----------
-        pos : (n, d) float64
+        pos : (n, d) float64, or a configuration object
+            The positions, or an object with ``pos``, ``radius``, ``role``, ``L``
+            (and ``H``) attributes such as ``avalanche.Run(...).frame(k)``
+            (:func:`configuration`), given alone.
         radius : (n,) float64
         role : (n,) int8
         L : float
@@ -227,6 +258,7 @@ class ContactNetwork:
         """
         import networkx as nx
 
+        pos, radius, role, L, H = configuration(pos, radius, role, L, H)
         pos, radius, role = _validate(pos, radius, role)
         c = contact_forces(pos, radius, L, self.alpha)
         self.pos, self.radius, self.role, self.L, self.H = pos, radius, role, float(L), H

@@ -35,7 +35,7 @@ import numpy as np
 from simcore.cells import build_pairs, contact_pairs
 
 from . import plotting
-from .network import _validate, periodic_separation
+from .network import _validate, configuration, periodic_separation, pos_array
 
 
 def affine_displacement(pos_ref: np.ndarray, gamma: float, H: float) -> np.ndarray:
@@ -194,19 +194,31 @@ class NonaffineField:
         self.r_cut = r_cut
         self._done = False
 
-    def compute(self, pos_ref: np.ndarray, pos: np.ndarray, radius: np.ndarray, role: np.ndarray,
-                L: float, H: float, gamma: float) -> "NonaffineField":
+    def compute(self, pos_ref, pos, radius: np.ndarray | None = None, role: np.ndarray | None = None,
+                L: float | None = None, H: float | None = None, gamma: float | None = None) -> "NonaffineField":
         """Compare ``pos`` (after strain ``gamma``) to ``pos_ref``.
 
         Parameters
         ----------
-        pos_ref, pos : (n, d) float64
+        pos_ref, pos : (n, d) float64, or configuration objects
+            Arrays, or objects with ``pos``, ``radius``, ``role``, ``L``, ``H``
+            (and ``strain``) attributes such as ``avalanche.Run(...).frame(k)``
+            and ``.reference()``.  When ``pos`` is such an object, ``radius``,
+            ``role``, ``L`` and ``H`` come from it, and ``gamma`` defaults to
+            ``pos.strain - pos_ref.strain``.
         radius : (n,) float64
         role : (n,) int8
             Bulk (0) bubbles enter the global measures.
         L, H, gamma : float
         """
-        pos_ref, radius, role = _validate(pos_ref, radius, role)
+        if gamma is None:
+            if not (hasattr(pos, "strain") and hasattr(pos_ref, "strain")):
+                raise TypeError("gamma is needed unless pos_ref and pos are frames that carry their strain")
+            gamma = float(pos.strain) - float(pos_ref.strain)
+        pos, radius, role, L, H = configuration(pos, radius, role, L, H)
+        if H is None:
+            raise TypeError("missing H (the wall separation)")
+        pos_ref, radius, role = _validate(pos_array(pos_ref), radius, role)
         pos = np.asarray(pos, dtype=np.float64)
         u, u_na = nonaffine_displacement(pos_ref, pos, L, H, gamma)
         pi, pj = neighbour_pairs(pos_ref, radius, L, self.r_cut)

@@ -6,7 +6,9 @@ returns the axes it drew on.  The module imports nothing from the
 ``analysis`` package: the analysis classes' ``plot`` methods pass their
 arrays here.  matplotlib is imported inside each function, never at import
 time.  Lengths are in mean radii; x is periodic with period ``L`` (shown on
-``[0, L)``), walls at ``y = 0`` and ``y = H``.
+``[0, L)``), walls at ``y = 0`` and ``y = H``.  Positions may be wrapped or
+unwrapped (a run file's frames are stored unwrapped): every function wraps
+the periodic coordinates into ``[0, L)`` before drawing.
 
 Two functions fall back on ``simcore`` when the caller gives no pair data:
 :func:`plot_packing` without contact arrays finds the contacts with
@@ -19,6 +21,16 @@ from __future__ import annotations
 import numpy as np
 
 _ROLE_COLOR = {0: "0.35", -1: "tab:blue", 1: "tab:red"}
+
+
+def wrapped(pos: np.ndarray, L: float) -> np.ndarray:
+    """A copy of ``pos`` (n, d) with every axis but 1 (the wall normal) wrapped into ``[0, L)``."""
+    out = np.array(pos, dtype=np.float64)
+    for a in range(out.shape[-1]):
+        if a != 1:
+            x = np.mod(out[..., a], float(L))
+            out[..., a] = np.where(x < L, x, 0.0)  # np.mod of a tiny negative number rounds to L
+    return out
 
 
 def _axes(ax):
@@ -136,7 +148,7 @@ def plot_packing(pos: np.ndarray, radius: np.ndarray, role: np.ndarray, L: float
     from matplotlib.collections import LineCollection
 
     ax = _axes(ax)
-    pos = np.asarray(pos, float)
+    pos = wrapped(pos, L)
     radius = np.asarray(radius, float)
     _circles(ax, pos, radius, role, L, linestyle=":")
     if network:
@@ -175,7 +187,7 @@ def plot_bonds(pos: np.ndarray, pi: np.ndarray, pj: np.ndarray, rij: np.ndarray,
     label = np.asarray(label, np.int64)
     keep = np.flatnonzero(label >= 0)
     rij = np.asarray(rij, float)
-    segs, bond = bond_segments(pos, np.asarray(pi)[keep], np.asarray(pj)[keep], rij[keep], L)
+    segs, bond = bond_segments(wrapped(pos, L), np.asarray(pi)[keep], np.asarray(pj)[keep], rij[keep], L)
     cmap = plt.get_cmap("tab10")
     c = label[keep][bond]
     cols = [cmap(x % 10) if x < max_colors else (0.7, 0.7, 0.7, 1.0) for x in c.tolist()]
@@ -208,7 +220,7 @@ def plot_segments(centres: np.ndarray, vectors: np.ndarray, role: np.ndarray, L:
     from matplotlib.collections import LineCollection
 
     ax = _axes(ax)
-    centres = np.asarray(centres, float)
+    centres = wrapped(centres, L)
     v = np.asarray(vectors, float)
     mean_d = 2.0 * float(np.mean(radius)) if radius is not None else 2.0
     length = np.linalg.norm(v, axis=1)
@@ -254,7 +266,7 @@ def plot_event(trajectory: np.ndarray, radius: np.ndarray, L: float, H: float | 
     steps = np.diff(tr, axis=0)
     steps[..., 0] = np.vectorize(min_image, otypes=[np.float64])(steps[..., 0], float(L))
     path = tr[0][None] + np.concatenate([np.zeros((1,) + tr.shape[1:]), np.cumsum(steps, axis=0)])
-    _circles(ax, tr[0], radius, role, L, linestyle=":")
+    _circles(ax, wrapped(tr[0], L), radius, role, L, linestyle=":")
     end = path[-1].copy()
     end[:, 0] %= L
     _circles(ax, end, radius, role, L, linestyle="-")
@@ -264,7 +276,7 @@ def plot_event(trajectory: np.ndarray, radius: np.ndarray, L: float, H: float | 
         shift = np.floor(p[0, 0] / L) * L
         segs.append(p - [shift, 0.0])
     ax.add_collection(LineCollection(segs, colors="tab:green", linewidths=1.0))
-    _frame(ax, L, H, tr[0], radius)
+    _frame(ax, L, H, wrapped(tr[0], L), radius)
     return ax
 
 

@@ -64,7 +64,7 @@ from simcore.cells import contact_pairs
 
 from . import _pebble, plotting
 from .lattices import triangular_lattice
-from .network import periodic_separation
+from .network import configuration, periodic_separation
 
 WALL_CHOICES = ("separate", "clamped", "none")
 PERIODIC_CHOICES = ("quotient", "cut")
@@ -158,22 +158,28 @@ class RigidClusters:
         self._done = False
 
     # ------------------------------------------------------------------ compute
-    def compute(self, pos: np.ndarray, radius: np.ndarray, role: np.ndarray, L: float) -> "RigidClusters":
+    def compute(self, pos, radius: np.ndarray | None = None, role: np.ndarray | None = None,
+                L: float | None = None) -> "RigidClusters":
         """Contacts of a configuration (``simcore.cells.contact_pairs``), then :meth:`compute_bonds`.
 
         Parameters
         ----------
-        pos : (n, 2) float64
-            Centres, in mean radii.
+        pos : (n, 2) float64, or a configuration object given alone
+            Centres, in mean radii, wrapped or not (they are wrapped into
+            ``[0, L)`` along x here); or an object with ``pos``, ``radius``,
+            ``role``, ``L`` such as ``avalanche.Run(...).frame(k)``
+            (:func:`analysis.network.configuration`).
         radius : (n,) float64
         role : (n,) int8
             0 bulk, -1 bottom wall, +1 top wall.
         L : float
             Period along x.
         """
-        pos = np.ascontiguousarray(pos, dtype=np.float64)
+        pos, radius, role, L, _ = configuration(pos, radius, role, L)
+        pos = np.array(pos, dtype=np.float64)
         if pos.ndim != 2 or pos.shape[1] != 2:
             raise ValueError(f"the pebble game here is 2-D: pos must have shape (n, 2), got {pos.shape}")
+        pos[:, 0] = np.mod(pos[:, 0], float(L))
         radius = np.ascontiguousarray(radius, dtype=np.float64)
         pi, pj, _ = contact_pairs(pos, radius, float(L))
         dx = pos[pi, 0] - pos[pj, 0]

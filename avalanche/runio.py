@@ -14,7 +14,8 @@ import pandas as pd
 
 from simcore import runfile
 
-__all__ = ["OBSERVABLES", "read_series", "read_parameters", "read_bubbles", "read_frames"]
+__all__ = ["OBSERVABLES", "read_series", "read_parameters", "read_bubbles", "read_frames", "read_box", "read_equilibrium",
+           "read_observables"]
 
 #: Column of :func:`read_series` -> observable group in the run file.
 OBSERVABLES = {
@@ -120,3 +121,19 @@ def read_frames(path, which=None):
     -1 is the last) or a slice.
     """
     return _call(runfile.read_frames, path, which)
+
+
+def read_box(path) -> dict:
+    """The box, the frame count and whether the frames are wrapped, as :func:`simcore.runfile.read_box`."""
+    return _call(runfile.read_box, path)
+
+
+def read_observables(path, names=None) -> dict:
+    """Observable series by their names in the file, as :func:`simcore.runfile.read_observables`."""
+    return _call(runfile.read_observables, path, names)
+
+
+def read_equilibrium(path):
+    """``particles/bubbles/equilibrium_position`` (n, d), the positions before the protocol started,
+    or None when the file does not store them (the stress ramp)."""
+    return _call(runfile.read_bubbles, path).get("equilibrium_position")

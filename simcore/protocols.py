@@ -299,7 +299,7 @@ def stress_ramp(path, params: SystemParams, *, stress_step=RampDrive.stress_step
     settings = default_settings(d)
     runfile.create(path, parameters=_parameters(params, settings, "stress-ramp", **attrs), radius=system.radius,
                    role=system.role, L=p.L, H=p.H, dim=d, observables=RAMP_SERIES, frames=True,
-                   overwrite=overwrite)
+                   overwrite=overwrite, frames_wrapped=True)
     writer = runfile.Writer(path, RAMP_SERIES, frames=True)
     group = np.full(system.pos.shape[0], -1, np.int64)
     group[p.n_bulk:p.n_bulk + p.n_wall] = 0

@@ -12,7 +12,9 @@ contract that ``avalanche`` and ``analysis`` rely on)::
         radius                 (n,)        time-independent
         role                   (n,) int8   0 bulk, -1 bottom wall, +1 top wall
         equilibrium_position   (n, d)      optional: the positions before the protocol started
-        position/{step, time, value}       value (frames, n, d), unwrapped periodic coordinates
+        position/{step, time, value}       value (frames, n, d); attr wrapped: True when the periodic
+                                           coordinates are wrapped into [0, L), False when unwrapped
+                                           (files without it: wrapped for the stress ramp only)
     observables/<name>/{step, time, value} scalar series: elastic_energy, shear_stress,
                                            pressure, strain (and protocol extras); all share
                                            one step/time pair (hard links, as H5MD allows)
@@ -135,11 +137,13 @@ def _require(f, path, *groups):
 
 # ---------------------------------------------------------------------------- writing
 def create(path, *, parameters: dict, radius, role, L, H, dim, observables, frames: bool, overwrite=False,
-           equilibrium_position=None):
+           equilibrium_position=None, frames_wrapped: bool = False):
     """Create a run file with its static data and empty, resizable series.
 
     ``equilibrium_position`` (n, d), when given, is stored as
-    ``particles/bubbles/equilibrium_position``.
+    ``particles/bubbles/equilibrium_position``.  ``frames_wrapped`` says how the
+    writer stores the periodic coordinates of its frames (wrapped into [0, L)
+    or unwrapped); it is the ``wrapped`` attribute of ``particles/bubbles/position``.
 
     Raises
     ------
@@ -156,7 +160,7 @@ def create(path, *, parameters: dict, radius, role, L, H, dim, observables, fram
         raise ValueError("'step' and 'time' are the clock of every observable, not observable names")
     with _open(path, "w") as f:
         _write_h5md(f)
-        _write_bubbles(f, radius, role, L, H, dim, frames, equilibrium_position)
+        _write_bubbles(f, radius, role, L, H, dim, frames, equilibrium_position, frames_wrapped)
         obs = f.create_group("observables")
         clock = None
         for name in observables:
@@ -184,9 +188,11 @@ def _write_h5md(f):
     a.attrs["name"] = os.environ.get("USER", "unknown")
 
 
-def _write_bubbles(f, radius, role, L, H, dim, frames, equilibrium_position):
+def _write_bubbles(f, radius, role, L, H, dim, frames, equilibrium_position, frames_wrapped):
     b = f.create_group("particles/bubbles")
     pos_group = _series(b, "position", (len(radius), dim), units="<R>") if frames else None
+    if frames:
+        pos_group.attrs["wrapped"] = np.bool_(frames_wrapped)
     box = b.create_group("box")
     box.attrs["dimension"] = np.int32(dim)
     box.attrs["boundary"] = np.array(["periodic", "none", "periodic"][:dim], dtype=h5py.string_dtype())
@@ -419,8 +425,43 @@ def read_bubbles(path) -> dict:
     return out
 
 
+def read_box(path) -> dict:
+    """The box and how the frames store it.
+
+    Returns
+    -------
+    dict
+        ``edges`` [L, H(, L)] (list of float, <R>), ``dimension`` (int), ``boundary``
+        (list of str, "periodic" or "none" per axis), ``frames_wrapped``: True when the
+        stored frames hold periodic coordinates wrapped into [0, L), False when they are
+        unwrapped, None when the file has no frames; ``n_frames`` (int, 0 without frames).
+        A file without the ``wrapped`` attribute has unwrapped frames unless its
+        protocol is the stress ramp.
+    """
+    where = os.fspath(path)
+    with open_run(path) as f:
+        _require(f, path, "h5md")
+        if "particles/bubbles/box" not in f:
+            raise RunFileError(f"{where}: missing particles/bubbles/box")
+        box = f["particles/bubbles/box"]
+        out = {"edges": [float(x) for x in box.attrs["edges_fixed"]], "dimension": int(box.attrs["dimension"]),
+               "boundary": [_attr_value(x) for x in box.attrs["boundary"]], "frames_wrapped": None, "n_frames": 0}
+        if "particles/bubbles/position" in f:
+            pos = f["particles/bubbles/position"]
+            out["n_frames"] = int(pos["value"].shape[0])
+            if "wrapped" in pos.attrs:
+                out["frames_wrapped"] = bool(pos.attrs["wrapped"])
+            else:
+                protocol = _attr_value(f["parameters"].attrs.get("protocol", "")) if "parameters" in f else ""
+                out["frames_wrapped"] = protocol == "stress-ramp"
+    return out
+
+
 def read_frames(path, which=None):
-    """Stored positions: ``(step, time, value)``, value (frames, n, d) in unwrapped coordinates.
+    """Stored positions: ``(step, time, value)``, value (frames, n, d).
+
+    The periodic coordinates are as stored: unwrapped or wrapped into [0, L),
+    as :func:`read_box` ``["frames_wrapped"]`` says.
 
     ``which`` selects frames as an index into the frame axis: None (all), an
     int (negative counts from the end; value is then (n, d)) or a slice with
