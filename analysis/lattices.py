@@ -1,8 +1,8 @@
 """Hand-made configurations: triangular and square lattices, bond dilution.
 
 They serve the analytic tests (Z = 6 of the triangular lattice, the floppy
-modes of the square lattice), the rigidity-percolation benchmark of the
-pebble game, and the example notebook while no equilibrated packing exists.
+modes of the square lattice) and the rigidity-percolation benchmark of the
+pebble game.
 
 Index layout of :func:`lattice_packing` follows the project (``simcore.system``):
 bulk first, then the bottom wall row, then the top wall row; roles 0, -1, +1;
