@@ -176,10 +176,10 @@ class RigidClusters:
             Period along x.
         """
         pos, radius, role, L, _ = configuration(pos, radius, role, L)
-        pos = np.array(pos, dtype=np.float64)
+        pos = np.asarray(pos, dtype=np.float64)
         if pos.ndim != 2 or pos.shape[1] != 2:
             raise ValueError(f"the pebble game here is 2-D: pos must have shape (n, 2), got {pos.shape}")
-        pos[:, 0] = np.mod(pos[:, 0], float(L))
+        pos = plotting.wrapped(pos, float(L))
         radius = np.ascontiguousarray(radius, dtype=np.float64)
         pi, pj, _ = contact_pairs(pos, radius, float(L))
         dx = pos[pi, 0] - pos[pj, 0]

@@ -139,7 +139,8 @@ class Run:
         self.n_frames = box["n_frames"]
         self.frames_wrapped = box["frames_wrapped"]
         self._bubbles = runio.read_bubbles(self.path)
-        self._series = None
+        self._series = None  # runio.read_series, the columns avalanche.events reads
+        self._table = None  # the same, renamed, with the file's further observables
 
     @property
     def protocol(self) -> str:
@@ -159,15 +160,17 @@ class Run:
     def series(self) -> pd.DataFrame:
         """The recorded series: ``step``, ``t`` (tau_d), ``strain``, ``E`` (F0 <R>), ``sigma`` (F0),
         ``P`` (F0), then any further observable of the file (the stress ramp's
-        ``applied_stress``, ``residual_force``, ``iterations``, ``slip``)."""
-        raw = self._raw_series()
-        df = raw.rename(columns=SERIES_COLUMNS)
-        known = set(runio.OBSERVABLES.values())
-        extra = runio.read_observables(self.path)
-        for name in extra:
-            if name not in known and name not in ("step", "time"):
-                df[name] = extra[name]
-        return df
+        ``applied_stress``, ``residual_force``, ``iterations``, ``slip``).  A copy: read once,
+        returned afresh at every access."""
+        if self._table is None:
+            df = self._raw_series().rename(columns=SERIES_COLUMNS)
+            known = set(runio.OBSERVABLES.values()) | {"step", "time"}
+            extra = runio.read_observables(self.path)
+            for name in extra:
+                if name not in known:
+                    df[name] = extra[name]
+            self._table = df
+        return self._table.copy()
 
     def _raw_series(self) -> pd.DataFrame:
         if self._series is None:

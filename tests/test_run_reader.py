@@ -140,3 +140,13 @@ def test_events_of_a_run(files):
     ev = run.events()
     assert isinstance(ev, pd.DataFrame) and {"dE", "x"} <= set(ev.columns) and ev.attrs["e_b"] > 0
     assert len(run.events(skip_strain=0.5)) <= len(ev)
+
+
+def test_stress_ramp_series_carry_the_ramp_observables(files):
+    run = Run(files["ramp"])
+    s = run.series
+    assert {"applied_stress", "slip", "iterations"} <= set(s.columns) and len(s) == run.n_frames
+    f = run.frame(0)
+    assert run.frames_wrapped and not f.image.any() and f.strain == s["strain"].iloc[0]
+    s["E"] = 0.0
+    assert (run.series["E"] != 0).any()  # a fresh copy at every access
