@@ -114,6 +114,8 @@ def test_analysis_classes_take_a_frame(files):
     contacts = run.contacts(-1)
     assert len(contacts) == ContactNetwork().compute(f).n_contacts
     assert {"i", "j", "overlap", "force", "rx", "ry"} <= set(contacts.columns) and (contacts["i"] < contacts["j"]).all()
+    ref = run.system()
+    assert np.array_equal(ref.pos, run.reference().pos) and ref.params.n == 6
     s = run.system(-1)
     assert np.array_equal(s.pos, f.pos) and s.L == pytest.approx(f.L) and s.H == pytest.approx(f.H)
     assert Coordination().compute(s).Z == c1.Z
