@@ -2,14 +2,15 @@
 
 ``steady_shear``  walls driven at a constant strain rate (paper Sec. VI)
 ``step_strain``   an affine step, then relaxation with the walls fixed (Sec. IV)
-``stress_ramp``   static strain under a stepwise raised wall stress, both signs (Sec. V)
+``stress_ramp``   static strain under a stepwise raised wall stress, both signs (Sec. V;
+                  :mod:`simcore.stress`, with the constant-stress flow of Eq. 6-7)
 
 Every protocol builds and equilibrates its system from :class:`SystemParams`
 (so a seed fixes every bit), records only what it needs (see each function),
 and writes through :mod:`simcore.runfile`.  ``steady_shear`` and
 ``step_strain`` checkpoint after every chunk and continue bit for bit with
-:func:`resume`; ``stress_ramp`` writes each static point as it is reached, so
-an interrupted ramp keeps its points, but it is not resumable (rerun it).
+:func:`resume`; ``stress_ramp`` writes each static point as it is reached and
+continues an interrupted file from its last one (``resume=True``).
 """
 from __future__ import annotations
 
@@ -30,6 +31,7 @@ from .settings import IntegratorSettings, RampDrive, ShearDrive, StepDrive, defa
 from .state import checkpoint_fields, from_checkpoint
 from .minimize import FireSettings, equilibrate, run_relax
 from .system import SystemParams, build_system
+from .stress import RAMP_SERIES, stress_ramp  # noqa: F401  (the constant-stress protocols live in simcore.stress)
 
 SERIES = ("elastic_energy", "shear_stress", "pressure", "strain")
 PROTOCOLS = ("steady-shear", "step-strain", "stress-ramp")
@@ -259,96 +261,3 @@ def _grid_of(attrs):
     if attrs.get("protocol") != "step-strain":
         return None
     return log_grid(float(attrs["t_end"]), int(attrs["points_per_decade"]))
-
-
-RAMP_SERIES = ("applied_stress", "strain", "elastic_energy", "shear_stress", "pressure", "residual_force",
-               "iterations", "slip")
-
-
-def stress_ramp(path, params: SystemParams, *, stress_step=RampDrive.stress_step, strain_limit=RampDrive.strain_limit,
-                max_points=RampDrive.max_points,
-                slip_factor=3.0, fire: FireSettings | None = None, ramp_fire: FireSettings | None = None,
-                overwrite=False, progress=None):
-    """Static strain versus a stepwise raised wall stress, both signs (paper Fig. 6).
-
-    From the equilibrium, a shear stress ``sigma`` per wall bubble is applied
-    (+x on the top wall, -x on the bottom), walls move as rigid units, the
-    bulk relaxes (``<v_j> = 0``) until the force residual is below
-    ``ramp_fire.ftol``; the static strain is recorded, ``sigma`` is raised by
-    ``stress_step`` and the relaxation continues from there.  When a
-    relaxation carries a wall farther than ``strain_limit * H`` the sample
-    flows: the yield stress lies between the last static ``sigma`` and this
-    one (``yield_stress_*_stop = "flow"``); a relaxation that finds no static
-    state within ``ramp_fire.max_iter`` ends the branch too (``"unresolved"``).
-    A point is a *slip* when its strain increment exceeds
-    ``slip_factor`` times the linear-response increment ``stress_step / G``
-    (G from the first point).  The branch for negative stress starts again
-    from the equilibrium.
-
-    Series (step = point index, time = point index): applied_stress, strain,
-    elastic_energy, shear_stress, pressure, residual_force, iterations, slip;
-    positions at every static point (periodic coordinates wrapped).
-    """
-    RampDrive(stress_step, strain_limit, max_points)
-    system, reports, e_wall = prepare(params, fire)
-    rf = ramp_fire or FireSettings(ftol=1e-10, max_iter=500_000)
-    p = params
-    d = p.dim
-    attrs = dict(stress_step=stress_step, strain_limit=strain_limit, slip_factor=slip_factor, e_wall=e_wall,
-                 minimiser=rf.method, ramp_ftol=rf.ftol)
-    attrs.update(_relax_attrs(reports))
-    settings = default_settings(d)
-    runfile.create(path, parameters=_parameters(params, settings, "stress-ramp", **attrs), radius=system.radius,
-                   role=system.role, L=p.L, H=p.H, dim=d, observables=RAMP_SERIES, frames=True,
-                   overwrite=overwrite, frames_wrapped=True)
-    writer = runfile.Writer(path, RAMP_SERIES, frames=True)
-    group = np.full(system.pos.shape[0], -1, np.int64)
-    group[p.n_bulk:p.n_bulk + p.n_wall] = 0
-    group[p.n_bulk + p.n_wall:] = 1
-    result = {}
-    index = 0
-    for sign in (1.0, -1.0):
-        pos = system.pos.copy()
-        gamma = 0.0
-        G0 = None
-        last_static = 0.0
-        yielded = None
-        for k in range(1, max_points + 1):
-            sigma = sign * k * stress_step
-            applied = np.zeros((2, d))
-            applied[0, 0] = -sigma
-            applied[1, 0] = sigma
-            rep = run_relax(pos, system.radius, p.L, p.H, p.alpha, system.role, group, np.ones(d, bool), applied,
-                            rf, "ramp", strain_limit=strain_limit)
-            dg = (rep.shift[1, 0] - rep.shift[0, 0]) / p.H
-            gamma += dg
-            if rep.status in (1, 2):
-                # 2: the strain ran past the limit (flow); 1: no static state within max_iter
-                # (creep near yield): neither is a static point, so the ramp stops here
-                yielded = (last_static, sigma, "flow" if rep.status == 2 else "unresolved")
-                break
-            if G0 is None:
-                G0 = sigma / gamma if gamma != 0 else math.inf
-            slip = abs(dg) > slip_factor * stress_step / abs(G0)
-            pi, pj = build_pairs(pos, system.radius, p.L, 0.3, system.role)
-            f = np.zeros_like(pos)
-            e = forces(pos, system.radius, pi, pj, p.L, p.alpha, f) + e_wall
-            s_meas, P, _, _ = wall_stress(f, system.role)
-            vals = {"applied_stress": [sigma], "strain": [gamma], "elastic_energy": [e], "shear_stress": [s_meas],
-                    "pressure": [P], "residual_force": [rep.residual], "iterations": [float(rep.iterations)],
-                    "slip": [float(slip)]}
-            writer.append([index], [float(index)], vals, ([index], [float(index)], pos[None].copy()))
-            index += 1
-            last_static = sigma
-            if progress is not None:
-                progress({"sigma": sigma, "strain": gamma, "slip": slip, "points": index})
-        key = "positive" if sign > 0 else "negative"
-        result[key] = yielded
-    fin = {}
-    for key, y in result.items():
-        if y is not None:
-            fin[f"yield_stress_{key}_low"] = abs(y[0])
-            fin[f"yield_stress_{key}_high"] = abs(y[1])
-            fin[f"yield_stress_{key}_stop"] = y[2]
-    writer.finish(fin)
-    return path

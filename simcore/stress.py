@@ -30,7 +30,7 @@ import os
 import numpy as np
 
 from . import runfile
-from .cells import build_pairs
+from .cells import build_pairs, wrap
 from .forces import forces, wall_stress
 from .minimize import FireSettings, run_relax
 from .settings import RampDrive, default_settings
@@ -87,6 +87,12 @@ def _relax(system, pos, sigma, rs: RampSettings, strain_limit=math.inf):
     return rep, (rep.shift[1, 0] - rep.shift[0, 0]) / p.H
 
 
+def _frame(pos, L):
+    """``pos`` wrapped into the box, in place (the next relaxation starts by the same wrap), as a frame."""
+    wrap(pos, np.zeros(pos.shape, np.int64), L)
+    return pos[None].copy()
+
+
 def _measure(system, pos, e_wall):
     """E (with the walls' own springs), the measured wall stress and P of a configuration."""
     p = system.params
@@ -98,12 +104,14 @@ def _measure(system, pos, e_wall):
 
 
 def _create(path, params, system, e_wall, protocol, series, overwrite, **attrs):
+    """A new run file for a constant-stress protocol: its frames are wrapped into the box (:func:`_frame`)."""
     from .protocols import _parameters
 
     settings = default_settings(params.dim)
     runfile.create(path, parameters=_parameters(params, settings, protocol, e_wall=e_wall, **attrs),
                    radius=system.radius, role=system.role, L=params.L, H=params.H, dim=params.dim,
-                   observables=series, frames=True, overwrite=overwrite, equilibrium_position=system.pos)
+                   observables=series, frames=True, overwrite=overwrite, equilibrium_position=system.pos,
+                   frames_wrapped=True)
     return runfile.Writer(path, series, frames=True)
 
 
@@ -199,7 +207,7 @@ def _ramp_branch(system, e_wall, writer, b: _Branch, index, rs, drive, slip_fact
                 "pressure": P, "residual_force": rep.residual, "iterations": float(rep.iterations),
                 "slip": float(slip), "branch": b.sign, "released_strain": released}
         writer.append([index], [float(index)], {k: [v] for k, v in vals.items()},
-                      ([index], [float(index)], b.pos[None].copy()))
+                      ([index], [float(index)], _frame(b.pos, system.params.L)))
         index += 1
         b.last_static = sigma
         if progress is not None:
@@ -276,7 +284,7 @@ def stress_flow(path, params: SystemParams, settings: RampSettings | None = None
             _write_flow(writer, buf)
             if progress is not None:
                 progress({"t": step * rs.dt, "t_end": t_end, "strain": gamma})
-    _write_flow(writer, buf, (step, step * rs.dt, pos))
+    _write_flow(writer, buf, (step, step * rs.dt, pos), params.L)
     writer.finish({"static": static, "t_final": step * rs.dt, "strain_final": gamma})
     return path
 
@@ -286,7 +294,7 @@ def _flow_sample(system, pos, e_wall, step, t, gamma):
     return step, t, gamma, e, s, P
 
 
-def _write_flow(writer, buf, last_frame=None):
+def _write_flow(writer, buf, last_frame=None, L=None):
     """Append the buffered samples (and a frame) and empty the buffer."""
     if buf:
         a = np.array(buf)
@@ -294,5 +302,5 @@ def _write_flow(writer, buf, last_frame=None):
         writer.append(a[:, 0].astype(np.int64), a[:, 1], vals)
     if last_frame is not None:
         step, t, pos = last_frame
-        writer.append([], [], {k: [] for k in FLOW_SERIES}, ([step], [t], pos[None].copy()))
+        writer.append([], [], {k: [] for k in FLOW_SERIES}, ([step], [t], _frame(pos, L)))
     buf.clear()

@@ -252,7 +252,7 @@ def test_interrupted_step_strain_resumes_on_its_own_grid(tmp_path):
 
 
 def test_stress_ramp_flow_and_unresolved_points_are_not_static(tmp_path):
-    from simcore.minimize import FireSettings
+    from simcore.stress import RampSettings
 
     r = tmp_path / "ramp.h5"
     protocols.stress_ramp(r, SystemParams(n=6, seed=1), stress_step=3e-3, strain_limit=0.5)
@@ -266,8 +266,7 @@ def test_stress_ramp_flow_and_unresolved_points_are_not_static(tmp_path):
         assert np.all(np.abs(np.diff(np.r_[0.0, gam[branch]])) <= 0.5)
     assert attrs["yield_stress_positive_stop"] == "flow"
     u = tmp_path / "unresolved.h5"
-    protocols.stress_ramp(u, SystemParams(n=6, seed=1), stress_step=3e-3,
-                          ramp_fire=FireSettings(ftol=1e-10, max_iter=50))
+    protocols.stress_ramp(u, SystemParams(n=6, seed=1), RampSettings(ftol=1e-10, max_iter=50), stress_step=3e-3)
     with h5py.File(u, "r") as f:
         res = f["observables/residual_force/value"][...]
         attrs = dict(f["parameters"].attrs)
