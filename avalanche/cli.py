@@ -104,4 +104,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # ``python -m avalanche.cli``: run the imported module's main, whose UsageError is the one the
+    # subcommands raise (this file, run as __main__, defines a second class of that name)
+    from avalanche.cli import main as _main
+
+    sys.exit(_main())

@@ -18,6 +18,7 @@ import pandas as pd
 
 from .cli import UsageError, check_output
 from .events import DEFAULT_THRESHOLD_FACTOR, detect_events
+from .numfmt import fmt_pm
 from .runio import read_parameters, read_series
 from .stats import table_row
 
@@ -34,6 +35,7 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument("-o", "--output", metavar="EVENTS",
                    help="write the per-event table (.csv, or .parquet if pyarrow is installed)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing EVENTS file")
     p.add_argument("--threshold-factor", type=float, default=DEFAULT_THRESHOLD_FACTOR,
                    metavar="F", help="noise floor factor c in c*eps*max|E|*sqrt(n_terms) "
                                      f"(default {DEFAULT_THRESHOLD_FACTOR:g})")
@@ -118,9 +120,10 @@ def write_table(df: pd.DataFrame, path: str) -> None:
 
 
 def _pm(v, e, fmt):
-    if e is None or not math.isfinite(e):
+    """``v ± e`` as :func:`avalanche.numfmt.fmt_pm` prints it; ``v`` alone (in ``fmt``) without an error."""
+    if e is None or not math.isfinite(e) or e <= 0:
         return format(v, fmt)
-    return f"{format(v, fmt)} ± {format(e, fmt)}"
+    return fmt_pm(v, e)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -130,11 +133,14 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--threshold-factor must be >= 0")
     if args.output:
         check_output(args.output, "events table")
+        if os.path.exists(args.output) and not args.overwrite:
+            raise UsageError(f"{args.output} exists; pass --overwrite to replace it")
     params, window, events = load_events(args.run, threshold_factor=args.threshold_factor,
                                          skip=args.skip_strain)
     n = params["n"]
     if args.output:
         write_table(events, args.output)
+        print(f"wrote {len(events)} events to {args.output}", file=sys.stderr if args.json else sys.stdout)
     row = table_row(window, events, n=n, method=args.method, n_boot=args.bootstrap,
                     n_blocks=args.blocks, rng=args.seed)
     if args.json:

@@ -25,6 +25,8 @@ import pandas as pd
 from .cli import UsageError, check_output
 from .events import DEFAULT_THRESHOLD_FACTOR
 from .fits import Fit
+from .numfmt import fmt_pm
+from .progress import Progress
 from .stats import log_binned_pdf, plot_pdf
 
 __all__ = ["register", "fit_summary", "save_figure"]
@@ -194,7 +196,7 @@ def _print_summary(label: str, s: dict) -> None:
         print(f"  power law (CSN x_min): {pl['error']}")
     else:
         print(f"  power law (CSN x_min), x >= {pl['xmin']:.3g} (n = {pl['n']}): "
-              f"alpha = {pl['alpha']:.4g} ± {pl['alpha_se']:.2g}, KS D = {pl['ks']:.3g}")
+              f"alpha = {fmt_pm(pl['alpha'], pl['alpha_se'])}, KS D = {pl['ks']:.3g}")
     ex = s["exponential_above_mean"]
     if "error" in ex:
         print(f"  exponential above the mean: {ex['error']}")
@@ -249,13 +251,18 @@ def run(args: argparse.Namespace) -> int:
     if len(groups) > 1:
         sets.append(("pooled", np.concatenate([x for _, x in groups])))
     summaries = []
-    for label, x in sets:
-        if np.count_nonzero(np.isfinite(x) & (x > 0)) < 10:
-            raise UsageError(f"{label}: fewer than 10 events, nothing to fit")
-        s = fit_summary(x, xmin=xmin, n_boot=args.bootstrap, n_gof=args.gof, level=args.level,
-                        rng=rng)
-        s["label"] = label
-        summaries.append(s)
+    bar = Progress(len(sets), "fit")
+    try:
+        for k, (label, x) in enumerate(sets):
+            bar(k, f"{label}: {x.size} events, {args.bootstrap} + {args.gof} bootstrap replicates")
+            if np.count_nonzero(np.isfinite(x) & (x > 0)) < 10:
+                raise UsageError(f"{label}: fewer than 10 events, nothing to fit")
+            s = fit_summary(x, xmin=xmin, n_boot=args.bootstrap, n_gof=args.gof, level=args.level,
+                            rng=rng)
+            s["label"] = label
+            summaries.append(s)
+    finally:
+        bar.close()
     if args.json:
         print(json.dumps([_jsonable(s) for s in summaries]))
     else:

@@ -26,6 +26,8 @@ import pandas as pd
 from simcore.settings import StepDrive
 
 from .cli import UsageError, check_output_dir, check_scheduler
+from .numfmt import fmt_pm
+from .progress import note
 
 __all__ = ["register", "run", "fractal_near_transition"]
 
@@ -92,8 +94,10 @@ def _check(args):
 
 def _fits(df: pd.DataFrame, n_boot: int, rng) -> dict:
     from . import reproduce as rp
+    from .progress import Progress
 
     out = {}
+    bar = Progress(5 * df["w"].nunique(), "melt fits")
     for w, d in df.groupby("w"):
         f = {}
         # G ~ Z - Z_c holds for the rigid points: those with a wall-to-wall rigid cluster
@@ -103,6 +107,8 @@ def _fits(df: pd.DataFrame, n_boot: int, rng) -> dict:
                         ("GZ", lambda: rp.fit_modulus_vs_z(rig["Z"], rig["G"], n_boot=n_boot, rng=rng)),
                         ("GZnr", lambda: rp.fit_modulus_vs_z(rig["Z_nr"], rig["G"], n_boot=n_boot, rng=rng)),
                         ("span", lambda: rp.spanning_threshold(d["phi"], d["spanning"]))):
+            bar(bar.done, f"w = {w:g}: {key} ({n_boot} bootstrap replicates)")
+            bar.done += 1
             try:
                 f[key] = fn()
             except (ValueError, RuntimeError) as exc:
@@ -114,6 +120,7 @@ def _fits(df: pd.DataFrame, n_boot: int, rng) -> dict:
             f["Z_at_phi_c"] = float(np.interp(g["phi_c"], o["phi"], o["Z"]))
         out[float(w)] = {k: v for k, v in f.items() if not (isinstance(v, dict) and "error" in v)}
         out[float(w)]["errors"] = {k: v["error"] for k, v in f.items() if isinstance(v, dict) and "error" in v}
+    bar.close()
     return out
 
 
@@ -136,7 +143,7 @@ def _print_fits(fits: dict) -> None:
     print("\nMelting transition: ours (95% bootstrap-over-points intervals) beside Durian (1997)")
     for w, f in fits.items():
         rr = ref[np.isclose(ref["w"], w)]
-        paper = (lambda q: f"{rr[q].iloc[0]:g} ± {rr[q + '_err'].iloc[0]:g}") if len(rr) else (lambda q: "-")
+        paper = (lambda q: fmt_pm(rr[q].iloc[0], rr[q + '_err'].iloc[0])) if len(rr) else (lambda q: "-")
         print(f"  w = {w:g}:")
         g = f.get("G")
         if g:
@@ -155,12 +162,31 @@ def _print_fits(fits: dict) -> None:
                       f"s = {rp.fmt_interval(gz, 'slope', 3)} ({gz['n_points']} rigid points)")
         sp = f.get("span")
         if sp:
-            print(f"    rigid cluster spans the walls from phi = {sp['phi_span']:.4f} "
-                  f"(between {sp['phi_span_lo']:.4f} and {sp['phi_span_hi']:.4f}; first spanning "
-                  f"{sp['phi_span_first']:.4f}, last non-spanning {sp['phi_nonspan_last']:.4f}, "
-                  f"{sp['errors']} misclassified)")
+            print("    " + _span_line(sp))
         for k, e in f.get("errors", {}).items():
             print(f"    {k} fit: {e}")
+
+
+def _span_line(sp: dict) -> str:
+    """Where a rigid cluster first joins the walls, in words that fit a grid on one side of it."""
+    first, last = sp["phi_span_first"], sp["phi_nonspan_last"]
+    if not np.isfinite(last):
+        return f"every point of the grid spans; the threshold is below phi = {first:.4f}"
+    if not np.isfinite(first):
+        return f"no point of the grid spans; the threshold is above phi = {last:.4f}"
+    return (f"rigid cluster spans the walls from phi = {sp['phi_span']:.4f} (between {sp['phi_span_lo']:.4f} "
+            f"and {sp['phi_span_hi']:.4f}; first spanning {first:.4f}, last non-spanning {last:.4f}, "
+            f"{sp['errors']} misclassified)")
+
+
+def _tau_text(row) -> str:
+    """tau_r with its error, or as a lower bound where the run did not relax (t_end <= 5 tau_r)."""
+    tau, err = row["tau_r"], row["tau_r_err"]
+    if not np.isfinite(tau):
+        return "-"
+    if not bool(row.get("relaxed", True)):
+        return f">= {tau:.4g} (not relaxed)"
+    return fmt_pm(tau, err)
 
 
 def fractal_near_transition(n: int, w: float, phis, seed0: int = 10_000) -> pd.DataFrame:
@@ -237,13 +263,15 @@ def run(args: argparse.Namespace) -> int:
     out = os.path.join(args.out_dir, "melt.csv")
     df.to_csv(out, index=False)
     with pd.option_context("display.width", 160, "display.max_columns", 20):
-        print(df[["w", "phi", "seed", "G", "P", "Z", "Z_nr", "tau_r", "tau_r_err", "spanning",
-                  "wall_s"]].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+        shown = df.assign(tau_r=[_tau_text(r) for _, r in df.iterrows()])
+        print(shown[["w", "phi", "seed", "G", "P", "Z", "Z_nr", "tau_r", "spanning",
+                     "wall_s"]].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     rng = np.random.default_rng(args.seed)
     fits = _fits(df, args.bootstrap, rng)
     _fits_table(fits).to_csv(os.path.join(args.out_dir, "melt_fits.csv"), index=False)
     _print_fits(fits)
     if not args.no_figures:
+        note("melt: drawing fig1, fig4, fig5")
         sel = {}
         for w in args.widths:
             d = df[np.isclose(df["w"], w)]
@@ -260,6 +288,7 @@ def run(args: argparse.Namespace) -> int:
         rp.plot_fig5(df, fits, os.path.join(args.out_dir, "fig5.png"))
         print(f"figures: {', '.join(os.path.join(args.out_dir, f) for f in ('fig1.png', 'fig4.png', 'fig5.png'))}")
     if args.fractal_n:
+        note(f"melt: rigid clusters of {args.fractal_n} x {args.fractal_n} packings near phi_c")
         frames = []
         for w in args.widths:
             pc = fits.get(float(w), {}).get("G", {}).get("phi_c", 0.84)

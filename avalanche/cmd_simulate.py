@@ -8,7 +8,25 @@ import time
 
 from simcore.settings import DEFAULT_DT, DEFAULT_TOL, INTEGRATORS, IntegratorSettings as _I, RampDrive, ShearDrive, StepDrive
 
-from .cli import UsageError
+from .cli import UsageError, check_output
+from .progress import Progress
+
+
+#: the defaults of the options that define a run; argparse's default is None, so that an option given can be
+#: told from one left out (refused where it does not apply), and these apply afterwards
+DEFAULTS = {"n": 12, "phi": 1.0, "w": 0.75, "dim": 2, "alpha": 2.0, "seed": 0, "drag": "mean-field",
+            "beta": _I.beta, "rate": ShearDrive.rate, "strain": ShearDrive.strain, "gamma": StepDrive.gamma,
+            "t_end": StepDrive.t_end, "stress_step": RampDrive.stress_step, "strain_limit": RampDrive.strain_limit}
+SYSTEM = ("n", "phi", "w", "dim", "alpha", "seed")
+#: the options of the time-loop protocols (the stress ramp relaxes with FIRE and stores every static point)
+TIME_LOOP = ("drag", "integrator", "dt", "tol", "beta", "stride", "frame_every")
+#: protocol -> the options that only it takes
+OWN = {"steady-shear": ("rate", "strain"), "step-strain": ("gamma", "t_end"),
+       "stress-ramp": ("stress_step", "strain_limit")}
+
+
+def _d(key):
+    return f"default {DEFAULTS[key]:g}"
 
 
 def register(sub):
@@ -16,14 +34,14 @@ def register(sub):
                        description="Build, equilibrate and run one protocol; write everything to one run file.")
     p.add_argument("protocol", nargs="?", choices=["step-strain", "stress-ramp", "steady-shear"])
     g = p.add_argument_group("system")
-    g.add_argument("--n", type=int, default=12, help="bubbles per side (default 12)")
-    g.add_argument("--phi", type=float, default=1.0, help="gas fraction (default 1.0)")
-    g.add_argument("--w", type=float, default=0.75, help="radius distribution half-width (default 0.75)")
-    g.add_argument("--dim", type=int, default=2, choices=[2, 3])
-    g.add_argument("--alpha", type=float, default=2.0, help="repulsion exponent (default 2, harmonic)")
-    g.add_argument("--seed", type=int, default=0)
-    d = p.add_argument_group("dynamics")
-    d.add_argument("--drag", default="mean-field", choices=["mean-field", "contact"])
+    g.add_argument("--n", type=int, help=f"bubbles per side ({_d('n')})")
+    g.add_argument("--phi", type=float, help=f"gas fraction ({_d('phi')})")
+    g.add_argument("--w", type=float, help=f"radius distribution half-width ({_d('w')})")
+    g.add_argument("--dim", type=int, choices=[2, 3], help=f"dimension ({_d('dim')})")
+    g.add_argument("--alpha", type=float, help=f"repulsion exponent ({_d('alpha')}, harmonic)")
+    g.add_argument("--seed", type=int, help=f"seed of the radii ({_d('seed')})")
+    d = p.add_argument_group("dynamics (steady-shear, step-strain)")
+    d.add_argument("--drag", choices=["mean-field", "contact"], help="drag closure (default mean-field)")
     d.add_argument("--integrator", default=None,
                    choices=list(INTEGRATORS),
                    help="default: rosenbrock (error-controlled) for step-strain; trapezoid-jacobi (2-D mean-field) or "
@@ -35,23 +53,56 @@ def register(sub):
     d.add_argument("--tol", type=float, default=None,
                    help="local error tolerance of rosenbrock and adaptive (length units); default for rosenbrock "
                         + ", ".join(f"{v:g} for {k}" for k, v in DEFAULT_TOL.items()) + " (times |gamma|)")
-    d.add_argument("--beta", type=float, default=_I.beta, help="background drag of the contact closure")
+    d.add_argument("--beta", type=float, help=f"background drag of the contact closure ({_d('beta')})")
     pr = p.add_argument_group("protocol")
-    pr.add_argument("--rate", type=float, default=ShearDrive.rate, help="strain rate (steady-shear)")
-    pr.add_argument("--strain", type=float, default=ShearDrive.strain, help="total strain (steady-shear)")
-    pr.add_argument("--gamma", type=float, default=StepDrive.gamma, help="step strain (step-strain)")
-    pr.add_argument("--t-end", type=float, default=StepDrive.t_end, help="relaxation time after the step (step-strain)")
-    pr.add_argument("--stress-step", type=float, default=RampDrive.stress_step, help="stress increment (stress-ramp)")
-    pr.add_argument("--strain-limit", type=float, default=RampDrive.strain_limit, help="flow criterion (stress-ramp)")
-    r = p.add_argument_group("recording")
-    r.add_argument("--stride", type=int, default=None, help="keep every k-th step besides the extrema")
-    r.add_argument("--frame-every", type=int, default=0, help="positions every k steps (0: first and last)")
+    pr.add_argument("--rate", type=float, help=f"strain rate (steady-shear; {_d('rate')})")
+    pr.add_argument("--strain", type=float, help=f"total strain (steady-shear; {_d('strain')})")
+    pr.add_argument("--gamma", type=float, help=f"step strain (step-strain; {_d('gamma')})")
+    pr.add_argument("--t-end", type=float, help=f"relaxation time after the step (step-strain; {_d('t_end')})")
+    pr.add_argument("--stress-step", type=float, help=f"stress increment (stress-ramp; {_d('stress_step')})")
+    pr.add_argument("--strain-limit", type=float, help=f"flow criterion (stress-ramp; {_d('strain_limit')})")
+    r = p.add_argument_group("recording (steady-shear, step-strain)")
+    r.add_argument("--stride", type=int, default=None,
+                   help="keep every k-th step besides the extrema (default 1000 for steady-shear, 0 for step-strain)")
+    r.add_argument("--frame-every", type=int, default=None, help="positions every k steps (default 0: first and last)")
     o = p.add_argument_group("output")
     o.add_argument("-o", "--output", help="run file to write")
-    o.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    o.add_argument("--overwrite", action="store_true",
+                   help="replace an existing output file (once the new run has its first checkpoint)")
     o.add_argument("--resume", metavar="RUN", help="continue an interrupted run file to its planned end")
     o.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
+
+
+def _flags(keys):
+    return ", ".join("--" + k.replace("_", "-") for k in keys)
+
+
+def _check_applicable(args):
+    """Refuse options given that the run does not use; then fill in the defaults of those left out."""
+    given = [k for k in (*SYSTEM, *TIME_LOOP, *DEFAULTS) if getattr(args, k, None) is not None]
+    given = list(dict.fromkeys(given))
+    if args.resume:
+        fixed = given + (["overwrite"] if args.overwrite else [])
+        if fixed:
+            raise UsageError(f"{_flags(fixed)} cannot be combined with --resume: a resumed run keeps the "
+                             f"parameters stored in {args.resume} (only --quiet applies)")
+        return
+    foreign = [k for k in given if any(k in own for p, own in OWN.items() if p != args.protocol)]
+    if foreign:
+        owners = sorted({p for k in foreign for p, own in OWN.items() if k in own})
+        raise UsageError(f"{_flags(foreign)} {'does' if len(foreign) == 1 else 'do'} not apply to "
+                         f"{args.protocol} (only to {' and '.join(owners)})")
+    if args.protocol == "stress-ramp":
+        loop = [k for k in given if k in TIME_LOOP]
+        if loop:
+            raise UsageError(f"{_flags(loop)} {'does' if len(loop) == 1 else 'do'} not apply to stress-ramp "
+                             "(only to steady-shear and step-strain: the ramp relaxes with FIRE)")
+    for k, v in DEFAULTS.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
+    if args.frame_every is None:
+        args.frame_every = 0
 
 
 def _dt(text):
@@ -64,59 +115,10 @@ def _dt(text):
         raise argparse.ArgumentTypeError(f"expected a step in tau_d or 'auto', got {text!r}") from None
 
 
-class Progress:
-    """A one-line progress bar on stderr; silent when stderr is not a terminal."""
-
-    def __init__(self, total, label, quiet):
-        self.total, self.label = total, label
-        self.enabled = not quiet and sys.stderr.isatty()
-        self.t0 = time.perf_counter()
-
-    def __call__(self, done, extra=""):
-        if not self.enabled:
-            return
-        frac = min(1.0, done / self.total) if self.total else 0.0
-        el = time.perf_counter() - self.t0
-        left = el / frac * (1 - frac) if frac > 0 else float("nan")
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% {extra} left {left:6.0f} s ")
-        sys.stderr.flush()
-
-    def close(self):
-        if self.enabled:
-            sys.stderr.write("\n")
-
-
-
-
 def run(args):
-    from simcore import protocols
-    from simcore.settings import default_settings
-    from simcore.protocols import Recording
-    from simcore.system import SystemParams
-
+    _check_applicable(args)
     if args.resume:
-        if args.protocol or args.output:
-            raise UsageError("--resume takes the run file alone (its parameters are read from it)")
-        if not os.path.isfile(args.resume):
-            raise UsageError(f"{args.resume} does not exist")
-        from simcore.runfile import RunFileError, read_parameters
-
-        try:
-            attrs = read_parameters(args.resume)
-        except (OSError, RunFileError) as exc:
-            raise UsageError(f"cannot resume {args.resume}: {exc}") from None
-        total = float(attrs.get("t_end", 0.0))
-        bar = Progress(total, f"resume {attrs.get('protocol')}", args.quiet)
-        t0 = time.perf_counter()
-        try:
-            protocols.resume(args.resume, progress=lambda r: bar(r.time, f"strain {r.strain:.4g}"))
-        except RunFileError as exc:
-            raise UsageError(f"cannot resume {args.resume}: {exc}") from None
-        finally:
-            bar.close()
-        print(f"resumed {args.resume} to completion in {time.perf_counter() - t0:.1f} s")
-        return 0
+        return _resume(args)
     if not args.protocol:
         raise UsageError("give a protocol (step-strain, stress-ramp, steady-shear) or --resume RUN")
     if not args.output:
@@ -124,62 +126,150 @@ def run(args):
     out = args.output
     if os.path.exists(out) and not args.overwrite:
         raise UsageError(f"{out} exists; pass --overwrite to replace it or --resume {out} to continue it")
-    directory = os.path.dirname(os.path.abspath(out))
-    if not os.path.isdir(directory) or not os.access(directory, os.W_OK):
-        raise UsageError(f"cannot write {out}: directory {directory} does not exist or is not writable")
-    try:  # every parameter is checked by the object that owns it, before any work
-        params = SystemParams(n=args.n, phi=args.phi, w=args.w, dim=args.dim, alpha=args.alpha, seed=args.seed)
-        protocol = "step-strain" if args.protocol == "step-strain" else "steady-shear"
-        auto = args.dt == "auto"
-        settings = default_settings(args.dim, args.drag, protocol=protocol, gamma=args.gamma, dt=None if auto else args.dt,
-                                    tol=args.tol, beta=args.beta, stability="auto" if auto else "check",
-                                    **({"integrator": args.integrator} if args.integrator else {}))
-        settings.check_dim(args.dim)
-        if args.protocol == "steady-shear":
-            ShearDrive(args.rate, args.strain)
-        elif args.protocol == "step-strain":
-            StepDrive(args.gamma, args.t_end)
-        else:
-            RampDrive(args.stress_step, args.strain_limit)
-        default_stride = 1000 if args.protocol == "steady-shear" else 0
-        record = Recording(stride=default_stride if args.stride is None else args.stride,
-                           frame_every=args.frame_every)
-    except (TypeError, ValueError) as exc:
-        raise UsageError(str(exc)) from None
+    check_output(out, "run file")
+    params, settings, record = _inputs(args)
+    before = _identity(out)
     t0 = time.perf_counter()
-    if args.protocol == "stress-ramp":
-        bar = Progress(0, "stress-ramp", args.quiet)
-        run_protocol = lambda: protocols.stress_ramp(  # noqa: E731
-            out, params, stress_step=args.stress_step, strain_limit=args.strain_limit, overwrite=args.overwrite,
-            progress=lambda d: bar(0, f"sigma {d['sigma']:+.4g} strain {d['strain']:+.4g}"))
-    else:
-        shear = args.protocol == "steady-shear"
-        if shear:
-            bar = Progress(args.strain, args.protocol, args.quiet)
-            kw = dict(rate=args.rate, strain=args.strain,
-                      progress=lambda r: bar(r.strain, f"strain {r.strain:.4g} drops {r.raw_drops}"))
-            fn = protocols.steady_shear
+    try:
+        if args.protocol == "stress-ramp":
+            _ramp(args, params)
         else:
-            bar = Progress(args.t_end, args.protocol, args.quiet)
-            kw = dict(gamma=args.gamma, t_end=args.t_end, progress=lambda r: bar(r.time, f"t {r.time:.4g}"))
-            fn = protocols.step_strain
-        run_protocol = lambda: fn(out, params, settings, record=record, overwrite=args.overwrite, **kw)  # noqa: E731
-    from simcore.runner import BlowUpError
+            _time_loop(args, params, settings, record)
+    except BaseException as exc:  # noqa: B902 -- an interrupt may arrive wrapped in numba's SystemError
+        return _failed(exc, out, published=_identity(out) != before)
+    print(f"wrote {out} ({os.path.getsize(out) / 1024:.0f} KiB) in {time.perf_counter() - t0:.1f} s")
+    if args.protocol == "stress-ramp":
+        _print_yield(out)
+    return 0
+
+
+def _inputs(args):
+    """The run's parameters, settings and recording rule, each checked by the object that owns it."""
+    from simcore.protocols import Recording
+    from simcore.settings import default_settings
+    from simcore.system import SystemParams
 
     try:
-        run_protocol()
-    except BlowUpError as err:
-        bar.close()
-        if os.path.exists(out):
-            raise RuntimeError(f"{err}\n{out} keeps what was recorded before step {err.valid_until}") from None
-        raise
-    except KeyboardInterrupt:
-        bar.close()
-        if args.protocol != "stress-ramp" and os.path.exists(out):
-            print(f"interrupted; continue with: avalanche simulate --resume {out}", file=sys.stderr)
-        raise
+        params = SystemParams(n=args.n, phi=args.phi, w=args.w, dim=args.dim, alpha=args.alpha, seed=args.seed)
+        if args.protocol == "stress-ramp":
+            RampDrive(args.stress_step, args.strain_limit)
+            return params, None, None
+        step = args.protocol == "step-strain"
+        auto = args.dt == "auto"
+        settings = default_settings(args.dim, args.drag, protocol=args.protocol, gamma=args.gamma if step else None,
+                                    dt=None if auto else args.dt, tol=args.tol, beta=args.beta,
+                                    stability="auto" if auto else "check",
+                                    **({"integrator": args.integrator} if args.integrator else {}))
+        settings.check_dim(args.dim)
+        StepDrive(args.gamma, args.t_end) if step else ShearDrive(args.rate, args.strain)
+        stride = args.stride if args.stride is not None else (0 if step else 1000)
+        return params, settings, Recording(stride=stride, frame_every=args.frame_every)
+    except (TypeError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _identity(path):
+    """What tells the file at ``path`` from another one put there later (None when there is none)."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None
+    return st.st_dev, st.st_ino, st.st_mtime_ns
+
+
+def _time_loop(args, params, settings, record):
+    from simcore import protocols
+
+    if args.protocol == "steady-shear":
+        bar = Progress(args.strain, args.protocol, args.quiet)
+        kw = dict(rate=args.rate, strain=args.strain,
+                  progress=lambda r: bar(r.strain, f"strain {r.strain:.4g} drops {r.raw_drops}"))
+        fn = protocols.steady_shear
+    else:
+        bar = Progress(args.t_end, args.protocol, args.quiet)
+        kw = dict(gamma=args.gamma, t_end=args.t_end, progress=lambda r: bar(r.time, f"t {r.time:.4g}"))
+        fn = protocols.step_strain
+    try:
+        fn(args.output, params, settings, record=record, overwrite=args.overwrite, **kw)
     finally:
         bar.close()
-    wall = time.perf_counter() - t0
-    print(f"wrote {out} ({os.path.getsize(out) / 1024:.0f} KiB) in {wall:.1f} s")
+
+
+def _ramp(args, params):
+    """The stress ramp, written beside the output and moved onto it at its end (it has no checkpoints)."""
+    from simcore import protocols, runfile
+
+    bar = Progress(0, "stress-ramp", args.quiet)
+    staged = runfile.staging_path(args.output)
+    try:
+        protocols.stress_ramp(staged, params, stress_step=args.stress_step, strain_limit=args.strain_limit,
+                              overwrite=True, progress=lambda d: bar(0, f"point {d['points']}, sigma "
+                                                                        f"{d['sigma']:+.4g}, strain {d['strain']:+.4g}"))
+        os.replace(staged, args.output)
+    finally:
+        bar.close()
+        runfile.discard_staged(staged)
+
+
+def _print_yield(path):
+    """The yield-stress brackets of a finished ramp, one line per branch."""
+    from simcore.runfile import read_parameters
+
+    attrs = read_parameters(path)
+    for key in ("positive", "negative"):
+        lo, hi = attrs.get(f"yield_stress_{key}_low"), attrs.get(f"yield_stress_{key}_high")
+        if lo is None:
+            print(f"yield stress, {key} branch: not reached within the ramp's points")
+        else:
+            print(f"yield stress, {key} branch: between {lo:.4g} and {hi:.4g} F0 "
+                  f"({attrs.get(f'yield_stress_{key}_stop')})")
+
+
+def _failed(exc, out, published):
+    """Report a run that stopped: an interrupt (exit 130) or a blow-up (re-raised with what the file keeps)."""
+    from simcore.interrupt import is_interrupt
+    from simcore.runner import BlowUpError
+
+    kept = f"{out} is unchanged" if os.path.exists(out) else f"no {out} was written"
+    if is_interrupt(exc):
+        if published and os.path.exists(out):
+            print(f"interrupted; continue with: avalanche simulate --resume {out}", file=sys.stderr)
+        else:
+            print(f"interrupted before the run's first checkpoint; {kept}", file=sys.stderr)
+        return 130
+    if isinstance(exc, BlowUpError):
+        if published:
+            raise RuntimeError(f"{exc}\n{out} keeps what was recorded before step {exc.valid_until}") from None
+        raise RuntimeError(f"{exc}\n{kept}") from None
+    raise exc
+
+
+def _resume(args):
+    from simcore import protocols
+    from simcore.interrupt import is_interrupt
+    from simcore.runfile import RunFileError, read_parameters
+
+    if args.protocol or args.output:
+        raise UsageError("--resume takes the run file alone (its parameters are read from it)")
+    if not os.path.isfile(args.resume):
+        raise UsageError(f"{args.resume} does not exist")
+    try:
+        attrs = read_parameters(args.resume)
+    except (OSError, RunFileError) as exc:
+        raise UsageError(f"cannot resume {args.resume}: {exc}") from None
+    bar = Progress(float(attrs.get("t_end", 0.0)), f"resume {attrs.get('protocol')}", args.quiet)
+    t0 = time.perf_counter()
+    try:
+        protocols.resume(args.resume, progress=lambda r: bar(r.time, f"strain {r.strain:.4g}"))
+    except RunFileError as exc:
+        raise UsageError(f"cannot resume {args.resume}: {exc}") from None
+    except BaseException as exc:  # noqa: B902 -- an interrupt may arrive wrapped in numba's SystemError
+        if not is_interrupt(exc):
+            raise
+        bar.close()
+        print(f"interrupted; continue with: avalanche simulate --resume {args.resume}", file=sys.stderr)
+        return 130
+    finally:
+        bar.close()
+    print(f"resumed {args.resume} to completion in {time.perf_counter() - t0:.1f} s")
     return 0

@@ -25,6 +25,7 @@ import numpy as np
 from simcore.settings import INTEGRATORS, ShearDrive
 
 from .cli import UsageError, check_output_dir, check_scheduler
+from .progress import note
 
 __all__ = ["register", "run"]
 
@@ -129,15 +130,18 @@ def run(args: argparse.Namespace) -> int:
             paths.setdefault(t.params.n, []).append(t.path)
     if not paths:
         raise UsageError("every run failed; nothing to tabulate")
+    note(f"table1: events, block bootstrap ({args.bootstrap} replicates) and fits "
+         f"({args.fit_bootstrap} replicates) of {len(paths)} size(s)")
     rows, fits, groups, summaries = rp.table1(paths, skip_strain=args.skip_strain, n_boot=args.bootstrap,
                                               n_blocks=args.blocks, fit_boot=args.fit_bootstrap,
                                               rng=args.seed)
-    cpu = {}
+    cpu = {}  # the wall time of the runs that wrote the files, skipped ones included (stored in each file)
     for t, r in zip(tasks, results):
-        cpu[t.params.n] = cpu.get(t.params.n, 0.0) + (r.wall_s if r.status not in ("skipped", "failed") else 0.0)
+        if r.status != "failed":
+            cpu[t.params.n] = cpu.get(t.params.n, 0.0) + r.run_wall_s
     rows["rate_param"] = args.rate
     rows["strain_scale"] = args.strain_scale
-    rows["run_wall_s"] = [cpu.get(int(n), 0.0) for n in rows["n"]]
+    rows["run_wall_s"] = [cpu.get(int(n), np.nan) for n in rows["n"]]
     os.makedirs(args.out_dir, exist_ok=True)
     out = os.path.join(args.out_dir, "table1.csv")
     rows.to_csv(out, index=False)
@@ -161,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
         from .cmd_fit import save_figure
 
         fig = os.path.join(args.out_dir, "fig9.png")
+        note("table1: drawing fig9")
         save_figure(fig, groups, summaries)
         print(f"figure: {fig}")
     print(f"table: {out}; total {time.perf_counter() - t0:.1f} s wall")

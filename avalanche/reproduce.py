@@ -284,12 +284,14 @@ def format_comparison(cmp: pd.DataFrame) -> str:
     """Text block: our row beside the paper's, with the difference in our standard errors."""
     names = {"strain": "gamma_m", "n_events": "N_e", "rate": "R_e", "mean": "<dE>/E_b", "std": "std",
              "median": "median"}
+    from .numfmt import fmt_pm
+
     lines = [f"{'N':>3}  {'quantity':<9} {'ours':>18} {'paper':>9} {'(ours-paper)/err':>17}"]
     for _, r in cmp.iterrows():
         if r["quantity"] in ("strain", "n_events"):
             ours = f"{r['ours']:.4g}"
         else:
-            ours = f"{r['ours']:.3f} ± {r['err']:.3f}" if np.isfinite(r["err"]) else f"{r['ours']:.3f}"
+            ours = fmt_pm(r["ours"], r["err"]) if np.isfinite(r["err"]) and r["err"] > 0 else f"{r['ours']:.3f}"
         paper = f"{r['paper']:.4g}" if np.isfinite(r["paper"]) else "-"
         z = f"{r['z']:+.1f}" if np.isfinite(r["z"]) else ""
         lines.append(f"{int(r['n']):>3}  {names[r['quantity']]:<9} {ours:>18} {paper:>9} {z:>17}")

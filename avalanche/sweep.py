@@ -79,7 +79,10 @@ class TaskResult:
 
     ``status`` is ``"run"`` (fresh), ``"skipped"`` (complete file found), ``"resumed"``,
     ``"restarted"`` or ``"failed"``; ``wall_s`` is the wall time of the task in its worker
-    (protocol plus analysis); ``error`` the message of a failure.
+    (protocol plus analysis); ``run_wall_s`` the wall time of the protocol run that wrote the
+    file, summed over its resumes (stored in the file as ``parameters/run_wall_s``, so a skipped
+    task reports the original run's; NaN for a file written without it); ``error`` the message
+    of a failure.
     """
 
     name: str
@@ -89,6 +92,7 @@ class TaskResult:
     analysis: dict | None = None
     error: str | None = None
     worker: str = ""
+    run_wall_s: float = float("nan")
 
 
 def run_status(path, expected: dict | None = None) -> str:
@@ -122,12 +126,12 @@ def run_task(task: Task) -> TaskResult:
     """Run (or skip, resume, restart) one task; never raises for a failing run."""
     from simcore import protocols
 
-    t0 = time.perf_counter()
+    t_start = t0 = time.perf_counter()
     worker = f"{os.uname().nodename}:{os.getpid()}"
     try:
         state = run_status(task.path, _dynamics(task))
         if state == "complete":
-            status = "skipped"
+            status, t0 = "skipped", None
         elif state == "resumable":
             try:
                 protocols.resume(task.path)
@@ -142,12 +146,28 @@ def run_task(task: Task) -> TaskResult:
             os.makedirs(d, exist_ok=True)
             _start(task, overwrite=state in ("broken", "stale"))
             status = "run" if state == "missing" else "restarted"
+        run_wall = _record_run_wall(task.path, t0, added=status == "resumed")
         analysis = task.analyse(task.path) if task.analyse is not None else None
     except Exception as exc:  # reported, not raised: one bad point must not sink a sweep
         tb = traceback.format_exc(limit=4)
-        return TaskResult(task.name, task.path, "failed", time.perf_counter() - t0,
+        return TaskResult(task.name, task.path, "failed", time.perf_counter() - t_start,
                           error=f"{type(exc).__name__}: {exc}\n{tb}", worker=worker)
-    return TaskResult(task.name, task.path, status, time.perf_counter() - t0, analysis, worker=worker)
+    return TaskResult(task.name, task.path, status, time.perf_counter() - t_start, analysis, worker=worker,
+                      run_wall_s=run_wall)
+
+
+def _record_run_wall(path, t0, added: bool) -> float:
+    """The protocol's wall time since ``t0`` stored in the run file (added to the stored one after a
+    resume); with ``t0`` None (a skipped task) only read.  NaN where the file has none."""
+    import h5py
+
+    with h5py.File(path, "r" if t0 is None else "r+") as f:
+        stored = float(f["parameters"].attrs.get("run_wall_s", float("nan")))
+        if t0 is None:
+            return stored
+        wall = time.perf_counter() - t0 + (stored if added and stored == stored else 0.0)
+        f["parameters"].attrs["run_wall_s"] = wall
+    return wall
 
 
 def _dynamics(task: Task) -> dict:

@@ -94,22 +94,49 @@ def jit_inner(fn):
     return numba.njit(**NJIT_INNER)(fn)
 
 
+def _stamp_key(root) -> str:
+    """A hash of where the sources under ``root`` are and of each one's modification time and size.
+
+    numba files a cached kernel under the absolute path of its source and
+    trusts it only while that file's modification time and size are the
+    ones it was compiled from: a second checkout of the same sources (same
+    :data:`CACHE_DIR`) or a touched file compiles again.  The compile
+    notice's markers carry this key, so they say "compiled" exactly when
+    numba will find its kernels.
+    """
+    root = pathlib.Path(root).resolve()
+    h = hashlib.sha1(str(root).encode())
+    for pkg in ("simcore", "analysis"):
+        for f in sorted((root / pkg).rglob("*.py")):
+            st = f.stat()
+            h.update(f"{f.relative_to(root)}:{st.st_mtime_ns}:{st.st_size}".encode())
+    return h.hexdigest()[:12]
+
+
+_STAMP = _stamp_key(pathlib.Path(__file__).resolve().parent.parent)
 _ANNOUNCED = set()
+_HEADED = []  # the first ``what`` this process compiled (the long notice is printed once)
 
 
 @contextlib.contextmanager
 def compiling(what: str):
-    """Say once on stderr that ``what`` is being compiled, when this cache has not seen it compiled yet.
+    """Say once on stderr that ``what`` is being compiled, when numba will not find it in its cache.
 
-    A marker file in :data:`CACHE_DIR` records each ``what`` once its kernels
-    are in the cache, so later processes stay quiet; the notice goes to
-    stderr whether or not it is a terminal.
+    A marker file in :data:`CACHE_DIR`, keyed by ``what`` and by where the
+    sources are and their modification times (:func:`_stamp_key`), records
+    each ``what`` once its kernels are in the cache, so later processes stay
+    quiet.  The first notice of a process says how long it takes; the notice
+    goes to stderr whether or not it is a terminal.
     """
-    marker = os.path.join(CACHE_DIR, "compiled-" + hashlib.sha1(what.encode()).hexdigest()[:12])
+    marker = os.path.join(CACHE_DIR, "compiled-" + hashlib.sha1(f"{what}|{_STAMP}".encode()).hexdigest()[:12])
     first = what not in _ANNOUNCED and not os.path.exists(marker)
+    if first and not _HEADED:
+        _HEADED.append(what)
+        print("simcore: compiling the numba kernels (first run of this checkout only, about a minute; "
+              f"cached in {CACHE_DIR})", file=sys.stderr, flush=True)
     _ANNOUNCED.add(what)
     if first:
-        print(f"simcore: compiling {what} once (cached in {CACHE_DIR})", file=sys.stderr, flush=True)
+        print(f"simcore: compiling {what}", file=sys.stderr, flush=True)
     yield
     if first:
         try:

@@ -10,6 +10,11 @@ and writes through :mod:`simcore.runfile`.  ``steady_shear`` and
 ``step_strain`` checkpoint after every chunk and continue bit for bit with
 :func:`resume`; ``stress_ramp`` writes each static point as it is reached, so
 an interrupted ramp keeps its points, but it is not resumable (rerun it).
+A steady-shear or step-strain run is written beside its target and moved onto
+it at its first checkpoint (:func:`simcore.runfile.staging_path`): one that
+fails before then leaves an existing target untouched and no file behind.
+Ctrl-C in the time loop stops a run after the chunk in hand and its
+checkpoint (:mod:`simcore.interrupt`).
 """
 from __future__ import annotations
 
@@ -25,6 +30,7 @@ import numpy as np
 from . import config, runfile
 from .cells import build_pairs
 from .forces import energy as _energy, forces, wall_stress
+from .interrupt import DeferredInterrupt
 from .runner import BlowUpError, Runner
 from .settings import IntegratorSettings, RampDrive, ShearDrive, StepDrive, default_settings
 from .state import checkpoint_fields, from_checkpoint
@@ -107,6 +113,12 @@ class _Driver:
         return checkpoint_fields(self.runner)
 
     def run(self):
+        """Advance to ``t_end``; a Ctrl-C stops it after the chunk in hand is written with its
+        checkpoint (:class:`simcore.interrupt.DeferredInterrupt`), raising ``KeyboardInterrupt``."""
+        with DeferredInterrupt() as interrupt:
+            return self._run(interrupt)
+
+    def _run(self, interrupt):
         r = self.runner
         steps = 200
         while r.time < self.t_end:
@@ -122,6 +134,7 @@ class _Driver:
             steps = int(min(max(steps * min(4.0, self.chunk_seconds / max(dt, 1e-6)), 100), 10**8))
             if self.progress is not None:
                 self.progress(r)
+            interrupt.check()
         return r
 
     def _write(self, out):
@@ -134,6 +147,7 @@ class _Driver:
 def _runner_protocol(path, params, settings, protocol, rate, t_end, strain0, record, overwrite, progress, fire,
                      grid=None, shift=None, extra_attrs=None, extrema=True):
     settings.check_dim(params.dim)
+    runfile.check_target(path, overwrite)
     system, reports, e_wall = prepare(params, fire)
     before = system.pos.copy()
     if shift is not None:
@@ -146,12 +160,17 @@ def _runner_protocol(path, params, settings, protocol, rate, t_end, strain0, rec
                  e_wall=e_wall, minimiser=(fire or FireSettings()).method,
                  minimiser_ftol=(fire or FireSettings()).ftol, **(extra_attrs or {}))
     attrs.update(_relax_attrs(reports))
-    runfile.create(path, parameters=_parameters(params, settings, protocol, **attrs), radius=system.radius,
-                   role=system.role, L=params.L, H=params.H, dim=params.dim, observables=SERIES, frames=True,
-                   overwrite=overwrite, equilibrium_position=before)
-    writer = runfile.Writer(path, SERIES, frames=True)
-    _Driver(runner, writer, t_end, progress).run()
-    writer.finish(_totals(runner))
+    # written beside ``path`` and moved onto it at the first checkpoint (runfile.staging_path)
+    staged = runfile.staging_path(path)
+    try:
+        runfile.create(staged, parameters=_parameters(params, settings, protocol, **attrs), radius=system.radius,
+                       role=system.role, L=params.L, H=params.H, dim=params.dim, observables=SERIES, frames=True,
+                       overwrite=True, equilibrium_position=before)
+        writer = runfile.Writer(staged, SERIES, frames=True, publish_to=path)
+        _Driver(runner, writer, t_end, progress).run()
+        writer.finish(_totals(runner))
+    finally:
+        runfile.discard_staged(staged)
     return path
 
 

@@ -4,7 +4,8 @@ This module is the one place that knows the layout; every reader in the
 package goes through its ``read_*`` functions.  Layout (the names are a
 contract that ``avalanche`` and ``analysis`` rely on)::
 
-    h5md/                      attrs version = [1, 1]; creator/{name, version}; author/{name}
+    h5md/                      attrs version = [1, 1]; creator/{name, version}; author/{name};
+                               modules/units (attrs version = [1, 0], system)
     particles/bubbles/
         box/                   attrs dimension, boundary = ["periodic", "none"(, "periodic")],
                                edges_fixed = [L, H(, L)]
@@ -25,8 +26,12 @@ contract that ``avalanche`` and ``analysis`` rely on)::
                                counts (2,) int64: samples and frames the slot covers;
                                extra (4096,) uint8: a JSON dict padded with blanks
 
-Every dataset has a ``units`` attribute (tau_d for time, <R> for lengths, F0
-for stresses and forces, F0 <R> for energies).  Time series are chunked and
+Every dataset has a ``unit`` attribute, as H5MD 1.1's units module has it
+(tau_d for time, <R> for lengths, F0 for stresses and forces, F0 <R> for
+energies, 1 for pure numbers); files written before the module was declared
+carry the same strings as ``units`` (:func:`unit_of` reads either).  The
+author is ``$AVALANCHE_AUTHOR``, else the login name of the process's user
+(:func:`author`).  Time series are chunked and
 resizable: scalar series uncompressed in chunks of 1024 samples (48 bytes per
 sample for the four series of a shear run), positions gzip-compressed one
 frame per chunk.
@@ -46,9 +51,17 @@ complete checkpoint; ``--resume`` cuts the series back to its counts.  A
 file killed inside the window carries HDF5's "open for writing" flag; it can
 be read with ``h5py.File(path, "r", swmr=True)`` and :func:`open_run` does
 so, and a resume rewrites a clean file.
+
+Publishing: a new run is written to a hidden file beside its target
+(:func:`staging_path`) and moved onto the target with ``os.replace`` at its
+first checkpoint (``Writer(publish_to=...)``; at :meth:`Writer.finish` for a
+file without checkpoints); a run that fails before then removes it
+(:func:`discard_staged`), so an existing target is never touched by a run
+that has not yet proved itself.
 """
 from __future__ import annotations
 
+import getpass
 import json
 import os
 import tempfile
@@ -57,6 +70,10 @@ import h5py
 import numpy as np
 
 SCHEMA = "bubblemodel-run/1"
+#: The name of the per-dataset unit attribute (H5MD 1.1 units module) and the one read from older files.
+UNIT_ATTR, OLD_UNIT_ATTR = "unit", "units"
+#: The unit system named in ``h5md/modules/units``.
+UNIT_SYSTEM = "bubblemodel: tau_d (drag time), <R> (mean radius), F0 (force scale)"
 #: Version written to the ``checkpoint_schema`` attribute of every checkpoint slot.
 CHECKPOINT_SCHEMA = 3
 OBS_UNITS = {"elastic_energy": "F0 <R>", "shear_stress": "F0", "pressure": "F0", "strain": "1",
@@ -96,14 +113,14 @@ def _series(group, name, value_shape=(), dtype="f8", units="1", clock=None):
     else:
         g.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(1024,))
         t = g.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(1024,))
-        t.attrs["units"] = "tau_d"
+        t.attrs[UNIT_ATTR] = "tau_d"
     if value_shape:
         v = g.create_dataset("value", shape=(0,) + tuple(value_shape), maxshape=(None,) + tuple(value_shape),
                              dtype=dtype, chunks=(1,) + tuple(value_shape), compression="gzip",
                              compression_opts=4, shuffle=True)
     else:
         v = g.create_dataset("value", shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
-    v.attrs["units"] = units
+    v.attrs[UNIT_ATTR] = units
     return g
 
 
@@ -147,8 +164,7 @@ def create(path, *, parameters: dict, radius, role, L, H, dim, observables, fram
         When ``path`` exists and ``overwrite`` is false (nothing is touched).
     """
     path = os.fspath(path)
-    if os.path.exists(path) and not overwrite:
-        raise FileExistsError(f"{path} exists; pass --overwrite to replace it or --resume to continue it")
+    check_target(path, overwrite)
     directory = os.path.dirname(os.path.abspath(path))
     if not os.access(directory, os.W_OK):
         raise PermissionError(f"cannot write in {directory}")
@@ -181,7 +197,63 @@ def _write_h5md(f):
     c.attrs["name"] = "bubblemodel"
     c.attrs["version"] = _version()
     a = h.create_group("author")
-    a.attrs["name"] = os.environ.get("USER", "unknown")
+    a.attrs["name"] = author()
+    u = h.create_group("modules/units")
+    u.attrs["version"] = np.array([1, 0], np.int32)
+    u.attrs["system"] = UNIT_SYSTEM
+
+
+def author() -> str:
+    """The run file's author: ``$AVALANCHE_AUTHOR``, else the process owner's login name (from the OS's
+    user database, else :func:`getpass.getuser`, which also reads ``$LOGNAME``/``$USER``), else "unknown"."""
+    name = os.environ.get("AVALANCHE_AUTHOR", "").strip()
+    if name:
+        return name
+    try:
+        import pwd
+
+        return pwd.getpwuid(os.getuid()).pw_name
+    except (ImportError, KeyError, AttributeError):
+        pass
+    try:
+        return getpass.getuser()
+    except Exception:  # getpass raises OSError or, on some Pythons, KeyError/ImportError
+        return "unknown"
+
+
+def unit_of(obj):
+    """The unit string of a dataset: its ``unit`` attribute, or ``units`` in older files (None if neither)."""
+    for key in (UNIT_ATTR, OLD_UNIT_ATTR):
+        if key in obj.attrs:
+            return _attr_value(obj.attrs[key])
+    return None
+
+
+def check_target(path, overwrite):
+    """Refuse an existing ``path`` unless ``overwrite`` (nothing is touched).
+
+    Raises
+    ------
+    FileExistsError
+    """
+    if os.path.exists(os.fspath(path)) and not overwrite:
+        raise FileExistsError(f"{os.fspath(path)} exists; pass --overwrite to replace it or --resume to continue it")
+
+
+def staging_path(path) -> str:
+    """The hidden file beside ``path`` that a new run is written to until it is published:
+    ``.<name>.partial-<pid>`` in the same directory (so ``os.replace`` onto ``path`` is atomic)."""
+    path = os.fspath(path)
+    head, tail = os.path.split(os.path.abspath(path))
+    return os.path.join(head, f".{tail}.partial-{os.getpid()}")
+
+
+def discard_staged(staged) -> None:
+    """Remove a staging file that was not published (a run that failed before its first checkpoint)."""
+    try:
+        os.unlink(staged)
+    except FileNotFoundError:
+        pass
 
 
 def _write_bubbles(f, radius, role, L, H, dim, frames, equilibrium_position):
@@ -195,23 +267,31 @@ def _write_bubbles(f, radius, role, L, H, dim, frames, equilibrium_position):
         _series(box, "edges", (dim,), units="<R>", clock=pos_group)
     box.attrs["edges_fixed"] = np.array([L, H, L][:dim], np.float64)
     r = b.create_dataset("radius", data=np.asarray(radius, np.float64))
-    r.attrs["units"] = "<R>"
+    r.attrs[UNIT_ATTR] = "<R>"
     ro = b.create_dataset("role", data=np.asarray(role, np.int8))
-    ro.attrs["units"] = "1"
+    ro.attrs[UNIT_ATTR] = "1"
     ro.attrs["meaning"] = "0 bulk, -1 bottom wall, +1 top wall"
     if equilibrium_position is not None:
         ds = b.create_dataset("equilibrium_position", data=np.asarray(equilibrium_position, np.float64))
-        ds.attrs["units"] = "<R>"
+        ds.attrs[UNIT_ATTR] = "<R>"
         ds.attrs["meaning"] = "equilibrated positions before the protocol started"
 
 
 class Writer:
     """Appends chunks to a run file and writes checkpoints after them."""
 
-    def __init__(self, path, observables, frames: bool):
+    def __init__(self, path, observables, frames: bool, publish_to=None):
+        """``publish_to``: the target that ``path`` (a :func:`staging_path`) is moved onto after the first
+        append with a checkpoint, or at :meth:`finish`; the writer then goes on writing the target."""
         self.path = os.fspath(path)
         self.observables = list(observables)
         self.frames = frames
+        self.publish_to = None if publish_to is None else os.fspath(publish_to)
+
+    def _publish(self):
+        if self.publish_to is not None:
+            os.replace(self.path, self.publish_to)
+            self.path, self.publish_to = self.publish_to, None
 
     def append(self, step, time, values: dict, frames=None, checkpoint: dict | None = None, extra=None):
         """Append one chunk of samples (and frames), then the checkpoint.
@@ -245,6 +325,8 @@ class Writer:
             f.flush()
             if checkpoint is not None:
                 self._write_checkpoint(f, checkpoint, extra_bytes)
+        if checkpoint is not None:
+            self._publish()
 
     def _write_checkpoint(self, f, checkpoint, extra_bytes):
         """Fill the slot that is not ``current``, then switch ``current`` to it."""
@@ -269,6 +351,7 @@ class Writer:
             for k, v in (attrs or {}).items():
                 f["parameters"].attrs[k] = v
             f["parameters"].attrs["complete"] = True
+        self._publish()
 
 
 def _next_slot(f) -> int:

@@ -18,6 +18,9 @@ ROLE_BULK, ROLE_BOTTOM, ROLE_TOP = 0, -1, 1
 
 #: Largest relative deviation of a group's realised radius spread from w/sqrt(6).
 WIDTH_TOLERANCE = 1e-3
+#: The densest gas fraction accepted: beyond about 1.8 the equilibrated overlaps pass the time loop's
+#: limit (simcore.forces.MAX_RELATIVE_OVERLAP, half of R_i + R_j) and every run stops at step 0.
+PHI_MAX = 1.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,8 +32,8 @@ class SystemParams:
     n : int
         Bubbles per side: ``n**dim`` bubbles in all, ``n**(dim-1)`` in each wall.
     phi : float
-        Gas (area or volume) fraction, ``0 < phi``; values above 1 are allowed
-        (the bubble model has no dry limit).
+        Gas (area or volume) fraction, ``0 < phi <= PHI_MAX``; values above 1
+        are allowed (the bubble model has no dry limit), up to :data:`PHI_MAX`.
     w : float
         Half-width of the triangular radius distribution, ``0 <= w < 1``.
     dim : int
@@ -60,8 +63,9 @@ class SystemParams:
             raise ValueError(f"dim must be 2 or 3, got {self.dim!r}")
         if not isinstance(self.n, (int, np.integer)) or self.n < 3:
             raise ValueError(f"n must be an integer >= 3 (two wall rows and one bulk row), got {self.n!r}")
-        if self.phi <= 0:
-            raise ValueError(f"phi must be > 0, got {self.phi}")
+        if not 0 < self.phi <= PHI_MAX:
+            raise ValueError(f"phi must lie in (0, {PHI_MAX:g}], got {self.phi} (denser packings overlap by more "
+                             "than half the sum of two radii, where the model's blow-up check stops every run)")
         if not 0 <= self.w < 1:
             raise ValueError(f"w must lie in [0, 1), got {self.w}")
         if self.alpha <= 1:

@@ -43,7 +43,7 @@ def test_runfile_layout_follows_h5md_and_the_contract(tmp_path):
         for name in ("elastic_energy", "shear_stress", "pressure", "strain"):
             g = f["observables"][name]
             assert g["step"].shape == g["time"].shape == g["value"].shape
-            assert "units" in g["value"].attrs and "units" in g["time"].attrs
+            assert "unit" in g["value"].attrs and "unit" in g["time"].attrs
             assert g["value"].maxshape == (None,) and g["value"].chunks
         attrs = f["parameters"].attrs
         for key in ("n", "phi", "w", "dim", "alpha", "seed", "rate", "drag", "integrator", "dt", "tolerance",
