@@ -28,8 +28,11 @@ contract that ``avalanche`` and ``analysis`` rely on)::
 
 Every dataset has a ``unit`` attribute, as H5MD 1.1's units module has it
 (tau_d for time, <R> for lengths, F0 for stresses and forces, F0 <R> for
-energies, 1 for pure numbers); files written before the module was declared
-carry the same strings as ``units`` (:func:`unit_of` reads either).  The
+energies, 1 for pure numbers), but for the trajectory elements
+``particles/bubbles/position`` and ``box/edges``, which carry it as ``units``
+(MDAnalysis would translate a ``unit`` there into real units and refuse the
+model's); files written before the module was declared carry ``units``
+everywhere (:func:`unit_of` reads either).  The
 author is ``$AVALANCHE_AUTHOR``, else the login name of the process's user
 (:func:`author`).  Time series are chunked and
 resizable: scalar series uncompressed in chunks of 1024 samples (48 bytes per
@@ -98,7 +101,7 @@ def _version():
         return "0+unknown"
 
 
-def _series(group, name, value_shape=(), dtype="f8", units="1", clock=None):
+def _series(group, name, value_shape=(), dtype="f8", units="1", clock=None, attr=UNIT_ATTR):
     """A time-dependent H5MD element; ``clock`` (a group) shares its step/time datasets by hard link.
 
     Scalar series are stored uncompressed in chunks of 1024 samples: appends
@@ -113,14 +116,14 @@ def _series(group, name, value_shape=(), dtype="f8", units="1", clock=None):
     else:
         g.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8", chunks=(1024,))
         t = g.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(1024,))
-        t.attrs[UNIT_ATTR] = "tau_d"
+        t.attrs[attr] = "tau_d"
     if value_shape:
         v = g.create_dataset("value", shape=(0,) + tuple(value_shape), maxshape=(None,) + tuple(value_shape),
                              dtype=dtype, chunks=(1,) + tuple(value_shape), compression="gzip",
                              compression_opts=4, shuffle=True)
     else:
         v = g.create_dataset("value", shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
-    v.attrs[UNIT_ATTR] = units
+    v.attrs[attr] = units
     return g
 
 
@@ -258,13 +261,15 @@ def discard_staged(staged) -> None:
 
 def _write_bubbles(f, radius, role, L, H, dim, frames, equilibrium_position):
     b = f.create_group("particles/bubbles")
-    pos_group = _series(b, "position", (len(radius), dim), units="<R>") if frames else None
+    # the trajectory elements keep the name ``units``: MDAnalysis translates every ``unit`` it finds there
+    # into its real-world units (even with convert_units=False) and refuses the model's
+    pos_group = _series(b, "position", (len(radius), dim), units="<R>", attr=OLD_UNIT_ATTR) if frames else None
     box = b.create_group("box")
     box.attrs["dimension"] = np.int32(dim)
     box.attrs["boundary"] = np.array(["periodic", "none", "periodic"][:dim], dtype=h5py.string_dtype())
     # time-dependent (one entry per position frame), as MDAnalysis' H5MD reader requires
     if frames:
-        _series(box, "edges", (dim,), units="<R>", clock=pos_group)
+        _series(box, "edges", (dim,), units="<R>", clock=pos_group, attr=OLD_UNIT_ATTR)
     box.attrs["edges_fixed"] = np.array([L, H, L][:dim], np.float64)
     r = b.create_dataset("radius", data=np.asarray(radius, np.float64))
     r.attrs[UNIT_ATTR] = "<R>"
