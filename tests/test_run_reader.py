@@ -95,8 +95,8 @@ def test_run_errors_are_clear(files, tmp_path):
         run.contacts(run.n_frames)
     with pytest.raises(TypeError, match="integer"):
         run.frame(1.0)
-    with pytest.raises(ValueError, match="stores no equilibrium positions"):
-        Run(files["ramp"]).reference()
+    ramp = Run(files["ramp"])  # a ramp's branches start from its equilibrium
+    np.testing.assert_array_equal(ramp.reference().pos.shape, ramp.frame(0).pos.shape)
     with pytest.raises(ValueError, match="skip_strain"):
         run.events(skip_strain=100.0)
 
