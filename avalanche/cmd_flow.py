@@ -34,6 +34,8 @@ DEFAULT_RATES = tuple(float(f"{r:.3g}") for r in np.logspace(-5, 1, 13))
 #: strain per step of the fast runs, and strain between uniform samples
 STRAIN_PER_STEP = 1e-3
 SAMPLE_STRAIN = 1e-3
+#: local error tolerance of the error-controlled flow runs (length units)
+ERROR_TOL = 1e-5
 
 
 def register(subparsers) -> None:
@@ -87,11 +89,19 @@ def _check(args):
 
 
 def rate_settings(rate: float, dim: int, drag: str):
-    """The settings of one flow run: the default scheme, a step of at most 1e-3 strain."""
+    """The settings of one flow run (docs/rheology.md).
+
+    2-D mean-field: the steady-shear default (fixed-step trapezoid-jacobi) with a step of
+    at most 1e-3 strain.  Otherwise 'rosenbrock' at ``ERROR_TOL``: the default there is the
+    fixed-step sparse trapezoid, whose conjugate-gradient solve every 0.1 tau_d makes the
+    slow rates cost hours (benchmarks/results/flow_cost.csv).
+    """
     from simcore.settings import DEFAULT_DT, default_settings
 
-    dt = min(DEFAULT_DT["steady-shear"], STRAIN_PER_STEP / rate)
-    return default_settings(dim, drag, dt=float(f"{dt:.6g}"), allow_deep_overlaps=True)
+    dt = float(f"{min(DEFAULT_DT['steady-shear'], STRAIN_PER_STEP / rate):.6g}")
+    if dim == 2 and drag == "mean-field":
+        return default_settings(dim, drag, dt=dt, allow_deep_overlaps=True)
+    return default_settings(dim, drag, integrator="rosenbrock", dt=dt, tol=ERROR_TOL, allow_deep_overlaps=True)
 
 
 def _suffix(dim, drag):
@@ -151,7 +161,7 @@ def _fits(df, max_rate):
 
 
 def _print(df, sdf, fits):
-    cols = ["rate", "mean", "mean_err", "max", "max_err", "rms", "drift", "samples", "wall_s"]
+    cols = ["rate", "mean", "mean_err", "max", "max_err", "rms", "drift", "steps", "wall_s"]
     print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     if len(sdf):
         print(sdf[["stress", "rate", "rate_err", "static", "strain_final", "wall_s"]].to_string(

@@ -39,36 +39,39 @@ def _rms(x):
     return float(np.sqrt(np.mean((x - x.mean()) ** 2)))
 
 
-def flow_point(path, *, skip_strain: float = 0.5, n_blocks: int = 20, n_boot: int = 500, rng=None) -> dict:
+def flow_point(path, *, skip_strain: float = 0.5, samples_per_strain: int = 1000, n_blocks: int = 20,
+               n_boot: int = 500, rng=None) -> dict:
     """Steady-state wall stress of a steady-shear run file.
 
-    The window is the strain beyond ``skip_strain``.  The average and the rms use the
-    samples equally spaced in time (every ``stride``-th step, fixed-step runs); the
-    maximum takes every stored sample (the extrema of sigma are all stored).  Errors: a
+    The window is the strain beyond ``skip_strain``.  The average and the rms are time
+    averages: the stored samples (every extremum of sigma and every ``stride``-th step, so
+    sigma is monotone between two of them) are interpolated linearly onto
+    ``samples_per_strain`` equally spaced times per unit strain, which serves fixed and
+    error-controlled steps alike; the maximum is that of the stored samples.  Errors: a
     block bootstrap over ``n_blocks`` contiguous blocks of the window.  ``drift`` is the
     difference of the averages of the window's two halves over its error: |drift| < 2
     says the window is long enough for the average to have settled.
     """
     attrs = runfile.read_parameters(path)
     obs = runfile.read_observables(path, ("strain", "shear_stress"))
-    stride = int(attrs.get("stride", 1)) or 1
-    strain, sig, step = obs["strain"], obs["shear_stress"], obs["step"]
+    strain, sig, t = obs["strain"], obs["shear_stress"], obs["time"]
     win = strain >= skip_strain
-    uniform = win & (step % stride == 0)
-    x = sig[uniform]
-    if len(x) < 2 * n_blocks:
-        raise ValueError(f"{path}: {len(x)} uniform samples beyond strain {skip_strain}; need {2 * n_blocks}")
+    if win.sum() < 2 or strain[-1] - skip_strain <= 0:
+        raise ValueError(f"{path}: no samples beyond strain {skip_strain}")
+    rate = float(attrs["rate"])
+    m = max(2 * n_blocks, int(round((strain[-1] - skip_strain) * samples_per_strain)))
+    x = np.interp(np.linspace(t[win][0], t[-1], m), t, sig)
     max_err, = block_bootstrap(sig[win], [np.max], n_blocks, n_boot, rng)
     mean_err, rms_err = block_bootstrap(x, [np.mean, _rms], n_blocks, n_boot, rng)
     h = len(x) // 2
     d_err = math.hypot(*block_bootstrap(x[:h], [np.mean], n_blocks // 2, n_boot, rng),
                        *block_bootstrap(x[h:], [np.mean], n_blocks // 2, n_boot, rng))
-    return {"rate": float(attrs["rate"]), "drag": str(attrs["drag"]), "dim": int(attrs["dim"]),
-            "n": int(attrs["n"]), "strain_total": float(strain[-1]), "skip_strain": skip_strain,
+    return {"rate": rate, "drag": str(attrs["drag"]), "dim": int(attrs["dim"]), "n": int(attrs["n"]),
+            "integrator": str(attrs["integrator"]), "strain_total": float(strain[-1]), "skip_strain": skip_strain,
             "mean": float(x.mean()), "mean_err": float(mean_err), "max": float(sig[win].max()),
             "max_err": float(max_err), "rms": _rms(x), "rms_err": float(rms_err),
             "drift": float((x[h:].mean() - x[:h].mean()) / d_err) if d_err > 0 else 0.0,
-            "samples": int(len(x)), "steps": int(attrs.get("steps", 0))}
+            "stored": int(win.sum()), "steps": int(attrs.get("steps", 0))}
 
 
 def _fit_summary(names, p, cov, chi2, dof, n):
@@ -120,7 +123,9 @@ def eq7_rate(sigma_a, sigma_y: float, mu: float) -> np.ndarray:
 def ramp_summary(points: dict, attrs: dict, sign: float) -> dict:
     """Fig. 6's numbers for one branch (``points``: the arrays of :func:`simcore.stress.ramp_points`).
 
-    ``G`` is sigma / gamma of the smallest stress; ``reversible_up_to`` the largest |gamma|
+    ``G`` is the branch's linear probe (``G_linear_<direction>``, sigma / gamma at
+    ``simcore.stress.LINEAR_PROBE``), ``G_first_level`` sigma / gamma of its first level;
+    ``reversible_up_to`` the largest |gamma|
     reached before the first release that leaves more than ``reversible_strain``;
     ``slips`` counts the points flagged as slips.
     """
@@ -132,7 +137,9 @@ def ramp_summary(points: dict, attrs: dict, sign: float) -> dict:
     first_bad = bad[0] if bad.size else len(g)
     ok = np.isfinite(rel[:first_bad])
     rev = g[:first_bad][ok].max() if ok.any() else math.nan
-    return {"direction": key, "points": int(len(s)), "G": float(s[0] / g[0]) if len(s) else math.nan,
+    first = float(s[0] / g[0]) if len(s) else math.nan
+    return {"direction": key, "points": int(len(s)), "G": float(attrs.get(f"G_linear_{key}", math.nan)),
+            "G_first_level": first,
             "reversible_up_to": float(rev), "largest_static_strain": float(g.max()) if len(g) else 0.0,
             "slips": int(np.sum(points["slip"] > 0)),
             "yield_stress_low": float(attrs.get(f"yield_stress_{key}_low", math.nan)),

@@ -45,6 +45,9 @@ FLOW_SERIES = ("strain", "elastic_energy", "shear_stress", "pressure")
 #: a release that leaves less strain than this is reversible (static states are resolved to
 #: ``ftol = 1e-10``, which fixes the strain to about 1e-9; a rearrangement leaves >~ 1e-3)
 REVERSIBLE_STRAIN = 1e-5
+#: the stress of each branch's linear-response probe: G = sigma / gamma at this stress is the
+#: limit sigma -> 0 (the strain, about 1e-5, is far inside the linear regime)
+LINEAR_PROBE = 1e-6
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,6 +150,9 @@ def stress_ramp(path, params: SystemParams, settings: RampSettings | None = None
     static level and that one (attributes ``yield_stress_<positive|negative>_<low|high>``
     and ``_stop`` = 'flow' or 'unresolved').
 
+    Before each branch, a copy of the equilibrium relaxes at ``sign * LINEAR_PROBE``:
+    ``G_linear_<positive|negative>`` is that stress over its strain, the linear modulus.
+
     ``resume=True`` continues an interrupted file from its last static point (the same
     bits as an uninterrupted run); without a usable file it starts afresh.
     """
@@ -170,10 +176,13 @@ def stress_ramp(path, params: SystemParams, settings: RampSettings | None = None
     for sign in signs:
         if f"yield_stress_{_key(sign)}_stop" in done:
             continue  # finished before an interruption
+        k = _key(sign)
+        if f"G_linear_{k}" not in done:
+            rep, dg = _relax(system, system.pos.copy(), sign * LINEAR_PROBE, rs)
+            writer.annotate({f"G_linear_{k}": sign * LINEAR_PROBE / dg if rep.status == 0 else math.nan})
         b = branches.get(sign) or _Branch(sign, system.pos.copy())
         (low, high, why), index = _ramp_branch(system, e_wall, writer, b, index, rs, drive, slip_factor, release,
                                                progress)
-        k = _key(sign)
         writer.annotate({f"yield_stress_{k}_low": low, f"yield_stress_{k}_high": high, f"yield_stress_{k}_stop": why})
     writer.finish()
     return path

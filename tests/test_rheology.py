@@ -92,7 +92,8 @@ def test_ramp_releases_return_to_zero_while_reversible(small_ramp):
     assert abs(rel[0]) < 1e-8  # the first, linear level springs back
     s = rh.ramp_summary(pts, runfile.read_parameters(small_ramp), 1.0)
     assert 0 < s["reversible_up_to"] <= s["largest_static_strain"]
-    assert s["G"] == pytest.approx(pts["applied_stress"][0] / pts["strain"][0])
+    assert s["G_first_level"] == pytest.approx(pts["applied_stress"][0] / pts["strain"][0])
+    assert s["G"] == pytest.approx(s["G_first_level"], rel=0.3) and s["G"] > 0
 
 
 def test_ramp_modulus_equals_the_step_strain_modulus_of_the_same_packing(tmp_path):
@@ -108,6 +109,7 @@ def test_ramp_modulus_equals_the_step_strain_modulus_of_the_same_packing(tmp_pat
     o = runfile.read_observables(s, ("shear_stress",))
     g_step, _ = shear_modulus(o["time"], o["shear_stress"], 1e-6, tail=0.05)
     assert g_ramp == pytest.approx(g_step, rel=2e-3)
+    assert runfile.read_parameters(r)["G_linear_positive"] == pytest.approx(g_step, rel=2e-3)
 
 
 def test_interrupted_ramp_resumes_to_the_same_bits(tmp_path):
@@ -129,7 +131,7 @@ def test_interrupted_ramp_resumes_to_the_same_bits(tmp_path):
     for k in stress.RAMP_SERIES:
         np.testing.assert_array_equal(a[k], b[k])
     pa, pb = runfile.read_parameters(ref), runfile.read_parameters(part)
-    assert all(pa[k] == pb[k] for k in pa if k.startswith("yield_stress"))
+    assert all(pa[k] == pb[k] for k in pa if k.startswith(("yield_stress", "G_linear")))
 
 
 # ---------------------------------------------------------------- constant-stress flow
@@ -162,10 +164,23 @@ def test_flow_point_average_matches_every_step(tmp_path):
         protocols.steady_shear(p, SMALL, st, rate=1e-2, strain=1.5, record=Recording(stride=stride))
         paths.append(p)
     full, thin = (rh.flow_point(p, skip_strain=0.3, n_boot=200, rng=0) for p in paths)
-    assert thin["samples"] < full["samples"] / 5
+    assert thin["stored"] < full["stored"] / 5
     assert thin["mean"] == pytest.approx(full["mean"], abs=2 * thin["mean_err"])
     assert thin["max"] == full["max"]  # extrema are stored at any stride
     assert thin["max"] >= thin["mean"] + thin["rms"] > thin["mean"]
+
+
+def test_flow_point_of_an_error_controlled_run_agrees_with_the_fixed_step(tmp_path):
+    """Time averages over non-uniform steps (rosenbrock) against the fixed step's, same packing and rate."""
+    out = {}
+    for name, st in (("fixed", default_settings(2, dt=0.1)),
+                     ("ros", default_settings(2, integrator="rosenbrock", dt=0.1, tol=1e-5))):
+        p = tmp_path / f"{name}.h5"
+        protocols.steady_shear(p, SMALL, st, rate=1e-2, strain=1.5, record=Recording(stride=10))
+        out[name] = rh.flow_point(p, skip_strain=0.3, n_boot=200, rng=0)
+    a, b = out["fixed"], out["ros"]
+    assert b["integrator"] == "rosenbrock" and b["steps"] != a["steps"]
+    assert abs(a["mean"] - b["mean"]) < 3 * math.hypot(a["mean_err"], b["mean_err"])
 
 
 def test_fast_shear_with_deep_overlaps_runs_only_when_allowed(tmp_path):
@@ -188,7 +203,7 @@ def test_ramp_command_end_to_end(tmp_path, capsys):
     assert {b["direction"] for b in out["branches"]} == {"positive", "negative"}
     for b in out["branches"]:
         assert b["yield_stress_low"] < b["yield_stress_high"] and b["G"] > 0
-        assert b["G"] == pytest.approx(b["G_step_strain"], rel=0.2)  # the first level is 2e-3: near linear
+        assert b["G"] == pytest.approx(b["G_step_strain"], rel=2e-3)  # the linear probe
     assert (tmp_path / "out" / "fig6.png").stat().st_size > 1000
     assert main(args) == 0  # a rerun skips every run
     assert capsys.readouterr().err.count(": skipped") == 3
