@@ -151,10 +151,11 @@ def _fits(df, max_rate):
 
     d = df[df["rate"] <= max_rate]
     out = {}
-    for what in ("max", "mean"):
+    for what in ("max", "mean", "drive_max", "drive_mean"):
         for name, fn in (("bingham", fit_bingham), ("herschel_bulkley", fit_herschel_bulkley)):
             try:
-                out[f"{name}_{what}"] = {**fn(d["rate"], d[what], d[f"{what}_err"]), "max_rate": max_rate}
+                err = d[f"{what.replace('drive_', '')}_err"]
+                out[f"{name}_{what}"] = {**fn(d["rate"], d[what], err), "max_rate": max_rate}
             except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
                 out[f"{name}_{what}"] = {"error": str(exc)}
     return out

@@ -51,6 +51,11 @@ def flow_point(path, *, skip_strain: float = 0.5, samples_per_strain: int = 1000
     block bootstrap over ``n_blocks`` contiguous blocks of the window.  ``drift`` is the
     difference of the averages of the window's two halves over its error: |drift| < 2
     says the window is long enough for the average to have settled.
+
+    ``drive_mean`` and ``drive_max`` add to the wall stress (the springs' force on a wall
+    bubble, docs/model.md) the drag ``b v_wall`` of a wall bubble moving at
+    ``v_wall = rate H / 2`` through a background at rest: the force per wall bubble that
+    drives the wall in the constant-stress protocol, where ``<v_j> = 0`` (docs/rheology.md).
     """
     attrs = runfile.read_parameters(path)
     obs = runfile.read_observables(path, ("strain", "shear_stress"))
@@ -66,7 +71,9 @@ def flow_point(path, *, skip_strain: float = 0.5, samples_per_strain: int = 1000
     h = len(x) // 2
     d_err = math.hypot(*block_bootstrap(x[:h], [np.mean], n_blocks // 2, n_boot, rng),
                        *block_bootstrap(x[h:], [np.mean], n_blocks // 2, n_boot, rng))
+    v_wall = 0.5 * rate * float(attrs["H"])
     return {"rate": rate, "drag": str(attrs["drag"]), "dim": int(attrs["dim"]), "n": int(attrs["n"]),
+            "v_wall": v_wall, "drive_mean": float(x.mean()) + v_wall, "drive_max": float(sig[win].max()) + v_wall,
             "integrator": str(attrs["integrator"]), "strain_total": float(strain[-1]), "skip_strain": skip_strain,
             "mean": float(x.mean()), "mean_err": float(mean_err), "max": float(sig[win].max()),
             "max_err": float(max_err), "rms": _rms(x), "rms_err": float(rms_err),

@@ -35,35 +35,51 @@ def plot_fig6(branches: dict, out: str) -> None:
     fig.savefig(out, dpi=150)
 
 
-def plot_fig7(df, sdf, fits: dict, paths, out: str, inset_rates=(1e-5, 1e-3, 1e-1)) -> None:
-    """Average and maximum wall stress vs rate (error bars: rms), fits, Eq. 7; raw sigma(gamma) inset."""
-    from simcore import runfile
-
+def _flow_panel(ax, df, fits, kind):
+    """One panel of Fig. 7: ``kind`` '' (the springs' wall stress) or 'drive_' (with the walls' drag)."""
     from .rheology import eq7_rate
 
-    fig, ax = _figure()
-    ax.errorbar(df["rate"], df["mean"], yerr=df["rms"], fmt="o", ms=4, capsize=2, label="average (bars: rms)")
-    ax.plot(df["rate"], df["max"], "s", ms=4, mfc="none", label="maximum")
-    g = np.logspace(np.log10(df["rate"].min()), np.log10(df["rate"].max()), 200)
-    b = fits.get("bingham_max", {})
+    mean, mx = df[f"{kind}mean"], df[f"{kind}max"]
+    ax.errorbar(df["rate"], mean, yerr=df["rms"], fmt="o", ms=4, capsize=2, label="average (bars: rms)")
+    ax.plot(df["rate"], mx, "s", ms=4, mfc="none", label="maximum")
+    b = fits.get(f"bingham_{kind}max", {})
+    top = df["rate"].max() if kind else min(df["rate"].max(), b.get("max_rate", np.inf))
+    g = np.logspace(np.log10(df["rate"].min()), np.log10(top), 200)  # the springs' fits: their range only
     if "mu_p" in b:
         ax.plot(g, b["sigma_y"] + b["mu_p"] * g, "k-", lw=1,
                 label=rf"Bingham (max): $\sigma_y$={b['sigma_y']:.3g}, $\mu_p$={b['mu_p']:.3g}")
-        sa = b["sigma_y"] * (1 + np.logspace(-4, 3, 300))
-        ax.plot(eq7_rate(sa, b["sigma_y"], b["mu_p"]), sa, "k:", lw=1, label="Eq. 7")
-    h = fits.get("herschel_bulkley_mean", {})
+        if kind:
+            sa = b["sigma_y"] * (1 + np.logspace(-4, 3, 300))
+            ax.plot(eq7_rate(sa, b["sigma_y"], b["mu_p"]), sa, "k:", lw=1, label="Eq. 7")
+    h = fits.get(f"herschel_bulkley_{kind}mean", {})
     if "n" in h:
-        ax.plot(g, h["sigma_y"] + h["k"] * g ** h["n"], "C0--", lw=1, label=f"HB (average): n={h['n']:.2f}")
-    if sdf is not None and len(sdf):
-        moving = sdf[sdf["rate"] > 0]
-        ax.errorbar(moving["rate"], moving["stress"], xerr=moving["rate_err"], fmt="D", ms=4, color="C3",
-                    label="constant stress")
+        ax.plot(g, h["sigma_y"] + h["k"] * g ** h["n"], "C0--", lw=1, label=f"HB (average): n = {h['n']:.2f}")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(r"$\dot\gamma\,\tau_d$")
-    ax.set_ylabel(r"$\sigma$ ($F_0$ per wall bubble)")
-    ax.legend(loc="upper left", fontsize=7)
-    ins = ax.inset_axes([0.62, 0.08, 0.35, 0.32])
+    ax.legend(loc="upper left", fontsize=6)
+
+
+def plot_fig7(df, sdf, fits: dict, paths, out: str, inset_rates=(1e-5, 1e-3, 1e-1)) -> None:
+    """Fig. 7 in two panels: the wall stress of the springs, and the driving stress (springs plus
+    the walls' drag) with Eq. 7 and the constant-stress runs; raw sigma(gamma) of a few rates inset."""
+    from matplotlib.figure import Figure
+
+    from simcore import runfile
+
+    fig = Figure(figsize=(10, 4.2), layout="constrained")
+    left, right = fig.subplots(1, 2)
+    pos = df[df["mean"] > 0]
+    _flow_panel(left, pos, fits, "")
+    left.set_ylabel(r"wall stress $\sigma$ ($F_0$ per wall bubble)")
+    _flow_panel(right, df, fits, "drive_")
+    right.set_ylabel(r"driving stress $\sigma + b\,v_{wall}$")
+    if sdf is not None and len(sdf):
+        moving = sdf[sdf["rate"] > 0]
+        right.errorbar(moving["rate"], moving["stress"], xerr=moving["rate_err"], fmt="D", ms=4, color="C3",
+                       label="constant stress")
+        right.legend(loc="upper left", fontsize=6)
+    ins = left.inset_axes([0.6, 0.08, 0.37, 0.3])
     for path in paths:
         rate = float(runfile.read_parameters(path)["rate"])
         if any(np.isclose(rate, r) for r in inset_rates):
