@@ -59,6 +59,8 @@ def register(subparsers) -> None:
     p.add_argument("--stresses", type=float, nargs="+", default=(), metavar="SIGMA",
                    help="applied stresses of constant-stress runs (default none)")
     p.add_argument("--stress-time", type=float, default=2e4, help="duration of each constant-stress run")
+    p.add_argument("--aspect", type=int, nargs="+", default=[1], metavar="A",
+                   help="wall lengths of the constant-stress runs, in units of the square's (default 1)")
     p.add_argument("--runs-dir", default=os.path.join("data", "results", "runs"))
     p.add_argument("--out-dir", default=os.path.join("data", "results"))
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -80,6 +82,8 @@ def _check(args):
         raise UsageError("--strain must exceed --skip-strain >= 0")
     if any(not (np.isfinite(s) and s > 0) for s in args.stresses) or not args.stress_time > 0:
         raise UsageError("--stresses and --stress-time must be positive")
+    if any(a < 1 for a in args.aspect) or (args.dim == 3 and set(args.aspect) != {1}):
+        raise UsageError("--aspect values must be integers >= 1 (1 in 3-D)")
     if not 0 < args.phi <= 1.2 or not 0 <= args.w < 1:
         raise UsageError("--phi must lie in (0, 1.2] and --w in [0, 1)")
     check_output_dir(args.out_dir)
@@ -108,8 +112,10 @@ def _suffix(dim, drag):
     return ("" if dim == 2 else "_3d") + ("" if drag == "mean-field" else "_contact")
 
 
-def flow_tasks(runs_dir, params, rates, strain, drag, stresses=(), stress_time=2e4):
-    """Steady-shear tasks, one per rate (and constant-stress ones, one per stress)."""
+def flow_tasks(runs_dir, params, rates, strain, drag, stresses=(), stress_time=2e4, aspects=(1,)):
+    """Steady-shear tasks, one per rate (and constant-stress ones, one per stress and wall length)."""
+    import dataclasses
+
     from simcore.protocols import Recording
     from simcore.stress import RampSettings
 
@@ -124,10 +130,13 @@ def flow_tasks(runs_dir, params, rates, strain, drag, stresses=(), stress_time=2
         tasks.append(Task(name=f"rate{r:g}", path=os.path.join(base, f"rate{r:g}_strain{strain:g}.h5"),
                           protocol="steady-shear", params=p, settings=st,
                           options=(("rate", r), ("strain", strain), ("record", Recording(stride=stride)))))
-    for s in stresses:
-        tasks.append(Task(name=f"stress{s:g}", path=os.path.join(base, f"stress{s:g}_t{stress_time:g}.h5"),
-                          protocol="stress-flow", params=p, settings=RampSettings(),
-                          options=(("stress", s), ("t_end", stress_time), ("strain_max", 20.0))))
+    for a in aspects:
+        for s in stresses:
+            tag = f"stress{s:g}" + (f"_aspect{a}" if a != 1 else "")
+            tasks.append(Task(name=tag, path=os.path.join(base, f"{tag}_t{stress_time:g}.h5"),
+                              protocol="stress-flow", params=dataclasses.replace(p, aspect=int(a)),
+                              settings=RampSettings(),
+                              options=(("stress", s), ("t_end", stress_time), ("strain_max", 20.0))))
     return tasks
 
 
@@ -165,7 +174,9 @@ def _print(df, sdf, fits):
     cols = ["rate", "mean", "mean_err", "max", "max_err", "rms", "drift", "steps", "wall_s"]
     print(df[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     if len(sdf):
-        print(sdf[["stress", "rate", "rate_err", "static", "strain_final", "wall_s"]].to_string(
+        print(sdf[[c for c in ("aspect", "stress", "rate", "rate_err", "rate_cv", "eq7_rate", "static", "strain_final",
+                               "wall_s")
+                   if c in sdf]].to_string(
             index=False, float_format=lambda v: f"{v:.4g}"))
     for key, f in fits.items():
         if "error" in f:
@@ -194,7 +205,8 @@ def _run(args):
 
     rates = _check(args)
     params = SystemParams(n=args.n, phi=args.phi, w=args.w, dim=args.dim, seed=args.seed)
-    tasks = flow_tasks(args.runs_dir, params, rates, args.strain, args.drag, args.stresses, args.stress_time)
+    tasks = flow_tasks(args.runs_dir, params, rates, args.strain, args.drag, args.stresses, args.stress_time,
+                       args.aspect)
     t0 = time.perf_counter()
     print(f"flow: {len(rates)} rates, {len(args.stresses)} stresses, {args.dim}-D {args.drag}, N = {args.n}, "
           f"strain {args.strain:g} per rate", flush=True)
@@ -205,6 +217,11 @@ def _run(args):
     if not len(df):
         raise UsageError("every run failed; nothing to analyse")
     fits = _fits(df, args.fit_max_rate)
+    b = fits.get("bingham_drive_max", {})
+    if len(sdf) and "mu_p" in b:
+        from .rheology import eq7_rate
+
+        sdf["eq7_rate"] = eq7_rate(sdf["stress"], b["sigma_y"], b["mu_p"])
     sfx = _suffix(args.dim, args.drag)
     os.makedirs(args.out_dir, exist_ok=True)
     df.to_csv(os.path.join(args.out_dir, f"flow{sfx}.csv"), index=False)

@@ -154,21 +154,24 @@ def ramp_summary(points: dict, attrs: dict, sign: float) -> dict:
             "stop": str(attrs.get(f"yield_stress_{key}_stop", "incomplete"))}
 
 
-def flow_rate(path, *, skip: float = 0.25, n_blocks: int = 10, n_boot: int = 500, rng=None) -> dict:
+def flow_rate(path, *, skip: float = 0.25, n_blocks: int = 10, n_boot: int = 500, rng=None,
+              windows: int = 50) -> dict:
     """Mean strain rate of a constant-stress run: the strain gained over the time after ``skip`` t_final.
 
-    Error: block bootstrap of the per-sample strain increments.  A run that came to rest
-    has rate 0 (``static``).
+    Error: block bootstrap of the per-sample strain increments.  ``rate_cv``: the standard
+    deviation of the rate over ``windows`` equal stretches of that time, over the mean (how
+    steady the flow is).  A run that came to rest has rate 0 (``static``).
     """
     attrs = runfile.read_parameters(path)
     obs = runfile.read_observables(path, ("strain",))
     t, g = obs["time"], obs["strain"]
-    out = {"stress": float(attrs["stress"]), "t_final": float(attrs["t_final"]), "static": bool(attrs["static"]),
+    out = {"stress": float(attrs["stress"]), "aspect": int(attrs.get("aspect", 1)), "t_final": float(attrs["t_final"]), "static": bool(attrs["static"]),
            "strain_final": float(attrs["strain_final"])}
     sel = t >= skip * t[-1]
     if out["static"] or sel.sum() < 2 * n_blocks:
-        return {**out, "rate": 0.0 if out["static"] else math.nan, "rate_err": math.nan}
+        return {**out, "rate": 0.0 if out["static"] else math.nan, "rate_err": math.nan, "rate_cv": math.nan}
     dg, dt = np.diff(g[sel]), np.diff(t[sel])
     rate = dg.sum() / dt.sum()
     err, = block_bootstrap(dg / dt.mean(), [np.mean], n_blocks, n_boot, rng)
-    return {**out, "rate": float(rate), "rate_err": float(err)}
+    w = [c.sum() / d.sum() for c, d in zip(np.array_split(dg, windows), np.array_split(dt, windows)) if d.sum() > 0]
+    return {**out, "rate": float(rate), "rate_err": float(err), "rate_cv": float(np.std(w) / abs(rate))}

@@ -302,7 +302,8 @@ class Run:
         h = p.get("h_over_l")
         params = SystemParams(n=self.n, phi=float(p["phi"]), w=float(p["w"]), dim=self.dim,
                               alpha=float(p.get("alpha", 2.0)), seed=int(p.get("seed", 0)),
-                              h_over_l=float(h) if isinstance(h, (int, float)) else None)
+                              h_over_l=float(h) if isinstance(h, (int, float)) else None,
+                              aspect=int(p.get("aspect", 1)))
         return System(params, f.pos.copy(), f.radius.copy(), f.role.copy())
 
     def __repr__(self):

@@ -241,7 +241,8 @@ def resume(path, progress=None):
     hol = params_attrs["h_over_l"]
     params = SystemParams(n=int(params_attrs["n"]), phi=float(params_attrs["phi"]), w=float(params_attrs["w"]),
                           dim=int(params_attrs["dim"]), alpha=float(params_attrs["alpha"]),
-                          seed=int(params_attrs["seed"]), h_over_l=None if hol == "default" else float(hol))
+                          seed=int(params_attrs["seed"]), h_over_l=None if hol == "default" else float(hol),
+                          aspect=int(params_attrs.get("aspect", 1)))
     settings = IntegratorSettings(integrator=params_attrs["integrator"], dt=float(params_attrs["dt"]),
                                   tol=float(params_attrs["tolerance"]), dt_max=float(params_attrs["dt_max"]),
                                   drag=params_attrs["drag"], beta=float(params_attrs["beta"]),

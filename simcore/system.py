@@ -43,7 +43,13 @@ class SystemParams:
     seed : int
         Fixes every radius, and so every bit of the built system.
     h_over_l : float or None
-        Wall separation ``H / L``; None gives the project's ``(n - 1) / n``.
+        Wall separation ``H`` over the box height ``L / aspect``; None gives the project's
+        ``(n - 1) / n``.
+    aspect : int
+        Wall length in units of the square's (2-D): each wall holds ``aspect * n`` bubbles and
+        the bulk ``aspect * n * (n - 2)``, in a box ``L = aspect * L_square`` wide and
+        ``L_square`` high at the same phi (the paper's "large aspect ratio" for a steadier
+        constant-stress flow, Sec. V).  Default 1: the paper's N x N.
     """
 
     n: int = 12
@@ -53,6 +59,7 @@ class SystemParams:
     alpha: float = 2.0
     seed: int = 0
     h_over_l: float | None = None
+    aspect: int = 1
 
     def __post_init__(self):
         for name in ("phi", "w", "alpha"):
@@ -72,30 +79,32 @@ class SystemParams:
             raise ValueError(f"alpha must be > 1 for a repulsive force that vanishes at contact, got {self.alpha}")
         if self.h_over_l is not None and not (0 < self.h_over_l <= 1):
             raise ValueError(f"h_over_l must lie in (0, 1], got {self.h_over_l}")
+        if not isinstance(self.aspect, (int, np.integer)) or self.aspect < 1 or (self.aspect > 1 and self.dim != 2):
+            raise ValueError(f"aspect must be an integer >= 1 (and 1 in 3-D), got {self.aspect!r}")
         if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
 
     @property
     def n_wall(self) -> int:
-        return self.n ** (self.dim - 1)
+        return self.aspect * self.n ** (self.dim - 1)
 
     @property
     def n_bulk(self) -> int:
-        return self.n**self.dim - 2 * self.n_wall
+        return self.n_total - 2 * self.n_wall
 
     @property
     def n_total(self) -> int:
-        return self.n**self.dim
+        return self.aspect * self.n**self.dim
 
     @property
     def L(self) -> float:
-        """Periodic length: ``phi = n**d <v_d R**d> / L**d`` (docs/model.md "Geometry")."""
-        return box_length(self.n, self.phi, self.w, self.dim)
+        """Periodic length: ``phi = n**d <v_d R**d> / L**d`` (docs/model.md "Geometry"), times ``aspect``."""
+        return self.aspect * box_length(self.n, self.phi, self.w, self.dim)
 
     @property
     def H(self) -> float:
         ratio = (self.n - 1) / self.n if self.h_over_l is None else self.h_over_l
-        return self.L * ratio
+        return self.L / self.aspect * ratio
 
 
 def radius_moment(w: float, dim: int) -> float:
@@ -195,7 +204,7 @@ class System:
     def gas_fraction(self) -> float:
         """``phi`` realised by the radii: ``v_d sum R**d / L**d``."""
         d = self.dim
-        return sphere_volume(d) * float(np.sum(self.radius**d)) / self.L**d
+        return sphere_volume(d) * float(np.sum(self.radius**d)) / (self.L**d / self.params.aspect)
 
 
 def _lattice(n: int, dim: int, L: float, shift: float) -> np.ndarray:
@@ -230,9 +239,10 @@ def build_system(params: SystemParams) -> System:
     bottom = draw_group_radii(n_wall, p.w, d, rng)
     top = draw_group_radii(n_wall, p.w, d, rng)
     bulk = draw_group_radii(n_bulk, p.w, d, rng)
-    rows = [_place(_lattice(p.n, d, L, 0.5 * (j % 2)), j * H / (p.n - 1), d) for j in range(1, p.n - 1)]
-    pos = np.concatenate(rows + [_place(_lattice(p.n, d, L, 0.0), 0.0, d),
-                                 _place(_lattice(p.n, d, L, 0.0), H, d)])
+    nx = p.aspect * p.n
+    rows = [_place(_lattice(nx, d, L, 0.5 * (j % 2)), j * H / (p.n - 1), d) for j in range(1, p.n - 1)]
+    pos = np.concatenate(rows + [_place(_lattice(nx, d, L, 0.0), 0.0, d),
+                                 _place(_lattice(nx, d, L, 0.0), H, d)])
     radius = np.concatenate([bulk, bottom, top])
     role = np.concatenate([np.zeros(n_bulk), -np.ones(n_wall), np.ones(n_wall)]).astype(np.int8)
     return System(p, np.ascontiguousarray(pos), radius, role)

@@ -211,13 +211,15 @@ def test_ramp_command_end_to_end(tmp_path, capsys):
 
 def test_flow_command_end_to_end(tmp_path, capsys):
     args = ["flow", "--n", "5", "--rates", "1e-2", "3e-2", "1e-1", "3e-1", "--strain", "1.2", "--skip-strain", "0.3",
-            "--fit-max-rate", "1", "--stresses", "0.1", "--stress-time", "300", "--scheduler", "serial",
+            "--fit-max-rate", "1", "--stresses", "0.1", "--stress-time", "300", "--aspect", "1", "2",
+            "--scheduler", "serial",
             "--runs-dir", str(tmp_path / "runs"), "--out-dir", str(tmp_path / "out"), "--json", "--bootstrap", "100"]
     assert main(args) == 0
     out = json.loads(capsys.readouterr().out)
     assert [p["rate"] for p in out["points"]] == [1e-2, 3e-2, 1e-1, 3e-1]
     assert "sigma_y" in out["fits"]["bingham_max"]
-    assert out["stress_controlled"][0]["rate"] > 0
+    sc = out["stress_controlled"]
+    assert [r["aspect"] for r in sc] == [1, 2] and all(r["rate"] > 0 and r["rate_cv"] >= 0 for r in sc)
     assert (tmp_path / "out" / "fig7.png").stat().st_size > 1000
     assert (tmp_path / "out" / "flow_fits.csv").exists()
 
@@ -230,3 +232,35 @@ def test_rheology_commands_refuse_bad_input_before_any_work(tmp_path, tmp_path_f
     assert main(["ramp", "--stress-step", "0", "--runs-dir", str(tmp_path)]) == 2
     assert main(["ramp", "--out-dir", str(blocker / "out"), "--runs-dir", str(tmp_path)]) == 2
     assert not any(tmp_path.iterdir())
+
+
+# ---------------------------------------------------------------- against the paper (pytest -m validate)
+@pytest.mark.validate
+def test_ramp_yield_stress_and_reversibility_match_the_paper(tmp_path, capsys):
+    """12 x 12, phi = 1, w = 0.75, four packings x two directions (about 4 minutes on 2 cores).
+
+    The paper's single packing: yield stress slightly below 0.013, reversible up to a strain
+    of 0.03.  Each must lie within two standard deviations of our eight branches; the
+    linear probe equals the step-strain G of the same packing."""
+    assert main(["ramp", "--seeds", "4", "--runs-dir", str(tmp_path / "runs"), "--out-dir", str(tmp_path),
+                 "--json", "--no-figures"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    sp = out["spread"]
+    for key, paper in (("yield_stress_high", 0.013), ("reversible_up_to", 0.03)):
+        assert abs(sp[key]["mean"] - paper) < 2 * sp[key]["sd"], (key, sp[key])
+    for b in out["branches"]:
+        assert b["G"] == pytest.approx(b["G_step_strain"], rel=1e-3)
+        assert b["yield_stress_high"] - b["yield_stress_low"] == pytest.approx(2e-4)
+
+
+@pytest.mark.validate
+def test_flow_curve_matches_the_papers_bingham_fit(tmp_path, capsys):
+    """Fig. 7's Bingham fit of the maximum: sigma_y = 0.01, mu_p = 10 tau_d (given to one and two
+    figures).  Our driving stress (springs plus the walls' drag) must give both to that precision;
+    the springs alone give a plastic viscosity two orders smaller (about 2 minutes)."""
+    assert main(["flow", "--runs-dir", str(tmp_path / "runs"), "--out-dir", str(tmp_path), "--json",
+                 "--no-figures"]) == 0
+    fits = json.loads(capsys.readouterr().out)["fits"]
+    b = fits["bingham_drive_max"]
+    assert abs(b["sigma_y"] - 0.01) < 0.005 and abs(b["mu_p"] - 10.0) < 1.0
+    assert fits["bingham_max"]["mu_p"] < 0.05 * b["mu_p"]

@@ -69,3 +69,16 @@ def test_paper_dynamics_minimiser_reaches_the_same_kind_of_minimum():
     s = build_system(SystemParams(n=6, phi=1.0, seed=2))
     rep = equilibrate(s, FireSettings(method="overdamped", dt0=0.2, ftol=1e-10))
     assert rep[-1].converged and rep[-1].iterations > 0
+
+
+def test_aspect_widens_the_walls_at_the_same_phi_and_height():
+    from simcore.system import SystemParams, build_system
+
+    sq, wide = SystemParams(n=6, phi=0.95, seed=2), SystemParams(n=6, phi=0.95, seed=2, aspect=3)
+    s = build_system(wide)
+    assert (wide.n_wall, wide.n_bulk, s.pos.shape[0]) == (18, 72, 108)
+    assert wide.L == pytest.approx(3 * sq.L) and wide.H == pytest.approx(sq.H)
+    assert s.gas_fraction() == pytest.approx(0.95, rel=1e-13)
+    assert np.all((s.pos[:, 0] >= 0) & (s.pos[:, 0] < wide.L))
+    with pytest.raises(ValueError, match="aspect"):
+        SystemParams(n=6, dim=3, aspect=2)
