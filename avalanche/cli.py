@@ -57,6 +57,16 @@ def check_scheduler(address, timeout=5.0):
         raise UsageError(f"no Dask scheduler answers at {address} ({exc})") from None
 
 
+def check_sweep(args):
+    """The checks every reproduction sweep shares: the packing's phi and w, --out-dir, --runs-dir and
+    --scheduler, before any work."""
+    if not 0 < args.phi <= 1.2 or not 0 <= args.w < 1:
+        raise UsageError("--phi must lie in (0, 1.2] and --w in [0, 1)")
+    check_output_dir(args.out_dir)
+    check_output_dir(args.runs_dir, "runs directory")
+    check_scheduler(args.scheduler)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with the project's one-line errors (no usage dump)."""
 

@@ -26,7 +26,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError, check_output_dir, check_scheduler
+from .cli import UsageError, check_sweep
 
 __all__ = ["register", "run", "flow_tasks", "rate_settings", "DEFAULT_RATES"]
 
@@ -84,11 +84,7 @@ def _check(args):
         raise UsageError("--stresses and --stress-time must be positive")
     if any(a < 1 for a in args.aspect) or (args.dim == 3 and set(args.aspect) != {1}):
         raise UsageError("--aspect values must be integers >= 1 (1 in 3-D)")
-    if not 0 < args.phi <= 1.2 or not 0 <= args.w < 1:
-        raise UsageError("--phi must lie in (0, 1.2] and --w in [0, 1)")
-    check_output_dir(args.out_dir)
-    check_output_dir(args.runs_dir, "runs directory")
-    check_scheduler(args.scheduler)
+    check_sweep(args)
     return sorted(set(rates))
 
 

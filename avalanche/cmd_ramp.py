@@ -24,7 +24,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError, check_output_dir, check_scheduler
+from .cli import UsageError, check_sweep
 
 __all__ = ["register", "run", "ramp_tasks", "analyse_ramp"]
 
@@ -62,11 +62,7 @@ def _check(args):
         raise UsageError("--n must be >= 3 and --seeds >= 1")
     if not (args.stress_step > 0 and args.strain_limit > 0):
         raise UsageError("--stress-step and --strain-limit must be positive")
-    if not 0 < args.phi <= 1.2 or not 0 <= args.w < 1:
-        raise UsageError("--phi must lie in (0, 1.2] and --w in [0, 1)")
-    check_output_dir(args.out_dir)
-    check_output_dir(args.runs_dir, "runs directory")
-    check_scheduler(args.scheduler)
+    check_sweep(args)
 
 
 def ramp_tasks(runs_dir, *, n, phi, w, seeds, seed0, stress_step, strain_limit, method, release=True):

@@ -104,18 +104,21 @@ def fit_bingham(rate, sigma, err) -> dict:
 
 
 def fit_herschel_bulkley(rate, sigma, err) -> dict:
-    """Weighted fit of ``sigma = sigma_y + k rate**n``: estimates, 95 % intervals, chi2, AIC."""
+    """Weighted fit of ``sigma = sigma_y + k rate**n`` (``sigma_y >= 0``): estimates, 95 % intervals, chi2, AIC.
+
+    An estimate at a bound (``at_bound``) has no meaningful interval."""
     rate, sigma, err = (np.asarray(a, float) for a in (rate, sigma, err))
 
     def model(g, sy, k, n):
         return sy + k * g ** n
 
     b = fit_bingham(rate, sigma, err)
-    p0 = (max(b["sigma_y"], 0.5 * sigma.min()), max(b["mu_p"], 1e-3), 0.5)
+    p0 = (min(max(b["sigma_y"], 0.5 * sigma.min()), sigma.min()), max(b["mu_p"], 1e-3), 0.5)
     p, cov = optimize.curve_fit(model, rate, sigma, p0=p0, sigma=err, absolute_sigma=True, maxfev=20000,
-                                bounds=([-np.inf, 0.0, 0.01], [np.inf, np.inf, 3.0]))
+                                bounds=([0.0, 0.0, 0.01], [np.inf, np.inf, 3.0]))
     chi2 = float(np.sum(((sigma - model(rate, *p)) / err) ** 2))
-    return _fit_summary(("sigma_y", "k", "n"), p, cov, chi2, len(rate) - 3, len(rate))
+    out = _fit_summary(("sigma_y", "k", "n"), p, cov, chi2, len(rate) - 3, len(rate))
+    return {**out, "at_bound": bool(p[0] <= 1e-12 or p[2] <= 0.0100001 or p[2] >= 2.99999)}
 
 
 def eq7_rate(sigma_a, sigma_y: float, mu: float) -> np.ndarray:
