@@ -31,6 +31,7 @@ import numpy as np
 from . import runfile
 from .cells import build_pairs, wrap
 from .forces import forces, wall_stress
+from .interrupt import DeferredInterrupt
 from .minimize import FireSettings, run_relax
 from .settings import RampDrive, default_settings
 from .system import SystemParams
@@ -172,6 +173,14 @@ def stress_ramp(path, params: SystemParams, settings: RampSettings | None = None
         writer = runfile.Writer(path, RAMP_SERIES, frames=True)
         index = sum(b.k for b in branches.values())
     done = runfile.read_parameters(path)
+    with DeferredInterrupt() as stop:
+        _branches(system, e_wall, writer, signs, branches, index, done, rs, drive, slip_factor, release, progress, stop)
+    writer.finish()
+    return path
+
+
+def _branches(system, e_wall, writer, signs, branches, index, done, rs, drive, slip_factor, release, progress, stop):
+    """The ramp's branches in turn; each one's yield bracket goes to the file as it ends."""
     for sign in signs:
         if f"yield_stress_{_key(sign)}_stop" in done:
             continue  # finished before an interruption
@@ -181,18 +190,17 @@ def stress_ramp(path, params: SystemParams, settings: RampSettings | None = None
             writer.annotate({f"G_linear_{k}": sign * LINEAR_PROBE / dg if rep.status == 0 else math.nan})
         b = branches.get(sign) or _Branch(sign, system.pos.copy())
         (low, high, why), index = _ramp_branch(system, e_wall, writer, b, index, rs, drive, slip_factor, release,
-                                               progress)
+                                               progress, stop)
         writer.annotate({f"yield_stress_{k}_low": low, f"yield_stress_{k}_high": high, f"yield_stress_{k}_stop": why})
-    writer.finish()
-    return path
 
 
 def _key(sign) -> str:
     return "positive" if sign > 0 else "negative"
 
 
-def _ramp_branch(system, e_wall, writer, b: _Branch, index, rs, drive, slip_factor, release, progress):
-    """Raise the stress of one branch until it flows; returns ((low, high, why), next index)."""
+def _ramp_branch(system, e_wall, writer, b: _Branch, index, rs, drive, slip_factor, release, progress, stop):
+    """Raise the stress of one branch until it flows; returns ((low, high, why), next index).
+    A Ctrl-C (``stop``, :class:`simcore.interrupt.DeferredInterrupt`) takes effect after the level in hand."""
     while b.k < drive.max_points:
         sigma = b.sign * (b.k + 1) * drive.stress_step
         rep, dg = _relax(system, b.pos, sigma, rs, drive.strain_limit)
@@ -220,6 +228,7 @@ def _ramp_branch(system, e_wall, writer, b: _Branch, index, rs, drive, slip_fact
         b.last_static = sigma
         if progress is not None:
             progress({"sigma": sigma, "strain": b.gamma, "slip": slip, "points": index, "released": released})
+        stop.check()
     return (abs(b.last_static), math.nan, "max_points"), index
 
 
