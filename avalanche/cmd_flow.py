@@ -34,8 +34,10 @@ DEFAULT_RATES = tuple(float(f"{r:.3g}") for r in np.logspace(-5, 1, 13))
 #: strain per step of the fast runs, and strain between uniform samples
 STRAIN_PER_STEP = 1e-3
 SAMPLE_STRAIN = 1e-3
-#: local error tolerance of the error-controlled flow runs (length units)
+#: local error tolerance of the error-controlled flow runs (length units), and the rate below which
+#: they replace the fixed step outside 2-D mean-field
 ERROR_TOL = 1e-5
+ERROR_CONTROLLED_BELOW = 1e-3
 
 
 def register(subparsers) -> None:
@@ -91,15 +93,16 @@ def _check(args):
 def rate_settings(rate: float, dim: int, drag: str):
     """The settings of one flow run (docs/rheology.md).
 
-    2-D mean-field: the steady-shear default (fixed-step trapezoid-jacobi) with a step of
-    at most 1e-3 strain.  Otherwise 'rosenbrock' at ``ERROR_TOL``: the default there is the
-    fixed-step sparse trapezoid, whose conjugate-gradient solve every 0.1 tau_d makes the
-    slow rates cost hours (benchmarks/results/flow_cost.csv).
+    The steady-shear default scheme with a step of at most 1e-3 strain; except below
+    ``ERROR_CONTROLLED_BELOW`` outside 2-D mean-field, where 'rosenbrock' at ``ERROR_TOL``
+    replaces the fixed-step sparse trapezoid (its conjugate-gradient solve every 0.1 tau_d
+    is 3.3 times (contact drag) and 1.9 times (3-D) slower at rate 1e-4 for the same
+    averages; about even at 1e-3; benchmarks/results/flow_cost.csv).
     """
     from simcore.settings import DEFAULT_DT, default_settings
 
     dt = float(f"{min(DEFAULT_DT['steady-shear'], STRAIN_PER_STEP / rate):.6g}")
-    if dim == 2 and drag == "mean-field":
+    if (dim == 2 and drag == "mean-field") or rate >= ERROR_CONTROLLED_BELOW:
         return default_settings(dim, drag, dt=dt, allow_deep_overlaps=True)
     return default_settings(dim, drag, integrator="rosenbrock", dt=dt, tol=ERROR_TOL, allow_deep_overlaps=True)
 

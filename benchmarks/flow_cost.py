@@ -2,12 +2,13 @@
 
 For each scene (drag, dimension, N) and rate, one equilibrated packing is sheared to
 ``--strain`` by the scene's default fixed step (``dt = min(0.1, 1e-3 / rate)``), by the same
-scheme at a quarter of that step (the reference), and by ``rosenbrock`` at each ``--tols``;
+scheme at ``1 / --ref-factor`` of that step (the reference), and by ``rosenbrock`` at each ``--tols``;
 side by side in one process.  Per run: wall seconds, steps, and the time-averaged and maximum
 wall stress over strain >= ``--skip`` (``avalanche.rheology.flow_point``) with their
 differences from the reference.
 
     python benchmarks/flow_cost.py                 # contact 2-D N = 12, mean-field 3-D N = 6; rates 1e-4, 1e-2
+    python benchmarks/flow_cost.py --rates 1e-4 1e-3 --strain 1 --skip 0.2 --ref-factor 2
 
 Writes ``benchmarks/results/flow_cost.csv`` (the CPU model on its first line).
 """
@@ -51,6 +52,7 @@ def main(argv=None):
     ap.add_argument("--strain", type=float, default=0.3)
     ap.add_argument("--skip", type=float, default=0.1)
     ap.add_argument("--tols", type=float, nargs="+", default=[1e-5, 1e-6])
+    ap.add_argument("--ref-factor", type=float, default=4.0, help="the reference's step is the fixed step over this")
     ap.add_argument("-o", "--out", default=os.path.join(HERE, "results", "flow_cost.csv"))
     a = ap.parse_args(argv)
     rows = []
@@ -62,7 +64,7 @@ def main(argv=None):
             for rate in a.rates:
                 dt = min(0.1, 1e-3 / rate)
                 fixed = default_settings(dim, drag, dt=dt, allow_deep_overlaps=True)
-                runs = [("reference", default_settings(dim, drag, dt=dt / 4, allow_deep_overlaps=True)),
+                runs = [("reference", default_settings(dim, drag, dt=dt / a.ref_factor, allow_deep_overlaps=True)),
                         (f"{fixed.integrator} dt={dt:g}", fixed)]
                 runs += [(f"rosenbrock tol={t:g}", default_settings(dim, drag, integrator="rosenbrock", dt=dt, tol=t,
                                                                     allow_deep_overlaps=True)) for t in a.tols]
