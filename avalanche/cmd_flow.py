@@ -148,9 +148,9 @@ def _points(tasks, results, skip, n_boot, rng):
             print(f"FAILED {r.name}: {r.error}")
             continue
         if t.protocol == "steady-shear":
-            rows.append({**flow_point(t.path, skip_strain=skip, n_boot=n_boot, rng=rng), "wall_s": r.wall_s})
+            rows.append({**flow_point(t.path, skip_strain=skip, n_boot=n_boot, rng=rng), "wall_s": r.run_wall_s})
         else:
-            srows.append({**flow_rate(t.path, n_boot=n_boot, rng=rng), "wall_s": r.wall_s})
+            srows.append({**flow_rate(t.path, n_boot=n_boot, rng=rng), "wall_s": r.run_wall_s})
     return pd.DataFrame(rows), pd.DataFrame(srows)
 
 

@@ -113,7 +113,7 @@ def _tables(tasks, results):
         elif t.protocol == "step-strain":
             g_step[t.params.seed] = r.analysis["G"]
         else:
-            rows.append({**r.analysis, "wall_s": r.wall_s, "path": t.path})
+            rows.append({**r.analysis, "wall_s": r.run_wall_s, "path": t.path})
             for sign, pts in ramp_points(t.path).items():
                 points.append(pd.DataFrame({"seed": t.params.seed, **pts}))
     df = pd.DataFrame(rows)

@@ -76,8 +76,9 @@ def plot_fig7(df, sdf, fits: dict, paths, out: str, inset_rates=(1e-5, 1e-3, 1e-
     right.set_ylabel(r"driving stress $\sigma + b\,v_{wall}$")
     if sdf is not None and len(sdf):
         moving = sdf[sdf["rate"] > 0]
-        right.errorbar(moving["rate"], moving["stress"], xerr=moving["rate_err"], fmt="D", ms=4, color="C3",
-                       label="constant stress")
+        for (a, d), color in zip(moving.groupby("aspect"), ("C3", "C2", "C4", "C5")):
+            right.errorbar(d["rate"], d["stress"], xerr=d["rate_err"], fmt="D", ms=4 - 0.6 * (a > 1), color=color,
+                           label=f"constant stress, walls {a} x" if a > 1 else "constant stress")
         right.legend(loc="upper left", fontsize=6)
     ins = left.inset_axes([0.6, 0.08, 0.37, 0.3])
     for path in paths:
