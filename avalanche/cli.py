@@ -57,11 +57,32 @@ def check_scheduler(address, timeout=5.0):
         raise UsageError(f"no Dask scheduler answers at {address} ({exc})") from None
 
 
+def add_sweep_arguments(p, figure: str) -> None:
+    """The options every rheology reproduction shares: the packing (--n, --phi, --w), where the run
+    files and results go, the Dask scheduler, --json and --no-figures (checked by :func:`check_sweep`)."""
+    p.add_argument("--n", type=int, default=12, help="bubbles per side (default 12, as the paper)")
+    p.add_argument("--phi", type=float, default=1.0, help="gas fraction (default 1.0)")
+    p.add_argument("--w", type=float, default=0.75, help="radius distribution width (default 0.75)")
+    p.add_argument("--runs-dir", default=os.path.join("data", "results", "runs"),
+                   help="where run files live (default data/results/runs)")
+    p.add_argument("--out-dir", default=os.path.join("data", "results"),
+                   help="where the tables and figures go (default data/results)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="Dask scheduler address, or 'serial' (default: a LocalCluster)")
+    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    p.add_argument("--no-figures", action="store_true", help=f"skip {figure}")
+
+
 def check_sweep(args):
     """The checks every reproduction sweep shares: the packing's phi and w, --out-dir, --runs-dir and
     --scheduler, before any work."""
+    if args.n < 3:
+        raise UsageError("--n must be >= 3")
     if not 0 < args.phi <= 1.2 or not 0 <= args.w < 1:
         raise UsageError("--phi must lie in (0, 1.2] and --w in [0, 1)")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError("--workers must be >= 1")
     check_output_dir(args.out_dir)
     check_output_dir(args.runs_dir, "runs directory")
     check_scheduler(args.scheduler)

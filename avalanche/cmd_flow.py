@@ -26,7 +26,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError, check_sweep
+from .cli import UsageError, add_sweep_arguments, check_sweep
 
 __all__ = ["register", "run", "flow_tasks", "rate_settings", "DEFAULT_RATES"]
 
@@ -46,9 +46,7 @@ def register(subparsers) -> None:
         description="Steady shear of one packing over a grid of strain rates; average, maximum and rms "
                     "wall stress with block-bootstrap errors; Bingham and Herschel-Bulkley fits; "
                     "optionally constant-stress runs (docs/rheology.md).")
-    p.add_argument("--n", type=int, default=12, help="bubbles per side (default 12, as the paper)")
-    p.add_argument("--phi", type=float, default=1.0, help="gas fraction (default 1.0)")
-    p.add_argument("--w", type=float, default=0.75, help="radius distribution width (default 0.75)")
+    add_sweep_arguments(p, "fig7.png")
     p.add_argument("--seed", type=int, default=0, help="the packing (default 0)")
     p.add_argument("--dim", type=int, default=2, choices=[2, 3])
     p.add_argument("--drag", default="mean-field", choices=["mean-field", "contact"])
@@ -63,20 +61,11 @@ def register(subparsers) -> None:
     p.add_argument("--stress-time", type=float, default=2e4, help="duration of each constant-stress run")
     p.add_argument("--aspect", type=int, nargs="+", default=[1], metavar="A",
                    help="wall lengths of the constant-stress runs, in units of the square's (default 1)")
-    p.add_argument("--runs-dir", default=os.path.join("data", "results", "runs"))
-    p.add_argument("--out-dir", default=os.path.join("data", "results"))
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="Dask scheduler address, or 'serial' (default: a LocalCluster)")
-    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes")
     p.add_argument("--bootstrap", type=int, default=500, metavar="B", help="bootstrap replicates (default 500)")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
-    p.add_argument("--no-figures", action="store_true", help="skip the figure")
     p.set_defaults(func=run)
 
 
 def _check(args):
-    if args.n < 3:
-        raise UsageError("--n must be >= 3")
     rates = args.rates or DEFAULT_RATES
     if any(not (np.isfinite(r) and r > 0) for r in rates):
         raise UsageError("--rates must be positive")

@@ -24,7 +24,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError, check_sweep
+from .cli import UsageError, add_sweep_arguments, check_sweep
 
 __all__ = ["register", "run", "ramp_tasks", "analyse_ramp"]
 
@@ -36,9 +36,7 @@ def register(subparsers) -> None:
         "ramp", help="reproduce the stress ramp (Fig. 6): static strain vs stress, G, reversibility, yield stress",
         description="Constant-stress ramps in both directions for one or more packings, with the "
                     "paper's overdamped dynamics (docs/rheology.md).")
-    p.add_argument("--n", type=int, default=12, help="bubbles per side (default 12, as the paper)")
-    p.add_argument("--phi", type=float, default=1.0, help="gas fraction (default 1.0)")
-    p.add_argument("--w", type=float, default=0.75, help="radius distribution width (default 0.75)")
+    add_sweep_arguments(p, "fig6.png")
     p.add_argument("--seeds", type=int, default=1, metavar="K", help="realisations (default 1)")
     p.add_argument("--seed0", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--stress-step", type=float, default=2e-4, help="stress increment (default 2e-4)")
@@ -47,19 +45,12 @@ def register(subparsers) -> None:
     p.add_argument("--method", default="overdamped", choices=["overdamped", "fire"],
                    help="relaxation of each level (default overdamped: the paper's Eq. 3)")
     p.add_argument("--no-release", action="store_true", help="skip the release of each level")
-    p.add_argument("--runs-dir", default=os.path.join("data", "results", "runs"))
-    p.add_argument("--out-dir", default=os.path.join("data", "results"))
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="Dask scheduler address, or 'serial' (default: a LocalCluster)")
-    p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
-    p.add_argument("--no-figures", action="store_true", help="skip fig6.png")
     p.set_defaults(func=run)
 
 
 def _check(args):
-    if args.n < 3 or args.seeds < 1:
-        raise UsageError("--n must be >= 3 and --seeds >= 1")
+    if args.seeds < 1:
+        raise UsageError("--seeds must be >= 1")
     if not (args.stress_step > 0 and args.strain_limit > 0):
         raise UsageError("--stress-step and --strain-limit must be positive")
     check_sweep(args)
