@@ -33,14 +33,16 @@ def leftovers(directory):
 
 def test_ctrl_c_in_the_time_loop_stops_at_a_checkpoint_and_resumes(tmp_path):
     out = tmp_path / "run.h5"
+    # a run long enough that the signal lands inside the time loop on a fast machine too (a short
+    # one can finish before the signal is sent)
     proc = subprocess.Popen([sys.executable, "-m", "avalanche.cli", "simulate", "steady-shear", "--n", "6",
-                             "--strain", "4", "--rate", "1e-4", "--quiet", "-o", str(out)],
+                             "--strain", "40", "--rate", "1e-4", "--quiet", "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 240
     while not out.exists():  # the file appears at the run's first checkpoint
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.05)
-    time.sleep(0.5)
+    time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
