@@ -31,13 +31,20 @@ def leftovers(directory):
     return sorted(p for p in os.listdir(directory) if ".partial-" in p)
 
 
+def _default_sigint():
+    """SIGINT as a terminal delivers it: a test suite started in the background (``cmd &``) runs with
+    SIGINT ignored, which its children inherit, and Python then installs no handler of its own."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_in_the_time_loop_stops_at_a_checkpoint_and_resumes(tmp_path):
     out = tmp_path / "run.h5"
     # a run long enough that the signal lands inside the time loop on a fast machine too (a short
     # one can finish before the signal is sent)
     proc = subprocess.Popen([sys.executable, "-m", "avalanche.cli", "simulate", "steady-shear", "--n", "6",
                              "--strain", "40", "--rate", "1e-4", "--quiet", "-o", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
     deadline = time.monotonic() + 240
     while not out.exists():  # the file appears at the run's first checkpoint
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
