@@ -137,7 +137,6 @@ def run_task(task: Task) -> TaskResult:
         if state == "complete":
             status, t0 = "skipped", None
         elif task.protocol in STRESS:
-            os.makedirs(os.path.dirname(os.path.abspath(task.path)), exist_ok=True)
             _start(task, overwrite=state != "missing", resume=state != "stale")
             status = "run" if state == "missing" else "restarted"
         elif state == "resumable":
@@ -150,8 +149,6 @@ def run_task(task: Task) -> TaskResult:
                 _start(task, overwrite=True)
                 status = "restarted"
         else:
-            d = os.path.dirname(os.path.abspath(task.path))
-            os.makedirs(d, exist_ok=True)
             _start(task, overwrite=state in ("broken", "stale"))
             status = "run" if state == "missing" else "restarted"
         run_wall = _record_run_wall(task.path, t0, added=status == "resumed")
@@ -167,14 +164,13 @@ def run_task(task: Task) -> TaskResult:
 def _record_run_wall(path, t0, added: bool) -> float:
     """The protocol's wall time since ``t0`` stored in the run file (added to the stored one after a
     resume); with ``t0`` None (a skipped task) only read.  NaN where the file has none."""
-    import h5py
+    from simcore import runfile
 
-    with h5py.File(path, "r" if t0 is None else "r+") as f:
-        stored = float(f["parameters"].attrs.get("run_wall_s", float("nan")))
-        if t0 is None:
-            return stored
-        wall = time.perf_counter() - t0 + (stored if added and stored == stored else 0.0)
-        f["parameters"].attrs["run_wall_s"] = wall
+    stored = float(runfile.read_parameters(path).get("run_wall_s", float("nan")))
+    if t0 is None:
+        return stored
+    wall = time.perf_counter() - t0 + (stored if added and stored == stored else 0.0)
+    runfile.annotate(path, {"run_wall_s": wall})
     return wall
 
 
@@ -195,6 +191,7 @@ def _dynamics(task: Task) -> dict:
 def _start(task: Task, overwrite: bool, resume: bool = False):
     from simcore import protocols, stress
 
+    os.makedirs(os.path.dirname(os.path.abspath(task.path)), exist_ok=True)
     fn = getattr(stress if task.protocol in STRESS else protocols, PROTOCOLS[task.protocol])
     extra = {"resume": resume} if task.protocol == "stress-ramp" else {}
     fn(task.path, task.params, task.settings, overwrite=overwrite, **dict(task.options), **extra)

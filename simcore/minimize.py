@@ -262,6 +262,15 @@ def run_relax(pos, radius, L, H, alpha, exclude, group, free_axes, applied, sett
     return RelaxReport(stage, int(it), float(res), float(e), int(nb), int(status), shift.copy())
 
 
+def wall_groups(params) -> np.ndarray:
+    """The rigid groups of :func:`relax` for a built system: -1 for a bulk bubble, 0 for the bottom
+    wall, 1 for the top (the order of ``simcore.system.build_system``: bulk, bottom, top)."""
+    group = np.full(params.n_total, -1, np.int64)
+    group[params.n_bulk:params.n_bulk + params.n_wall] = 0
+    group[params.n_bulk + params.n_wall:] = 1
+    return group
+
+
 def equilibrate(system, settings: FireSettings | None = None, require: bool = True):
     """The paper's two-stage equilibration, in place (docs/model.md "Equilibration").
 
@@ -289,10 +298,7 @@ def equilibrate(system, settings: FireSettings | None = None, require: bool = Tr
                         np.zeros((0, d)), s, name)
         system.pos[lo:lo + nw] = sub
         reports.append(rep)
-    group = np.full(system.pos.shape[0], -1, np.int64)
-    group[nb:nb + nw] = 0
-    group[nb + nw:] = 1
-    rep = run_relax(system.pos, system.radius, p.L, p.H, p.alpha, system.role, group, np.ones(d, np.bool_),
+    rep = run_relax(system.pos, system.radius, p.L, p.H, p.alpha, system.role, wall_groups(p), np.ones(d, np.bool_),
                     np.zeros((2, d)), s, "bulk")
     reports.append(rep)
     if require:

@@ -358,17 +358,19 @@ class Writer:
 
     def annotate(self, attrs: dict):
         """Add ``attrs`` to the parameters (a result known before the run is complete)."""
-        with _open(self.path, "r+") as f:
-            for k, v in attrs.items():
-                f["parameters"].attrs[k] = v
+        annotate(self.path, attrs)
 
     def finish(self, attrs: dict | None = None):
         """Add ``attrs`` to the parameters and mark the run complete."""
-        with _open(self.path, "r+") as f:
-            for k, v in (attrs or {}).items():
-                f["parameters"].attrs[k] = v
-            f["parameters"].attrs["complete"] = True
+        annotate(self.path, {**(attrs or {}), "complete": True})
         self._publish()
+
+
+def annotate(path, attrs: dict) -> None:
+    """Add ``attrs`` to the parameters of the run file ``path``."""
+    with _open(path, "r+") as f:
+        for k, v in attrs.items():
+            f["parameters"].attrs[k] = v
 
 
 def _next_slot(f) -> int:

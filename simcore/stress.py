@@ -32,7 +32,7 @@ from . import runfile
 from .cells import build_pairs, wrap
 from .forces import forces, wall_stress
 from .interrupt import DeferredInterrupt
-from .minimize import FireSettings, run_relax
+from .minimize import FireSettings, run_relax, wall_groups
 from .settings import RampDrive, default_settings
 from .system import SystemParams
 
@@ -69,13 +69,6 @@ class RampSettings:
         return FireSettings(method=self.method, ftol=self.ftol, max_iter=self.max_iter, dt0=self.dt)
 
 
-def _groups(p: SystemParams, n: int) -> np.ndarray:
-    group = np.full(n, -1, np.int64)
-    group[p.n_bulk:p.n_bulk + p.n_wall] = 0
-    group[p.n_bulk + p.n_wall:] = 1
-    return group
-
-
 def _applied(sigma: float, d: int) -> np.ndarray:
     a = np.zeros((2, d))
     a[0, 0], a[1, 0] = -sigma, sigma
@@ -85,7 +78,7 @@ def _applied(sigma: float, d: int) -> np.ndarray:
 def _relax(system, pos, sigma, rs: RampSettings, strain_limit=math.inf):
     """Relax ``pos`` in place at the wall stress ``sigma``; returns (report, strain increment)."""
     p = system.params
-    rep = run_relax(pos, system.radius, p.L, p.H, p.alpha, system.role, _groups(p, len(pos)), np.ones(p.dim, bool),
+    rep = run_relax(pos, system.radius, p.L, p.H, p.alpha, system.role, wall_groups(p), np.ones(p.dim, bool),
                     _applied(sigma, p.dim), rs.fire(), "stress", strain_limit=strain_limit)
     return rep, (rep.shift[1, 0] - rep.shift[0, 0]) / p.H
 
@@ -271,7 +264,7 @@ def stress_flow(path, params: SystemParams, settings: RampSettings | None = None
     time) for ``t_end`` tau_d, or until the strain passes ``strain_max``, or until it is
     static (residual below ``settings.ftol``: the stress is below yield).  The strain,
     E, the measured wall stress and P are recorded about ``samples`` times, equally
-    spaced in time; positions at the start and the end.  Attributes: ``static``
+    spaced in time; the last positions as a frame (the first are ``equilibrium_position``).  Attributes: ``static``
     (True when it stopped), ``t_final``, ``strain_final``.
     """
     from .protocols import prepare, _relax_attrs
