@@ -50,9 +50,10 @@ def main_job(root, cache, workdir, strain):
 
 def measure(root, strain):
     """(cold seconds, warm seconds, the cold run's stderr) for one checkout."""
-    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as work:
-        cold, err = main_job(root, cache, work, strain)
-        warm, _ = main_job(root, cache, work, strain)
+    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as w1, \
+            tempfile.TemporaryDirectory() as w2:
+        cold, err = main_job(root, cache, w1, strain)
+        warm, _ = main_job(root, cache, w2, strain)  # a fresh directory: the commands refuse to overwrite
     return cold, warm, err
 
 

@@ -371,6 +371,16 @@ def max_displacement2(pos, ref):
 
 
 @jit
+def copy_into(dst, src):
+    """``dst[:, :] = src`` for (n, d) arrays of one shape, as a loop: numba's slice assignment between arrays
+    compiles its shape-mismatch error message, a formatting library that costs seconds on a first run."""
+    n, d = src.shape
+    for i in range(n):
+        for a in range(d):
+            dst[i, a] = src[i, a]
+
+
+@jit
 def wrap(pos, image, L):
     """Wrap periodic coordinates into [0, L), counting the periods in ``image``."""
     n, d = pos.shape

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cells import rebuild_due, wrap
+from .cells import copy_into, rebuild_due, wrap
 from .config import jit, jit_glue
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
@@ -28,7 +28,7 @@ def _refresh_list(scheme, pos, image, ref, radius, group, prm, st):
     s.strain_ref = s.strain
     wrap(pos, image, prm.L)
     pi, pj = build_list(scheme, pos, radius, prm.L, prm.skin, group)
-    ref[:] = pos
+    copy_into(ref, pos)
     s.rebuilds += 1
     return pi, pj
 
@@ -116,5 +116,5 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
         s.strain = strain + prm.rate * h
         s.step = step + 1
     if flips % 2 == 1:
-        posb[:, :] = pos  # posb is the caller's array again: leave the state there
+        copy_into(posb, pos)  # posb is the caller's array again: leave the state there
     return status, pi, pj, scheme

@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from .cells import build_pairs, max_displacement2, wrap
+from .cells import build_pairs, copy_into, max_displacement2, wrap
 from .config import jit
 from .forces import forces, energy
 
@@ -117,7 +117,7 @@ def relax(pos, radius, L, alpha, skin, exclude, group, free_axes, applied,
         if max_displacement2(pos, ref) > 0.25 * skin * skin:
             wrap(pos, image, L)
             pi, pj = build_pairs(pos, radius, L, skin, exclude)
-            ref[:] = pos
+            copy_into(ref, pos)
             rebuilds += 1
         forces(pos, radius, pi, pj, L, alpha, f)
         res = _effective(pos, f, group, ngroups, gsize, free_axes, applied, fg)

@@ -28,7 +28,7 @@ import time as _time
 
 import numpy as np
 
-from . import config, runfile
+from . import config, prewarm, runfile
 from .cells import build_pairs
 from .forces import energy as _energy, forces, wall_stress
 from .interrupt import DeferredInterrupt
@@ -150,7 +150,15 @@ def _runner_protocol(path, params, settings, protocol, rate, t_end, strain0, rec
                      grid=None, shift=None, extra_attrs=None, extrema=True):
     settings.check_dim(params.dim)
     runfile.check_target(path, overwrite)
-    system, reports, e_wall = prepare(params, fire)
+    pre = prewarm.start(params, settings)  # a first run: the time loop compiles beside the equilibration
+    try:
+        system, reports, e_wall = prepare(params, fire)
+    except BaseException:
+        if pre is not None:
+            pre.cancel()
+        raise
+    if pre is not None:
+        pre.wait()
     before = system.pos.copy()
     if shift is not None:
         shift(system)

@@ -174,7 +174,8 @@ class Runner:
         self.group = system.role.astype(np.int8)
         self.image = np.zeros((n, d), np.int64)
         self.ref = self.pos.copy()
-        self.pi, self.pj = build_pairs(self.pos, self.radius, p.L, settings.skin, self.group)
+        self.vector = settings.uses_vector_kernel(d, p.alpha) and not _VECTOR_FAILED
+        self.pi, self.pj = self._first_list()
         self.vel = np.zeros((n, d))
         self.drprev = np.zeros((n, d))
         self.e_wall, self.stride, self.frame_every, self.extrema = float(e_wall), int(stride), int(frame_every), extrema
@@ -184,8 +185,20 @@ class Runner:
         self.state = new_state(h0, strain0)
         self.grid = np.zeros(0) if grid is None else np.asarray(grid, np.float64)
         self.buffers = new_buffers(n, d, buffer, frame_buffer, bool(frame_every))
-        self.vector = settings.uses_vector_kernel(d, p.alpha) and not _VECTOR_FAILED
         self._new_scheme()
+
+    def _first_list(self):
+        """The Verlet list, by the builder the run's loop uses (the vector one tests candidates in lanes; same list)."""
+        args = (self.pos, self.radius, self.geometry.L, self.settings.skin, self.group)
+        if self.vector:
+            try:
+                from .accel.cells8 import build_pairs_lanes
+
+                with config.compiling("the vector list build"):
+                    return build_pairs_lanes(*args)
+            except Exception as exc:  # the vector backend failing on an llvmlite it was not written for
+                self._fall_back(exc)
+        return build_pairs(*args)
 
     def _new_scheme(self):
         n, d = self.pos.shape

@@ -37,7 +37,7 @@ import numpy as np
 
 from numba.extending import overload
 
-from ..cells import rebuild_due
+from ..cells import copy_into, rebuild_due
 from ..config import NJIT_INNER, jit, jit_glue
 from ..forces import forces
 from ..solvers import block_solve_2x2, pcg, pcg_blocks_2d, preconditioner
@@ -412,7 +412,7 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
     half-skin rule for half the skin."""
     rec = st[0]
     quarter = 0.25 * prm.skin
-    s.k0[:, :] = s.vel
+    copy_into(s.k0, s.vel)
     rejected = False
     while True:
         it, err, big = attempt(s, pos, pi, pj, prm, h)
@@ -430,7 +430,7 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
         h *= fac
         rec.h = h
         rejected = True
-        s.vel[:, :] = s.k0  # the warm start of the retry
+        copy_into(s.vel, s.k0)  # the warm start of the retry
     ratio = max(err / prm.tol, RATIO_FLOOR)
     if not clipped:
         prev = rec.err_prev if rec.err_prev > 0.0 else ratio

@@ -1,0 +1,110 @@
+"""Compile a run's time loop in a second process while this one equilibrates (first runs only).
+
+A first run compiles two independent sets of kernels: the equilibration's
+(FIRE, the scalar list build, the forces) and its stepper's time loop.  They
+share nothing that takes long, so on a machine with two cores or more
+:func:`start` launches ``python -m simcore.prewarm`` to compile the time loop
+into numba's cache (:data:`simcore.config.CACHE_DIR`) for the same system and
+settings, on a packing that is built but not equilibrated, while the caller
+equilibrates.  :meth:`Prewarm.wait`, called before the run's
+:class:`simcore.runner.Runner` is made, waits for it; the Runner then loads
+the loop from the cache.  The physics does not depend on it: the second
+process only fills the cache, and if it fails, is slow or compiles another
+specialisation, the run compiles what it needs itself.
+
+A marker in the cache directory, keyed by the settings, the dimension,
+alpha and n (and by the sources, like every marker of
+:func:`simcore.config.compiling`), records that a prewarm ran, so later runs
+start none.  ``SIMCORE_PREWARM=0`` turns the second process off.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import subprocess
+import sys
+
+from . import config
+
+#: seconds :meth:`Prewarm.wait` waits for the second process before going on without it
+WAIT_S = 900.0
+
+
+def _marker(params, settings) -> str:
+    key = json.dumps([dataclasses.asdict(settings), params.dim, params.alpha, params.n], sort_keys=True)
+    return os.path.join(config.CACHE_DIR, "prewarm-" + hashlib.sha1(f"{key}|{config._STAMP}".encode()).hexdigest()[:12])
+
+
+class Prewarm:
+    """The second process of :func:`start`."""
+
+    def __init__(self, proc, marker):
+        self.proc, self.marker = proc, marker
+
+    def cancel(self):
+        """Stop the second process (the run failed or was interrupted before it needed the loop)."""
+        self.proc.kill()
+        self.proc.wait()
+
+    def wait(self):
+        """Wait for the second process (at most :data:`WAIT_S`); record its success in the marker."""
+        try:
+            rc = self.proc.wait(WAIT_S)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            return
+        except BaseException:
+            self.cancel()
+            raise
+        if rc == 0:
+            try:
+                with open(self.marker, "w"):
+                    pass
+            except OSError:
+                pass
+
+
+def start(params, settings, rate: float = 0.0) -> Prewarm | None:
+    """Start compiling the time loop of ``settings`` for a system of ``params`` in a second process.
+
+    None (nothing started) when a prewarm of these settings ran before, on a single core, or with
+    ``SIMCORE_PREWARM=0``.
+    """
+    if os.environ.get("SIMCORE_PREWARM", "1") == "0" or (os.cpu_count() or 1) < 2:
+        return None
+    marker = _marker(params, settings)
+    if os.path.exists(marker):
+        return None
+    job = json.dumps({"params": dataclasses.asdict(params), "settings": dataclasses.asdict(settings),
+                      "rate": float(rate)})
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, NUMBA_CACHE_DIR=os.path.dirname(config.CACHE_DIR),
+               PYTHONPATH=os.pathsep.join([root] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "simcore.prewarm", job], env=env, stdin=subprocess.DEVNULL,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        return None
+    return Prewarm(proc, marker)
+
+
+def compile_loop(job: dict) -> None:
+    """The second process: build the system, make its Runner and take one step (which compiles the loop)."""
+    from .runner import BlowUpError, Runner
+    from .settings import IntegratorSettings
+    from .system import SystemParams, build_system
+
+    params = SystemParams(**job["params"])
+    settings = IntegratorSettings(**job["settings"])
+    runner = Runner(build_system(params), settings, rate=job["rate"], stride=1000, frame_every=10**18, guard=False)
+    try:
+        runner.advance(steps=1)
+    except BlowUpError:  # the unequilibrated packing may blow up: the loop is compiled all the same
+        pass
+
+
+if __name__ == "__main__":
+    compile_loop(json.loads(sys.argv[1]))

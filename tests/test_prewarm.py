@@ -1,0 +1,77 @@
+"""The second process of a first run (simcore/prewarm.py) compiles the time loop that the run then loads.
+
+With an empty numba cache, ``python -m simcore.prewarm`` for a system and settings must leave in the cache
+exactly the loop specialisation that a run of those settings calls: a fresh process making that run
+finds it there and compiles no loop.  ``start`` starts nothing when a prewarm of the same settings ran or
+when ``SIMCORE_PREWARM=0``.
+"""
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from simcore import prewarm
+from simcore.settings import IntegratorSettings
+from simcore.system import SystemParams
+
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+
+RUN = """
+import json
+from simcore.integrate import IntegratorSettings, Runner
+from simcore.loop import run_loop
+from simcore.minimize import equilibrate
+from simcore.system import SystemParams, build_system
+s = build_system(SystemParams(n=4, phi=1.0, seed=3))
+equilibrate(s)
+Runner(s, IntegratorSettings(integrator="euler", kernel="scalar"), rate=1e-3, stride=10).advance(steps=20)
+st = run_loop.stats
+print(json.dumps([sum(st.cache_hits.values()), sum(st.cache_misses.values())]))
+"""
+
+
+def _env(cache):
+    return dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+
+def test_the_prewarmed_loop_is_the_one_the_run_loads(tmp_path):
+    job = {"params": dataclasses.asdict(SystemParams(n=4, phi=1.0, seed=3)),
+           "settings": dataclasses.asdict(IntegratorSettings(integrator="euler", kernel="scalar")), "rate": 1e-3}
+    out = subprocess.run([sys.executable, "-m", "simcore.prewarm", json.dumps(job)], env=_env(tmp_path),
+                         capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    out = subprocess.run([sys.executable, "-c", RUN], env=_env(tmp_path), capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    hits, misses = json.loads(out.stdout.strip().splitlines()[-1])
+    assert hits >= 1 and misses == 0, f"the run compiled its loop again: {hits} hits, {misses} misses"
+
+
+def test_start_starts_nothing_when_turned_off_or_done(monkeypatch):
+    params, settings = SystemParams(n=5, seed=1), IntegratorSettings(integrator="euler")
+    monkeypatch.setenv("SIMCORE_PREWARM", "0")
+    assert prewarm.start(params, settings) is None
+    monkeypatch.delenv("SIMCORE_PREWARM")
+    marker = prewarm._marker(params, settings)
+    created = not os.path.exists(marker)
+    try:
+        open(marker, "w").close()
+        assert prewarm.start(params, settings) is None
+    finally:
+        if created:
+            os.remove(marker)
+
+
+def test_a_cancelled_prewarm_stops(monkeypatch):
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("no second process on one core")
+    params, settings = SystemParams(n=7, seed=2), IntegratorSettings(integrator="trapezoid-block", kernel="scalar")
+    marker = prewarm._marker(params, settings)
+    if os.path.exists(marker):
+        os.remove(marker)
+    pre = prewarm.start(params, settings)
+    assert pre is not None
+    pre.cancel()
+    assert pre.proc.returncode is not None and not os.path.exists(marker)
