@@ -118,6 +118,15 @@ _ANNOUNCED = set()
 _HEADED = []  # the first ``what`` this process compiled (the long notice is printed once)
 
 
+def _marker(what: str) -> str:
+    return os.path.join(CACHE_DIR, "compiled-" + hashlib.sha1(f"{what}|{_STAMP}".encode()).hexdigest()[:12])
+
+
+def compiled(what: str) -> bool:
+    """Whether :func:`compiling` recorded ``what`` as compiled for the sources as they are."""
+    return what in _ANNOUNCED or os.path.exists(_marker(what))
+
+
 @contextlib.contextmanager
 def compiling(what: str):
     """Say once on stderr that ``what`` is being compiled, when numba will not find it in its cache.
@@ -128,7 +137,7 @@ def compiling(what: str):
     quiet.  The first notice of a process says how long it takes; the notice
     goes to stderr whether or not it is a terminal.
     """
-    marker = os.path.join(CACHE_DIR, "compiled-" + hashlib.sha1(f"{what}|{_STAMP}".encode()).hexdigest()[:12])
+    marker = _marker(what)
     first = what not in _ANNOUNCED and not os.path.exists(marker)
     if first and not _HEADED:
         _HEADED.append(what)

@@ -12,15 +12,14 @@ the loop from the cache.  The physics does not depend on it: the second
 process only fills the cache, and if it fails, is slow or compiles another
 specialisation, the run compiles what it needs itself.
 
-A marker in the cache directory, keyed by the settings, the dimension,
-alpha and n (and by the sources, like every marker of
-:func:`simcore.config.compiling`), records that a prewarm ran, so later runs
-start none.  ``SIMCORE_PREWARM=0`` turns the second process off.
+Only the first run of the sources starts one (the one that compiles the
+equilibration, :data:`EQUILIBRATION`): later runs find most kernels in the cache,
+and a second process that only loads them would cost its start-up.
+``SIMCORE_PREWARM=0`` turns it off.
 """
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import subprocess
@@ -32,16 +31,16 @@ from . import config
 WAIT_S = 900.0
 
 
-def _marker(params, settings) -> str:
-    key = json.dumps([dataclasses.asdict(settings), params.dim, params.alpha, params.n], sort_keys=True)
-    return os.path.join(config.CACHE_DIR, "prewarm-" + hashlib.sha1(f"{key}|{config._STAMP}".encode()).hexdigest()[:12])
+#: what :func:`simcore.protocols.prepare` compiles (:func:`simcore.config.compiling`): a prewarm starts only
+#: while it is not yet compiled
+EQUILIBRATION = "the equilibration kernels"
 
 
 class Prewarm:
     """The second process of :func:`start`."""
 
-    def __init__(self, proc, marker):
-        self.proc, self.marker = proc, marker
+    def __init__(self, proc):
+        self.proc = proc
 
     def cancel(self):
         """Stop the second process (the run failed or was interrupted before it needed the loop)."""
@@ -49,34 +48,23 @@ class Prewarm:
         self.proc.wait()
 
     def wait(self):
-        """Wait for the second process (at most :data:`WAIT_S`); record its success in the marker."""
+        """Wait for the second process (at most :data:`WAIT_S`)."""
         try:
-            rc = self.proc.wait(WAIT_S)
+            self.proc.wait(WAIT_S)
         except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-            return
+            self.cancel()
         except BaseException:
             self.cancel()
             raise
-        if rc == 0:
-            try:
-                with open(self.marker, "w"):
-                    pass
-            except OSError:
-                pass
 
 
 def start(params, settings, rate: float = 0.0) -> Prewarm | None:
     """Start compiling the time loop of ``settings`` for a system of ``params`` in a second process.
 
-    None (nothing started) when a prewarm of these settings ran before, on a single core, or with
+    None (nothing started) once the equilibration is compiled, on a single core, or with
     ``SIMCORE_PREWARM=0``.
     """
-    if os.environ.get("SIMCORE_PREWARM", "1") == "0" or (os.cpu_count() or 1) < 2:
-        return None
-    marker = _marker(params, settings)
-    if os.path.exists(marker):
+    if os.environ.get("SIMCORE_PREWARM", "1") == "0" or (os.cpu_count() or 1) < 2 or config.compiled(EQUILIBRATION):
         return None
     job = json.dumps({"params": dataclasses.asdict(params), "settings": dataclasses.asdict(settings),
                       "rate": float(rate)})
@@ -88,7 +76,7 @@ def start(params, settings, rate: float = 0.0) -> Prewarm | None:
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:
         return None
-    return Prewarm(proc, marker)
+    return Prewarm(proc)
 
 
 def compile_loop(job: dict) -> None:

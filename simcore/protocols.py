@@ -81,7 +81,7 @@ def wall_energy(system) -> float:
 
 def prepare(params: SystemParams, fire: FireSettings | None = None):
     """Build and equilibrate; returns (system, reports, wall energy)."""
-    with config.compiling("the equilibration kernels"):
+    with config.compiling(prewarm.EQUILIBRATION):
         system = build_system(params)
         reports = equilibrate(system, fire)
         e_wall = wall_energy(system)

@@ -2,8 +2,8 @@
 
 With an empty numba cache, ``python -m simcore.prewarm`` for a system and settings must leave in the cache
 exactly the loop specialisation that a run of those settings calls: a fresh process making that run
-finds it there and compiles no loop.  ``start`` starts nothing when a prewarm of the same settings ran or
-when ``SIMCORE_PREWARM=0``.
+finds it there and compiles no loop.  ``start`` starts nothing once the equilibration is compiled (not a first
+run) or with ``SIMCORE_PREWARM=0``.
 """
 import dataclasses
 import json
@@ -49,29 +49,21 @@ def test_the_prewarmed_loop_is_the_one_the_run_loads(tmp_path):
     assert hits >= 1 and misses == 0, f"the run compiled its loop again: {hits} hits, {misses} misses"
 
 
-def test_start_starts_nothing_when_turned_off_or_done(monkeypatch):
+def test_start_starts_nothing_when_turned_off_or_not_a_first_run(monkeypatch):
     params, settings = SystemParams(n=5, seed=1), IntegratorSettings(integrator="euler")
+    monkeypatch.setattr(prewarm.config, "compiled", lambda what: False)
     monkeypatch.setenv("SIMCORE_PREWARM", "0")
     assert prewarm.start(params, settings) is None
     monkeypatch.delenv("SIMCORE_PREWARM")
-    marker = prewarm._marker(params, settings)
-    created = not os.path.exists(marker)
-    try:
-        open(marker, "w").close()
-        assert prewarm.start(params, settings) is None
-    finally:
-        if created:
-            os.remove(marker)
+    monkeypatch.setattr(prewarm.config, "compiled", lambda what: what == prewarm.EQUILIBRATION)
+    assert prewarm.start(params, settings) is None
 
 
 def test_a_cancelled_prewarm_stops(monkeypatch):
     if (os.cpu_count() or 1) < 2:
         pytest.skip("no second process on one core")
-    params, settings = SystemParams(n=7, seed=2), IntegratorSettings(integrator="trapezoid-block", kernel="scalar")
-    marker = prewarm._marker(params, settings)
-    if os.path.exists(marker):
-        os.remove(marker)
-    pre = prewarm.start(params, settings)
+    monkeypatch.setattr(prewarm.config, "compiled", lambda what: False)
+    pre = prewarm.start(SystemParams(n=7, seed=2), IntegratorSettings(integrator="trapezoid-block", kernel="scalar"))
     assert pre is not None
     pre.cancel()
-    assert pre.proc.returncode is not None and not os.path.exists(marker)
+    assert pre.proc.returncode is not None
