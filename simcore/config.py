@@ -138,7 +138,7 @@ def compiling(what: str):
     goes to stderr whether or not it is a terminal.
     """
     marker = _marker(what)
-    first = what not in _ANNOUNCED and not os.path.exists(marker)
+    first = not compiled(what)
     if first and not _HEADED:
         _HEADED.append(what)
         print("simcore: compiling the numba kernels (first run of this checkout only, about a minute; "

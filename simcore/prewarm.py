@@ -19,6 +19,7 @@ and a second process that only loads them would cost its start-up.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -58,7 +59,7 @@ class Prewarm:
             raise
 
 
-def start(params, settings, rate: float = 0.0) -> Prewarm | None:
+def start(params, settings) -> Prewarm | None:
     """Start compiling the time loop of ``settings`` for a system of ``params`` in a second process.
 
     None (nothing started) once the equilibration is compiled, on a single core, or with
@@ -66,8 +67,7 @@ def start(params, settings, rate: float = 0.0) -> Prewarm | None:
     """
     if os.environ.get("SIMCORE_PREWARM", "1") == "0" or (os.cpu_count() or 1) < 2 or config.compiled(EQUILIBRATION):
         return None
-    job = json.dumps({"params": dataclasses.asdict(params), "settings": dataclasses.asdict(settings),
-                      "rate": float(rate)})
+    job = json.dumps({"params": dataclasses.asdict(params), "settings": dataclasses.asdict(settings)})
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, NUMBA_CACHE_DIR=os.path.dirname(config.CACHE_DIR),
                PYTHONPATH=os.pathsep.join([root] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
@@ -79,6 +79,21 @@ def start(params, settings, rate: float = 0.0) -> Prewarm | None:
     return Prewarm(proc)
 
 
+@contextlib.contextmanager
+def beside(params, settings):
+    """Run the block (the equilibration) while a second process compiles the time loop (:func:`start`);
+    wait for it at the end, or stop it if the block raises."""
+    pre = start(params, settings)
+    try:
+        yield
+    except BaseException:
+        if pre is not None:
+            pre.cancel()
+        raise
+    if pre is not None:
+        pre.wait()
+
+
 def compile_loop(job: dict) -> None:
     """The second process: build the system, make its Runner and take one step (which compiles the loop)."""
     from .runner import BlowUpError, Runner
@@ -87,7 +102,8 @@ def compile_loop(job: dict) -> None:
 
     params = SystemParams(**job["params"])
     settings = IntegratorSettings(**job["settings"])
-    runner = Runner(build_system(params), settings, rate=job["rate"], stride=1000, frame_every=10**18, guard=False)
+    # the rate is a value, not a type: one loop serves every rate
+    runner = Runner(build_system(params), settings, rate=1e-3, stride=1000, frame_every=10**18, guard=False)
     try:
         runner.advance(steps=1)
     except BlowUpError:  # the unequilibrated packing may blow up: the loop is compiled all the same

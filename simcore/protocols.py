@@ -150,15 +150,8 @@ def _runner_protocol(path, params, settings, protocol, rate, t_end, strain0, rec
                      grid=None, shift=None, extra_attrs=None, extrema=True):
     settings.check_dim(params.dim)
     runfile.check_target(path, overwrite)
-    pre = prewarm.start(params, settings)  # a first run: the time loop compiles beside the equilibration
-    try:
+    with prewarm.beside(params, settings):  # a first run: the time loop compiles beside the equilibration
         system, reports, e_wall = prepare(params, fire)
-    except BaseException:
-        if pre is not None:
-            pre.cancel()
-        raise
-    if pre is not None:
-        pre.wait()
     before = system.pos.copy()
     if shift is not None:
         shift(system)

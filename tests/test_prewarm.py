@@ -39,7 +39,7 @@ def _env(cache):
 
 def test_the_prewarmed_loop_is_the_one_the_run_loads(tmp_path):
     job = {"params": dataclasses.asdict(SystemParams(n=4, phi=1.0, seed=3)),
-           "settings": dataclasses.asdict(IntegratorSettings(integrator="euler", kernel="scalar")), "rate": 1e-3}
+           "settings": dataclasses.asdict(IntegratorSettings(integrator="euler", kernel="scalar"))}
     out = subprocess.run([sys.executable, "-m", "simcore.prewarm", json.dumps(job)], env=_env(tmp_path),
                          capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
