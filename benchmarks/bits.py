@@ -4,7 +4,7 @@
 integrator, both kernels, both drag laws and 3-D, with the checkout whose
 ``simcore`` is first on ``sys.path``, and stores each run's full series and
 final frame.  ``python benchmarks/bits.py --compare A.npz B.npz`` reports, per
-case, whether the two are identical to the last bit.
+case, whether the two are identical to the last bit (``--only rosenbrock``: those cases only).
 """
 from __future__ import annotations
 
@@ -32,10 +32,13 @@ CASES = [
     ("euler-3d-n4", dict(n=4, seed=3, dim=3), dict(integrator="euler"), 1e-3, 0.02),
     ("block-3d-n4", dict(n=4, seed=3, dim=3), dict(integrator="trapezoid-block"), 1e-3, 0.02),
     ("trapezoid-3d-n4", dict(n=4, seed=3, dim=3), dict(integrator="trapezoid"), 1e-3, 0.02),
+    ("rosenbrock-n12", dict(n=12, seed=3), dict(integrator="rosenbrock", tol=1e-5), 1e-4, 0.05),
+    ("rosenbrock3-n12", dict(n=12, seed=3), dict(integrator="rosenbrock3", tol=1e-6), 1e-4, 0.05),
+    ("rosenbrock-contact-n8", dict(n=8, seed=3), dict(integrator="rosenbrock", drag="contact", tol=1e-5), 1e-3, 0.02),
 ]
 
 
-def fingerprint(out):
+def fingerprint(out, only=None):
     from simcore.integrate import IntegratorSettings
     from simcore.protocols import Recording, steady_shear
     from simcore.system import SystemParams
@@ -43,6 +46,8 @@ def fingerprint(out):
     res = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, sp, st, rate, strain in CASES:
+            if only and only not in name:
+                continue
             path = os.path.join(tmp, name + ".h5")
             steady_shear(path, SystemParams(**sp), IntegratorSettings(**st), rate=rate, strain=strain,
                          record=Recording(stride=1))
@@ -58,13 +63,14 @@ def fingerprint(out):
 def compare(a, b):
     A, B = np.load(a), np.load(b)
     bad = 0
-    for name, *_ in CASES:
+    cases = [name for name, *_ in CASES if any(k.startswith(name + "/") for k in A.files)]
+    for name in cases:
         keys = [k for k in A.files if k.startswith(name + "/")]
         same = all(k in B.files and A[k].shape == B[k].shape and np.array_equal(A[k].view(np.uint8), B[k].view(np.uint8))
                    for k in keys)
         bad += not same
         print(f"{name:28s} {'identical' if same else 'DIFFERENT'}")
-    print(f"{len(CASES) - bad} of {len(CASES)} cases identical to the last bit")
+    print(f"{len(cases) - bad} of {len(cases)} cases identical to the last bit")
     return bad
 
 
@@ -72,5 +78,6 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="+")
     ap.add_argument("--compare", action="store_true")
+    ap.add_argument("--only", help="run only the cases whose name contains this")
     a = ap.parse_args()
-    sys.exit(1 if compare(*a.files) else 0) if a.compare else fingerprint(a.files[0])
+    sys.exit(1 if compare(*a.files) else 0) if a.compare else fingerprint(a.files[0], a.only)

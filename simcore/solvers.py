@@ -183,12 +183,10 @@ def pcg(x, rhs, pi, pj, kb, contact, nb, beta, lap, hh, pinv, work, rtol, atol, 
 
 
 @jit
-def _blocks_matvec_2d(x, y, pi, pj, kp, nb, bxx, bxy, byy, hh):
-    """``y = (I - hh J) x`` over the bulk, 2-D mean-field: ``J`` from the diagonal blocks ``b..`` and the pair
-    blocks ``kp`` (3, m) (``J_ij = -K_ij`` for the bulk pairs, the walls held)."""
-    for i in range(nb):
-        y[i, 0] = x[i, 0] - hh * (bxx[i] * x[i, 0] + bxy[i] * x[i, 1])
-        y[i, 1] = x[i, 1] - hh * (bxy[i] * x[i, 0] + byy[i] * x[i, 1])
+def bulk_contacts_2d(pi, pj, kp, nb, ci, cj, ck):
+    """The pair tables of :func:`pcg_blocks_2d`: into ``ci, cj`` (m) and ``ck`` (3, m) the listed
+    bulk-bulk pairs with a non-zero block ``kp`` (kxx, kxy, kyy), in list order; returns their number."""
+    mc = 0
     for k in range(pi.size):
         j = pj[k]
         if j >= nb:
@@ -196,7 +194,32 @@ def _blocks_matvec_2d(x, y, pi, pj, kp, nb, bxx, bxy, byy, hh):
         kxx, kxy, kyy = kp[0, k], kp[1, k], kp[2, k]
         if kxx == 0.0 and kxy == 0.0 and kyy == 0.0:
             continue
-        i = pi[k]
+        ci[mc] = pi[k]
+        cj[mc] = j
+        ck[0, mc] = kxx
+        ck[1, mc] = kxy
+        ck[2, mc] = kyy
+        mc += 1
+    return mc
+
+
+@jit
+def diagonal_blocks_2d(bxx, bxy, byy, nb, hh, pc):
+    """``pc[0:3] = I - hh D_i`` (xx, xy, yy) and ``pc[3]`` their determinants, for :func:`pcg_blocks_2d`."""
+    for i in range(nb):
+        m00, m01, m11 = 1.0 - hh * bxx[i], -hh * bxy[i], 1.0 - hh * byy[i]
+        pc[0, i] = m00
+        pc[1, i] = m01
+        pc[2, i] = m11
+        pc[3, i] = m00 * m11 - m01 * m01
+
+
+@jit
+def _blocks_matvec_pairs_2d(x, y, ci, cj, ck, mc, hh):
+    """``y += hh O x``, the pair part of ``(I - hh J) x`` (``J_ij = -K_ij`` for the bulk pairs)."""
+    for k in range(mc):
+        i, j = ci[k], cj[k]
+        kxx, kxy, kyy = ck[0, k], ck[1, k], ck[2, k]
         y[i, 0] += hh * (kxx * x[j, 0] + kxy * x[j, 1])
         y[i, 1] += hh * (kxy * x[j, 0] + kyy * x[j, 1])
         y[j, 0] += hh * (kxx * x[i, 0] + kxy * x[i, 1])
@@ -204,60 +227,73 @@ def _blocks_matvec_2d(x, y, pi, pj, kp, nb, bxx, bxy, byy, hh):
 
 
 @jit
-def pcg_blocks_2d(x, rhs, pi, pj, kp, nb, bxx, bxy, byy, hh, work, rtol, atol, maxit):
+def _diag_times_2d(x, i, bxx, bxy, byy, hh):
+    """Row ``i`` of ``(I - hh D) x``: the diagonal part of the matrix-vector product."""
+    return (x[i, 0] - hh * (bxx[i] * x[i, 0] + bxy[i] * x[i, 1]),
+            x[i, 1] - hh * (bxy[i] * x[i, 0] + byy[i] * x[i, 1]))
+
+
+@jit
+def _precondition_one_2d(r0, r1, i, pc):
+    """``(I - hh D_i)^-1 r_i`` (Cramer's rule, as :func:`block_solve_2x2`)."""
+    det = pc[3, i]
+    return (pc[2, i] * r0 - pc[1, i] * r1) / det, (pc[0, i] * r1 - pc[1, i] * r0) / det
+
+
+@jit
+def pcg_blocks_2d(x, rhs, ci, cj, ck, mc, nb, bxx, bxy, byy, pc, hh, work, rtol, atol, maxit):
     """:func:`pcg` for ``(I - hh J) x = rhs`` in the 2-D mean-field form of the block steppers.
 
-    The preconditioner is the inverse of each bubble's block ``I - hh D_i``;
-    ``work`` (4, n, 2) holds the residual and search vectors; ``x`` is the warm
-    start.  Returns the iteration count, or -1 without convergence in ``maxit``.
+    ``J`` from the diagonal blocks ``b..`` and the bulk contacts ``ci, cj, ck, mc``
+    (:func:`bulk_contacts_2d`); the preconditioner is the inverse of each bubble's
+    block ``I - hh D_i``, ``pc`` of :func:`diagonal_blocks_2d`.  ``work`` (4, n, 2) holds
+    the residual and search vectors; ``x`` is the warm start.  Returns the
+    iteration count, or -1 without convergence in ``maxit``.
     """
     r, z, p, q = work[0], work[1], work[2], work[3]
-    _blocks_matvec_2d(x, q, pi, pj, kp, nb, bxx, bxy, byy, hh)
-    bnorm = 0.0
     for i in range(nb):
-        for a in range(2):
-            r[i, a] = rhs[i, a] - q[i, a]
-            bnorm += rhs[i, a] * rhs[i, a]
+        q[i, 0], q[i, 1] = _diag_times_2d(x, i, bxx, bxy, byy, hh)
+    _blocks_matvec_pairs_2d(x, q, ci, cj, ck, mc, hh)
+    bnorm, rz, rr = 0.0, 0.0, 0.0
+    for i in range(nb):
+        r0, r1 = rhs[i, 0] - q[i, 0], rhs[i, 1] - q[i, 1]
+        r[i, 0], r[i, 1] = r0, r1
+        bnorm += rhs[i, 0] * rhs[i, 0]
+        bnorm += rhs[i, 1] * rhs[i, 1]
+        z0, z1 = _precondition_one_2d(r0, r1, i, pc)
+        p[i, 0], p[i, 1] = z0, z1
+        rz += r0 * z0 + r1 * z1
+        rr += r0 * r0 + r1 * r1
     stop = max(rtol * rtol * (bnorm if bnorm > 0.0 else 1.0), atol * atol)
-    rz = _block_precondition_2d(r, z, nb, bxx, bxy, byy, hh)
-    for i in range(nb):
-        p[i, 0] = z[i, 0]
-        p[i, 1] = z[i, 1]
+    be = 0.0
     for it in range(maxit + 1):
-        rr = 0.0
-        for i in range(nb):
-            rr += r[i, 0] * r[i, 0] + r[i, 1] * r[i, 1]
         if rr <= stop:
             return it
         if it == maxit:
             break
-        _blocks_matvec_2d(p, q, pi, pj, kp, nb, bxx, bxy, byy, hh)
+        # p = z + be p (from the second iteration on) and q = (I - hh J) p, diagonal part in the same pass
+        for i in range(nb):
+            if it > 0:
+                p[i, 0] = z[i, 0] + be * p[i, 0]
+                p[i, 1] = z[i, 1] + be * p[i, 1]
+            q[i, 0], q[i, 1] = _diag_times_2d(p, i, bxx, bxy, byy, hh)
+        _blocks_matvec_pairs_2d(p, q, ci, cj, ck, mc, hh)
         pq = 0.0
         for i in range(nb):
             pq += p[i, 0] * q[i, 0] + p[i, 1] * q[i, 1]
         if pq == 0.0:
             return -1
         al = rz / pq
+        rz_new, rr = 0.0, 0.0
         for i in range(nb):
-            for a in range(2):
-                x[i, a] += al * p[i, a]
-                r[i, a] -= al * q[i, a]
-        rz_new = _block_precondition_2d(r, z, nb, bxx, bxy, byy, hh)
+            x[i, 0] += al * p[i, 0]
+            x[i, 1] += al * p[i, 1]
+            r0, r1 = r[i, 0] - al * q[i, 0], r[i, 1] - al * q[i, 1]
+            r[i, 0], r[i, 1] = r0, r1
+            z0, z1 = _precondition_one_2d(r0, r1, i, pc)
+            z[i, 0], z[i, 1] = z0, z1
+            rz_new += r0 * z0 + r1 * z1
+            rr += r0 * r0 + r1 * r1
         be = rz_new / rz
         rz = rz_new
-        for i in range(nb):
-            p[i, 0] = z[i, 0] + be * p[i, 0]
-            p[i, 1] = z[i, 1] + be * p[i, 1]
     return -1
-
-
-@jit
-def _block_precondition_2d(r, z, nb, bxx, bxy, byy, hh):
-    """``z_i = (I - hh D_i)^-1 r_i``; returns ``r . z``."""
-    rz = 0.0
-    for i in range(nb):
-        z0, z1 = block_solve_2x2(1.0 - hh * bxx[i], -hh * bxy[i], -hh * bxy[i], 1.0 - hh * byy[i], r[i, 0], r[i, 1])
-        z[i, 0] = z0
-        z[i, 1] = z1
-        rz += r[i, 0] * z0 + r[i, 1] * z1
-    return rz

@@ -141,8 +141,8 @@ def test_resume_refuses_corrupt_and_foreign_files_without_touching_them(tmp_path
         assert _sha(path) == before
 
 
-def _sim_args(out):
-    return ["simulate", "steady-shear", "--n", "10", "--rate", "2e-4", "--strain", "20", "--seed", "5",
+def _sim_args(out, strain=5):
+    return ["simulate", "steady-shear", "--n", "10", "--rate", "2e-4", "--strain", str(strain), "--seed", "5",
             "--stride", "200", "-o", str(out), "--quiet"]
 
 
@@ -156,9 +156,9 @@ def _final(path):
 
 def test_killed_runs_resume_to_the_same_bits(tmp_path):
     ref = tmp_path / "ref.h5"
-    # a first run fills the numba cache (a fresh cache directory compiles for ~30 s, which would make the
-    # kill times below land after the end of a cached run); the second one gives the run's duration
-    assert _cli(*_sim_args(tmp_path / "warm.h5")).returncode == 0
+    # a short first run fills the numba cache (a fresh cache directory compiles for a minute, which would make
+    # the kill times below land after the end of a cached run); the second one gives the run's duration
+    assert _cli(*_sim_args(tmp_path / "warm.h5", strain=0.05)).returncode == 0
     t0 = time.perf_counter()
     assert _cli(*_sim_args(ref)).returncode == 0
     duration = time.perf_counter() - t0

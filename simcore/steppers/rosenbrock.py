@@ -40,7 +40,7 @@ from numba.extending import overload
 from ..cells import copy_into, rebuild_due
 from ..config import NJIT_INNER, jit, jit_glue
 from ..forces import forces
-from ..solvers import block_solve_2x2, pcg, pcg_blocks_2d, preconditioner
+from ..solvers import block_solve_2x2, bulk_contacts_2d, diagonal_blocks_2d, pcg, pcg_blocks_2d, preconditioner
 from .common import BLOWUP, RUNNING, SOLVER_FAILED, inverse_contact_distance, move, wall_observables
 from .meanfield import mf_pass_2d
 from .sparse import drag, pair_tables, sparse_evaluate
@@ -68,23 +68,28 @@ def new(n, d, m, nb, vel, drprev, radius):
 
 
 #: the 2-D mean-field form on the scalar pass of :mod:`.meanfield`: diagonal blocks ``b..`` and pair blocks ``kp``
+#: and the solves' tables (:func:`simcore.solvers.bulk_contacts_2d`): bulk contacts ``ci, cj, ck``, blocks ``pc``
 MFROS2 = collections.namedtuple("MFROS2", ["f", "dr", "drprev", "vel", "k0", "k2", "f2", "pos2", "rhs", "work",
-                                           "sinv", "bxx", "bxy", "byy", "cx", "cy", "kp", "radius", "ycut"])
+                                           "sinv", "bxx", "bxy", "byy", "cx", "cy", "kp", "radius", "ycut",
+                                           "ci", "cj", "ck", "pc"])
 
 
 def new_meanfield_2d(n, nb, vel, drprev, radius):
     """A :class:`MFROS2` stepper (2-D, mean-field drag) for ``n`` bubbles, ``nb`` of them bulk."""
     z = lambda: np.zeros((n, 2))  # noqa: E731
     b = lambda: np.zeros(nb)  # noqa: E731
+    e = np.zeros(0, np.int64)
     return MFROS2(z(), z(), drprev, vel, z(), z(), z(), z(), z(), np.zeros((4, n, 2)), np.zeros(0), b(), b(), b(),
-                  b(), b(), np.zeros((3, 0)), radius, 0.0)
+                  b(), b(), np.zeros((3, 0)), radius, 0.0, e, e, np.zeros((3, 0)), np.zeros((4, nb)))
 
 
 @jit
 def mf_refresh(s, pos, radius, pi, pj, prm):
+    m = pi.size
     return MFROS2(s.f, s.dr, s.drprev, s.vel, s.k0, s.k2, s.f2, s.pos2, s.rhs, s.work,
-                  inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)),
-                  radius, 2.0 * radius.max() + prm.skin)
+                  inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, m)),
+                  radius, 2.0 * radius.max() + prm.skin, np.zeros(m, np.int64), np.zeros(m, np.int64),
+                  np.zeros((3, m)), s.pc)
 
 
 @jit_glue
@@ -113,13 +118,22 @@ def _mf_rhs(f, pos, pi, pj, kp, prm, scale, rhs):
 
 
 @jit
+def _solve_tables(s, pi, pj, nb, hh):
+    """The bulk contacts and the preconditioner's blocks of the solves of one try (``hh``: gamma h)."""
+    diagonal_blocks_2d(s.bxx, s.bxy, s.byy, nb, hh, s.pc)
+    return bulk_contacts_2d(pi, pj, s.kp, nb, s.ci, s.cj, s.ck)
+
+
+@jit
 def mf_attempt(s, pos, pi, pj, prm, h):
     """:func:`sparse_attempt` in the 2-D mean-field form (``A = I``)."""
     nb = prm.nb
     hh = GAMMA * h
     atol = SOLVE_FRACTION * prm.tol / h
     _mf_rhs(s.f, pos, pi, pj, s.kp, prm, hh, s.rhs)
-    it1 = pcg_blocks_2d(s.vel, s.rhs, pi, pj, s.kp, nb, s.bxx, s.bxy, s.byy, hh, s.work, prm.cgtol, atol, prm.cgmax)
+    mc = _solve_tables(s, pi, pj, nb, hh)
+    it1 = pcg_blocks_2d(s.vel, s.rhs, s.ci, s.cj, s.ck, mc, nb, s.bxx, s.bxy, s.byy, s.pc, hh, s.work, prm.cgtol,
+                        atol, prm.cgmax)
     if it1 < 0:
         return -1, 0.0, 0.0
     big = _stage_positions(pos, s.vel, h, prm, s.pos2)
@@ -130,7 +144,8 @@ def mf_attempt(s, pos, pi, pj, prm, h):
         for a in range(2):
             s.rhs[i, a] -= 2.0 * s.vel[i, a]
             s.k2[i, a] = -s.vel[i, a]
-    it2 = pcg_blocks_2d(s.k2, s.rhs, pi, pj, s.kp, nb, s.bxx, s.bxy, s.byy, hh, s.work, prm.cgtol, atol, prm.cgmax)
+    it2 = pcg_blocks_2d(s.k2, s.rhs, s.ci, s.cj, s.ck, mc, nb, s.bxx, s.bxy, s.byy, s.pc, hh, s.work, prm.cgtol,
+                        atol, prm.cgmax)
     if it2 < 0:
         return -1, 0.0, 0.0
     err = 0.0
@@ -311,9 +326,11 @@ def new_ros34_2d(n, nb, vel, drprev, radius):
 
 @jit
 def mf3_refresh(s, pos, radius, pi, pj, prm):
+    m = pi.size
     return MFROS34(s.f, s.dr, s.drprev, s.vel, s.k0, s.k2, s.f2, s.pos2, s.rhs, s.work,
-                   inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)),
-                   radius, 2.0 * radius.max() + prm.skin, s.u)
+                   inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, m)),
+                   radius, 2.0 * radius.max() + prm.skin, np.zeros(m, np.int64), np.zeros(m, np.int64),
+                   np.zeros((3, m)), s.pc, s.u)
 
 
 @jit
@@ -325,6 +342,7 @@ def mf3_attempt(s, pos, pi, pj, prm, h):
     u = s.u
     its = 0
     big = 0.0
+    mc = _solve_tables(s, pi, pj, nb, gh)
     for i in range(4):
         if i == 0:
             fi, pos_i = s.f, pos
@@ -341,8 +359,8 @@ def mf3_attempt(s, pos, pi, pj, prm, h):
                     r += G3 * C3[i][j] * u[j, q, a]
                 s.rhs[q, a] = r
                 u[i, q, a] = gh * s.vel[q, a] if i == 0 else (GAMMA3[i] / G3) * u[0, q, a]
-        it = pcg_blocks_2d(u[i], s.rhs, pi, pj, s.kp, nb, s.bxx, s.bxy, s.byy, gh, s.work, prm.cgtol, atol,
-                           prm.cgmax)
+        it = pcg_blocks_2d(u[i], s.rhs, s.ci, s.cj, s.ck, mc, nb, s.bxx, s.bxy, s.byy, s.pc, gh, s.work,
+                           prm.cgtol, atol, prm.cgmax)
         if it < 0:
             return -1, 0.0, 0.0
         its += it
