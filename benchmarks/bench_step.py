@@ -11,8 +11,8 @@ column, is a few per cent at most).  'euler', 'trapezoid-block' and
 ``simcore.accel.GROUP_MIN_BUBBLES`` picks them, and 'scalar', the scalar
 pass), alternating run by run so that the ratio is measured side by side
 ('auto', the default, takes the vector passes).  "no rebuild" subtracts the measured cost of
-the rebuilds that happened (rebuild count x the median time of one
-``build_pairs`` call on the same system).  Each figure is the median of 5
+the rebuilds that happened (rebuild count x the median time of one call of the
+loop's list builder on the same system).  Each figure is the median of 5
 runs; compile time is measured once, in a fresh process, before any timing.
 
 With ``--against DIR`` every figure is measured for this checkout and for the
@@ -119,9 +119,27 @@ def time_run(n, phi, integrator, kern, steps, rate=1e-3):
     t0 = time.perf_counter()
     r.advance(steps=steps)
     run = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    build_pairs(s.pos, s.radius, s.L, IntegratorSettings().skin, s.role.astype("int8"))
-    return run, single, r.rebuilds - b0, time.perf_counter() - t0
+    build = _builder(kern)
+    args = (s.pos, s.radius, s.L, IntegratorSettings().skin, s.role.astype("int8"))
+    build(*args)
+    once = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        build(*args)
+        once.append(time.perf_counter() - t0)
+    return run, single, r.rebuilds - b0, statistics.median(once)
+
+
+def _builder(kern):
+    """The list builder of the time loop of ``kern``: the lanes builder of ``simcore.accel`` for the vector
+    kernels where the checkout has it (an older checkout's ``build_pairs`` tests its candidates in lanes)."""
+    if kern != "scalar":
+        try:
+            from simcore.accel.cells8 import build_pairs_lanes
+            return build_pairs_lanes
+        except ImportError:
+            pass
+    return build_pairs
 
 
 class Worker:
