@@ -154,23 +154,32 @@ def _final(path):
         return f["particles/bubbles/position/value"][-1], obs, bool(f["parameters"].attrs["complete"])
 
 
+def _started(args, out):
+    """Start a run and wait for its file, which appears at its first checkpoint."""
+    proc = subprocess.Popen([sys.executable, "-m", "avalanche.cli", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    while not out.exists() and proc.poll() is None:
+        time.sleep(0.02)
+    return proc
+
+
 def test_killed_runs_resume_to_the_same_bits(tmp_path):
     ref = tmp_path / "ref.h5"
-    # a short first run fills the numba cache (a fresh cache directory compiles for a minute, which would make
-    # the kill times below land after the end of a cached run); the second one gives the run's duration
+    # a short first run fills the numba cache (a fresh cache directory compiles for a minute); the second
+    # gives the time the run spends after its first checkpoint, where the kills below land
     assert _cli(*_sim_args(tmp_path / "warm.h5", strain=0.05)).returncode == 0
+    proc = _started(_sim_args(ref), ref)
     t0 = time.perf_counter()
-    assert _cli(*_sim_args(ref)).returncode == 0
-    duration = time.perf_counter() - t0
+    assert proc.wait(timeout=300) == 0
+    running = time.perf_counter() - t0
     ref_pos, ref_obs, done = _final(ref)
     assert done
     rng = random.Random(11)
     resumed = 0
     for trial in range(2):
         out = tmp_path / f"killed{trial}.h5"
-        proc = subprocess.Popen([sys.executable, "-m", "avalanche.cli", *_sim_args(out)],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(rng.uniform(0.5, 0.9) * duration)  # somewhere inside the run, whatever the machine speed
+        proc = _started(_sim_args(out), out)
+        time.sleep(rng.uniform(0.2, 0.6) * running)  # inside the run, whatever the machine's speed and load
         proc.send_signal(signal.SIGKILL if trial == 0 else signal.SIGINT)
         proc.wait(timeout=60)
         if not out.exists():
