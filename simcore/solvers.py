@@ -205,13 +205,11 @@ def bulk_contacts_2d(pi, pj, kp, nb, ci, cj, ck):
 
 @jit
 def diagonal_blocks_2d(bxx, bxy, byy, nb, hh, pc):
-    """``pc[0:3] = I - hh D_i`` (xx, xy, yy) and ``pc[3]`` their determinants, for :func:`pcg_blocks_2d`."""
+    """``pc`` (3, nb) = the blocks ``I - hh D_i`` (xx, xy, yy) of the preconditioner of :func:`pcg_blocks_2d`."""
     for i in range(nb):
-        m00, m01, m11 = 1.0 - hh * bxx[i], -hh * bxy[i], 1.0 - hh * byy[i]
-        pc[0, i] = m00
-        pc[1, i] = m01
-        pc[2, i] = m11
-        pc[3, i] = m00 * m11 - m01 * m01
+        pc[0, i] = 1.0 - hh * bxx[i]
+        pc[1, i] = -hh * bxy[i]
+        pc[2, i] = 1.0 - hh * byy[i]
 
 
 @jit
@@ -234,10 +232,9 @@ def _diag_times_2d(x, i, bxx, bxy, byy, hh):
 
 
 @jit
-def _precondition_one_2d(r0, r1, i, pc):
-    """``(I - hh D_i)^-1 r_i`` (Cramer's rule, as :func:`block_solve_2x2`)."""
-    det = pc[3, i]
-    return (pc[2, i] * r0 - pc[1, i] * r1) / det, (pc[0, i] * r1 - pc[1, i] * r0) / det
+def precondition_one_2d(r0, r1, i, pc):
+    """``(I - hh D_i)^-1 r_i`` for the blocks ``pc`` of :func:`diagonal_blocks_2d`."""
+    return block_solve_2x2(pc[0, i], pc[1, i], pc[1, i], pc[2, i], r0, r1)
 
 
 @jit
@@ -260,7 +257,7 @@ def pcg_blocks_2d(x, rhs, ci, cj, ck, mc, nb, bxx, bxy, byy, pc, hh, work, rtol,
         r[i, 0], r[i, 1] = r0, r1
         bnorm += rhs[i, 0] * rhs[i, 0]
         bnorm += rhs[i, 1] * rhs[i, 1]
-        z0, z1 = _precondition_one_2d(r0, r1, i, pc)
+        z0, z1 = precondition_one_2d(r0, r1, i, pc)
         p[i, 0], p[i, 1] = z0, z1
         rz += r0 * z0 + r1 * z1
         rr += r0 * r0 + r1 * r1
@@ -290,7 +287,7 @@ def pcg_blocks_2d(x, rhs, ci, cj, ck, mc, nb, bxx, bxy, byy, pc, hh, work, rtol,
             x[i, 1] += al * p[i, 1]
             r0, r1 = r[i, 0] - al * q[i, 0], r[i, 1] - al * q[i, 1]
             r[i, 0], r[i, 1] = r0, r1
-            z0, z1 = _precondition_one_2d(r0, r1, i, pc)
+            z0, z1 = precondition_one_2d(r0, r1, i, pc)
             z[i, 0], z[i, 1] = z0, z1
             rz_new += r0 * z0 + r1 * z1
             rr += r0 * r0 + r1 * r1

@@ -40,7 +40,7 @@ from numba.extending import overload
 from ..cells import copy_into, rebuild_due
 from ..config import NJIT_INNER, jit, jit_glue
 from ..forces import forces
-from ..solvers import block_solve_2x2, bulk_contacts_2d, diagonal_blocks_2d, pcg, pcg_blocks_2d, preconditioner
+from ..solvers import bulk_contacts_2d, diagonal_blocks_2d, pcg, pcg_blocks_2d, precondition_one_2d, preconditioner
 from .common import BLOWUP, RUNNING, SOLVER_FAILED, inverse_contact_distance, move, wall_observables
 from .meanfield import mf_pass_2d
 from .sparse import drag, pair_tables, sparse_evaluate
@@ -80,7 +80,7 @@ def new_meanfield_2d(n, nb, vel, drprev, radius):
     b = lambda: np.zeros(nb)  # noqa: E731
     e = np.zeros(0, np.int64)
     return MFROS2(z(), z(), drprev, vel, z(), z(), z(), z(), z(), np.zeros((4, n, 2)), np.zeros(0), b(), b(), b(),
-                  b(), b(), np.zeros((3, 0)), radius, 0.0, e, e, np.zeros((3, 0)), np.zeros((4, nb)))
+                  b(), b(), np.zeros((3, 0)), radius, 0.0, e, e, np.zeros((3, 0)), np.zeros((3, nb)))
 
 
 @jit
@@ -156,8 +156,8 @@ def mf_attempt(s, pos, pi, pj, prm, h):
             s.dr[i, a] = u
             m += u * u
         big = max(big, np.sqrt(m))
-        e0, e1 = block_solve_2x2(1.0 - hh * s.bxx[i], -hh * s.bxy[i], -hh * s.bxy[i], 1.0 - hh * s.byy[i],
-                                 0.5 * h * (s.vel[i, 0] + s.k2[i, 0]), 0.5 * h * (s.vel[i, 1] + s.k2[i, 1]))
+        e0, e1 = precondition_one_2d(0.5 * h * (s.vel[i, 0] + s.k2[i, 0]), 0.5 * h * (s.vel[i, 1] + s.k2[i, 1]),
+                                     i, s.pc)
         err = max(err, e0 * e0 + e1 * e1)
     return it1 + it2, np.sqrt(err), big
 
