@@ -49,13 +49,18 @@ holds the arrays of :data:`CHECKPOINT_FIELDS_V1`, where ``fp``, ``ip``,
 
 Crash safety: the file is open only while a chunk is appended, and then in
 HDF5's single-writer/multiple-reader mode, whose ordered metadata writes keep
-the file consistent even if the process dies inside the window.  A chunk is
-appended first and the checkpoint (with the record counts it covers) written
-after, alternating between two slots, so a kill at any moment leaves one
-complete checkpoint; ``--resume`` cuts the series back to its counts.  A
-file killed inside the window carries HDF5's "open for writing" flag; it can
-be read with ``h5py.File(path, "r", swmr=True)`` and :func:`open_run` does
-so, and a resume rewrites a clean file.
+the file consistent even if the process dies inside the window; every append
+after a run's first opens it straight into that mode (the first lays out both
+checkpoint slots before switching it on).  A chunk is appended first and the
+checkpoint (with the record counts it covers) written after, alternating
+between two slots, so a kill at any moment leaves one complete checkpoint;
+``--resume`` cuts the series back to its counts.  A file killed inside the
+window carries HDF5's "open for writing" flag; it can be read with
+``h5py.File(path, "r", swmr=True)`` and :func:`open_run` does so, and a
+resume rewrites a clean file.  Attributes (:func:`annotate`, the ``complete``
+mark) cannot be written in SWMR mode; a file killed while they are written is
+read by :func:`open_run` from a copy with the flag cleared
+(:mod:`simcore.h5flags`; ``h5clear -s`` does the same in place).
 
 Publishing: a new run is written to a hidden file beside its target
 (:func:`staging_path`) and moved onto the target with ``os.replace`` at its
@@ -133,19 +138,57 @@ def _open(path, mode):
     return h5py.File(path, mode, libver="latest")
 
 
+def _open_swmr_writer(path):
+    """Open ``path`` read-write straight into SWMR mode (no moment without SWMR's ordered writes)."""
+    fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
+    fapl.set_libver_bounds(h5py.h5f.LIBVER_LATEST, h5py.h5f.LIBVER_LATEST)
+    fapl.set_fclose_degree(h5py.h5f.CLOSE_STRONG)
+    return h5py.File(h5py.h5f.open(os.fsencode(path), h5py.h5f.ACC_RDWR | h5py.h5f.ACC_SWMR_WRITE, fapl=fapl))
+
+
 def is_hdf5(path) -> bool:
     """Whether ``path`` is an HDF5 file (it need not be a run file)."""
     return h5py.is_hdf5(os.fspath(path))
 
 
 def open_run(path):
-    """Open a run file for reading (also one whose writer was killed)."""
+    """Open a run file for reading (also one whose writer was killed).
+
+    A file whose writer died in SWMR mode is read through SWMR; one whose
+    writer died outside it (adding attributes, which SWMR does not allow) is
+    read from a temporary copy with the superblock's status flags cleared
+    (:mod:`simcore.h5flags`), leaving ``path`` untouched.
+    """
     try:
         return h5py.File(path, "r")
     except OSError as exc:
-        if "open for write" in str(exc):
-            return h5py.File(path, "r", swmr=True)
-        raise
+        if "open for write" not in str(exc):
+            raise
+    try:
+        return h5py.File(path, "r", swmr=True)
+    except OSError as exc:
+        if "not already open for SWMR writing" not in str(exc):
+            raise
+    return _open_cleared_copy(path)
+
+
+def _open_cleared_copy(path):
+    import shutil
+    import sys
+
+    from . import h5flags
+
+    fd, tmp = tempfile.mkstemp(suffix=".h5", prefix=".flags-cleared-")
+    os.close(fd)
+    try:
+        shutil.copyfile(path, tmp)
+        h5flags.clear_status_flags(tmp)
+        f = h5py.File(tmp, "r")
+    finally:
+        os.unlink(tmp)  # the open file keeps its data until it is closed
+    print(f"{os.fspath(path)}: its writer stopped while it held the file open; reading a copy with HDF5's "
+          f"open-for-writing flag cleared", file=sys.stderr)
+    return f
 
 
 def _require(f, path, *groups):
@@ -298,6 +341,7 @@ class Writer:
         self.observables = list(observables)
         self.frames = frames
         self.publish_to = None if publish_to is None else os.fspath(publish_to)
+        self._laid_out = None  # the checkpoint layout both slots are known to fit
 
     def _publish(self):
         if self.publish_to is not None:
@@ -318,10 +362,7 @@ class Writer:
             if reserved:
                 raise ValueError(f"checkpoint array names {sorted(reserved)} are reserved")
             extra_bytes = _encode_extra(extra)
-        with _open(self.path, "r+") as f:
-            if checkpoint is not None:
-                _prepare_slot(f["checkpoint"], _next_slot(f), checkpoint)
-            f.swmr_mode = True
+        with self._open_for_append(checkpoint) as f:
             obs = f["observables"]
             if len(step):
                 first = obs[self.observables[0]]
@@ -338,6 +379,23 @@ class Writer:
                 self._write_checkpoint(f, checkpoint, extra_bytes)
         if checkpoint is not None:
             self._publish()
+
+    def _open_for_append(self, checkpoint):
+        """The file in SWMR mode, both checkpoint slots laid out for ``checkpoint``'s arrays.
+
+        When the slots already fit (every append after a run's first), the
+        file is opened straight into SWMR mode; otherwise it is opened
+        normally, the slots are laid out, and SWMR mode is switched on.
+        """
+        layout = None if checkpoint is None else _layout(checkpoint)
+        if layout is None or layout == self._laid_out or _slots_fit(self.path, checkpoint):
+            self._laid_out = layout or self._laid_out
+            return _open_swmr_writer(self.path)
+        f = _open(self.path, "r+")
+        for index in (0, 1):
+            _prepare_slot(f["checkpoint"], index, checkpoint, keep=index != _next_slot(f))
+        f.swmr_mode = True
+        return f
 
     def _write_checkpoint(self, f, checkpoint, extra_bytes):
         """Fill the slot that is not ``current``, then switch ``current`` to it."""
@@ -392,14 +450,35 @@ def _same_dtype(a, b) -> bool:
     return a.names == b.names and all(_same_dtype(a[n], b[n]) for n in a.names)
 
 
-def _prepare_slot(ck, index, checkpoint):
+def _fits(g, checkpoint) -> bool:
+    """Whether slot group ``g`` holds exactly ``checkpoint``'s arrays (names, ranks, dtypes) and its bookkeeping."""
+    if set(g) != set(checkpoint) | set(SLOT_BOOKKEEPING) or g.attrs.get("checkpoint_schema") != CHECKPOINT_SCHEMA:
+        return False
+    return all(g[k].ndim == v.ndim and _same_dtype(g[k].dtype, v.dtype) for k, v in checkpoint.items())
+
+
+def _layout(checkpoint):
+    return tuple(sorted((k, v.ndim, v.dtype.descr) for k, v in checkpoint.items()))
+
+
+def _slots_fit(path, checkpoint) -> bool:
+    with h5py.File(path, "r") as f:
+        ck = f["checkpoint"]
+        return all(f"slot{i}" in ck and _fits(ck[f"slot{i}"], checkpoint) for i in (0, 1))
+
+
+def _prepare_slot(ck, index, checkpoint, keep=False):
     """Give slot ``index`` one resizable dataset per checkpoint array, and nothing else.
 
     Runs before the file enters SWMR mode (which allows no new objects or
     attributes); it changes the structure only when the arrays' names, ranks
-    or dtypes differ from the slot's, and never touches the other slot.
+    or dtypes differ from the slot's.  ``keep``: the slot is the complete
+    one, whose arrays stay as they are when it does not fit (it is laid out
+    again at the next append, after ``current`` has moved off it).
     """
     g = ck.require_group(f"slot{index}")
+    if _fits(g, checkpoint) or (keep and "counts" in g):
+        return
     for k in list(g):
         if k not in checkpoint and k not in SLOT_BOOKKEEPING:
             del g[k]
