@@ -13,12 +13,15 @@ from test_runfile_checkpoint import SERIES, _chunk, _new, _state
 WRITE, SWMR_WRITE = 0x1, 0x4  # the superblock's status-flag bits (HDF5 file format, superblock v3)
 
 
+_HELD = []
+
+
 def _die_inside(action):
     """Run ``action`` in a child process that exits holding what it returns open (as a SIGKILL would leave it)."""
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child
         try:
-            held = action()  # noqa: F841 - a file dropped here would be closed before the exit
+            _HELD.append(action())  # a file dropped here would be closed before the exit
             os._exit(0)
         finally:
             os._exit(1)
@@ -59,7 +62,7 @@ def test_appends_after_the_first_open_straight_into_swmr(tmp_path):
 
 def test_a_writer_killed_adding_attributes_leaves_a_readable_resumable_file(tmp_path, capsys):
     path = tmp_path / "run.h5"
-    w = _two_checkpoints(path)
+    _two_checkpoints(path)
 
     def annotate_and_die():
         f = runfile._open(path, "r+")
