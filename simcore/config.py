@@ -81,8 +81,10 @@ def jit(fn):
 
 def jit_glue(fn):
     """Like :func:`jit`, inlined into its callers at numba's IR level (``inline='always'``): for the short
-    glue between the time loop and a stepper's kernels, so that what it reads of the named tuples is read
-    in the loop's own function (no reference-count traffic per field and call) and it compiles with it."""
+    glue between the time loop and a stepper's kernels, which compiles with the loop and costs no call of its
+    own.  A variable holding a named tuple holds a reference to each of its arrays, and one kept alive across
+    a kernel call costs an atomic increment and decrement per array and step, so glue reads the fields it
+    needs first (``simcore/accel/steppers.py``; ``benchmarks/nrt_calls.py`` counts them)."""
     return numba.njit(inline="always", **NJIT_INNER)(fn)
 
 

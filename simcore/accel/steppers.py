@@ -57,30 +57,37 @@ def run_loop_vector(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid,
     return loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme)
 
 
+# The glue below reads every field of a scheme it needs in its first statements, before any call: numba
+# takes a reference to each array of a named tuple for as long as a variable holding the tuple is alive, and a
+# reference held across a call that can fail is not pruned (an atomic increment and decrement per array and
+# step; benchmarks/nrt_calls.py counts them).
+
+
 @jit_glue
-def _verdict(s, st, prm, h):
+def _verdict(verdict, ycut, st, prm, h):
     """The rebuild test of the step about to be taken (at its end: strain + rate h): ``dgam1, thr2``."""
     dgam1 = st[0].strain + prm.rate * h - st[0].strain_ref
-    thr2 = rebuild_threshold2(dgam1, prm.skin, s.ycut)
-    s.verdict[0] = dgam1
-    s.verdict[1] = thr2
+    verdict[0] = dgam1
+    thr2 = rebuild_threshold2(dgam1, prm.skin, ycut)
+    verdict[1] = thr2
     return dgam1, thr2
 
 
 @jit_glue
-def _observables(s, prm, nbad, nfin, far):
-    s.verdict[2] = nfin
-    s.verdict[3] = far
-    sig, P = wall_observables(s.acc, prm.nb, prm.nw)
-    return s.eout[0], 1.0 if nbad > 0 else 0.0, sig, P
+def _observables(verdict, acc, eout, prm, nbad, nfin, far):
+    verdict[2] = nfin
+    verdict[3] = far
+    e = eout[0]
+    sig, P = wall_observables(acc, prm.nb, prm.nw)
+    return e, 1.0 if nbad > 0 else 0.0, sig, P
 
 
 @jit_glue
-def _accept(s):
+def _accept(verdict):
     """BLOWUP if a displacement was not finite; else the rebuild verdict of the next step."""
-    if s.verdict[2] > 0:
+    if verdict[2] > 0:
         return BLOWUP, -1, False
-    return RUNNING, 1 if s.verdict[3] > 0 or s.verdict[1] < 0.0 else 0, True
+    return RUNNING, 1 if verdict[3] > 0 or verdict[1] < 0.0 else 0, True
 
 
 @jit_glue
@@ -91,16 +98,18 @@ def group_refresh(s, pos, radius, pi, pj, prm):
 
 @jit_glue
 def group_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
-    dgam1, thr2 = _verdict(s, st, prm, h)
-    nbad, nfin, far = bubble_step(s.kind, pos, s.off, s.nbr, s.S, s.iS, s.X, s.perm, prm.L, prm.rate * h, s.acc,
-                                  s.eout, ref, posb, prm.nb, prm.nw, h, prm.rate, prm.H, 0.5 * prm.rate * prm.H * h,
-                                  dgam1, thr2, s.elanes, s.gcounts)
-    return _observables(s, prm, nbad, nfin, far)
+    kind, ycut, acc, eout, verdict, elanes, gcounts = s.kind, s.ycut, s.acc, s.eout, s.verdict, s.elanes, s.gcounts
+    off, nbr, S, iS, X, perm = s.off, s.nbr, s.S, s.iS, s.X, s.perm
+    dgam1, thr2 = _verdict(verdict, ycut, st, prm, h)
+    nbad, nfin, far = bubble_step(kind, pos, off, nbr, S, iS, X, perm, prm.L, prm.rate * h, acc, eout, ref, posb,
+                                  prm.nb, prm.nw, h, prm.rate, prm.H, 0.5 * prm.rate * prm.H * h, dgam1, thr2, elanes,
+                                  gcounts)
+    return _observables(verdict, acc, eout, prm, nbad, nfin, far)
 
 
 @jit_glue
 def fused_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
-    status, due, swapped = _accept(s)
+    status, due, swapped = _accept(s.verdict)
     return status, h, due, swapped
 
 
@@ -114,11 +123,14 @@ def jacobi_refresh(s, pos, radius, pi, pj, prm):
 
 @jit_glue
 def jacobi_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
-    dgam1, thr2 = _verdict(s, st, prm, h)
-    nbad, nfin, far = jacobi_step(pos, s.off, s.nbr, s.S, s.iS, s.X, s.perm, prm.L, prm.rate * h, s.acc, s.eout, s.K,
-                                  s.q, s.du, s.du2, ref, posb, prm.nb, prm.nw, h, prm.rate, prm.H,
-                                  0.5 * prm.rate * prm.H * h, dgam1, thr2, prm.sweeps, s.lag, s.elanes, s.gcounts)
-    return _observables(s, prm, nbad, nfin, far)
+    ycut, acc, eout, verdict, elanes, gcounts = s.ycut, s.acc, s.eout, s.verdict, s.elanes, s.gcounts
+    off, nbr, S, iS, X, perm = s.off, s.nbr, s.S, s.iS, s.X, s.perm
+    K, q, du, du2, lag = s.K, s.q, s.du, s.du2, s.lag
+    dgam1, thr2 = _verdict(verdict, ycut, st, prm, h)
+    nbad, nfin, far = jacobi_step(pos, off, nbr, S, iS, X, perm, prm.L, prm.rate * h, acc, eout, K, q, du, du2, ref,
+                                  posb, prm.nb, prm.nw, h, prm.rate, prm.H, 0.5 * prm.rate * prm.H * h, dgam1, thr2,
+                                  prm.sweeps, lag, elanes, gcounts)
+    return _observables(verdict, acc, eout, prm, nbad, nfin, far)
 
 
 @jit_glue
@@ -129,29 +141,32 @@ def rows_refresh(s, pos, radius, pi, pj, prm):
 
 @jit_glue
 def rows_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
-    _verdict(s, st, prm, h)
-    nbad = pair_rows(pos, s.pi8, s.pj8, s.S, s.iS, prm.L, prm.rate * h, s.trows, s.eout)
-    pull_rows(s.rowptr, s.jptr, s.jq, s.trows, s.acc)
-    return _observables(s, prm, nbad, 0, 0)
+    ycut, acc, eout, verdict = s.ycut, s.acc, s.eout, s.verdict
+    pi8, pj8, S, iS, trows, rowptr, jptr, jq = s.pi8, s.pj8, s.S, s.iS, s.trows, s.rowptr, s.jptr, s.jq
+    _verdict(verdict, ycut, st, prm, h)
+    nbad = pair_rows(pos, pi8, pj8, S, iS, prm.L, prm.rate * h, trows, eout)
+    pull_rows(rowptr, jptr, jq, trows, acc)
+    return _observables(verdict, acc, eout, prm, nbad, 0, 0)
 
 
 @jit_glue
 def rows_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     """Displacement, move and rebuild test in one pass (:func:`.pairpass.step_move`) into ``posb``."""
-    kind = s.kind
+    kind, acc, verdict, minv, du, du2 = s.kind, s.acc, s.verdict, s.minv, s.du, s.du2
+    rowptr, jptr, jq, trows = s.rowptr, s.jptr, s.jq, s.trows
     if prm.sweeps > 0:
-        block_rows(s.acc, prm.nb, h, prm.rate, s.minv, s.du)
+        block_rows(acc, prm.nb, h, prm.rate, minv, du)
         for sweep in range(prm.sweeps):
             if sweep % 2 == 0:
-                jacobi_rows(s.rowptr, s.jptr, s.jq, pi, pj, s.trows, s.acc, s.minv, s.du, s.du2, prm.nb, h)
+                jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du, du2, prm.nb, h)
             else:
-                jacobi_rows(s.rowptr, s.jptr, s.jq, pi, pj, s.trows, s.acc, s.minv, s.du2, s.du, prm.nb, h)
+                jacobi_rows(rowptr, jptr, jq, pi, pj, trows, acc, minv, du2, du, prm.nb, h)
         kind = STEP_AFFINE
-    nfin, far = step_move(kind, s.acc, s.du2 if prm.sweeps % 2 == 1 else s.du, pos, ref, posb, prm.nb, prm.nw, h,
-                          prm.rate, prm.H, 0.5 * prm.rate * prm.H * h, s.verdict[0], s.verdict[1])
-    s.verdict[2] = nfin
-    s.verdict[3] = far
-    status, due, swapped = _accept(s)
+    nfin, far = step_move(kind, acc, du2 if prm.sweeps % 2 == 1 else du, pos, ref, posb, prm.nb, prm.nw, h,
+                          prm.rate, prm.H, 0.5 * prm.rate * prm.H * h, verdict[0], verdict[1])
+    verdict[2] = nfin
+    verdict[3] = far
+    status, due, swapped = _accept(verdict)
     return status, h, due, swapped
 
 
