@@ -30,7 +30,7 @@ def main(argv=None):
     from simcore.minimize import equilibrate
     from simcore.protocols import wall_energy
     from simcore.runner import Runner
-    from simcore.settings import IntegratorSettings
+    from simcore.settings import ADAPTIVE_INTEGRATORS, IntegratorSettings
     from simcore.system import SystemParams, build_system
 
     sys.path.insert(0, HERE)
@@ -39,7 +39,7 @@ def main(argv=None):
     s = build_system(SystemParams(n=a.n, phi=1.0, w=0.75, seed=0))
     equilibrate(s)
     ew = wall_energy(s)
-    adaptive = a.integrator in ("rosenbrock", "rosenbrock3", "adaptive")
+    adaptive = a.integrator in ADAPTIVE_INTEGRATORS
     st = IntegratorSettings(integrator=a.integrator, tol=a.tol) if adaptive else \
         IntegratorSettings(integrator=a.integrator, dt=a.dt)
     Runner(s, st, rate=1e-5, e_wall=ew, stride=0).advance(until=1e-3 / 1e-5)

@@ -74,10 +74,14 @@ from __future__ import annotations
 import getpass
 import json
 import os
+import shutil
+import sys
 import tempfile
 
 import h5py
 import numpy as np
+
+from . import h5flags
 
 SCHEMA = "bubblemodel-run/1"
 #: The name of the per-dataset unit attribute (H5MD 1.1 units module) and the one read from older files.
@@ -173,11 +177,6 @@ def open_run(path):
 
 
 def _open_cleared_copy(path):
-    import shutil
-    import sys
-
-    from . import h5flags
-
     fd, tmp = tempfile.mkstemp(suffix=".h5", prefix=".flags-cleared-")
     os.close(fd)
     try:

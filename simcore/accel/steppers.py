@@ -57,10 +57,7 @@ def run_loop_vector(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid,
     return loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme)
 
 
-# The glue below reads every field of a scheme it needs in its first statements, before any call: numba
-# takes a reference to each array of a named tuple for as long as a variable holding the tuple is alive, and a
-# reference held across a call that can fail is not pruned (an atomic increment and decrement per array and
-# step; benchmarks/nrt_calls.py counts them).
+# The glue below reads the fields of a scheme it needs before any call (simcore.config.jit_glue says why).
 
 
 @jit_glue
