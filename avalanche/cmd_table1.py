@@ -46,6 +46,9 @@ def register(subparsers) -> None:
     p.add_argument("--rate", type=float, default=1e-5, help="strain rate (default 1e-5)")
     p.add_argument("--integrator", default=None, choices=list(INTEGRATORS),
                    help="default: the steady-shear default (trapezoid-jacobi, dt 0.1; docs/numerics.md)")
+    p.add_argument("--dt", type=float, default=None,
+                   help="step of a fixed-step --integrator (tau_d; default 0.1); each run's stability guard "
+                        "refuses a step above its bound before the run starts")
     p.add_argument("--tol", type=float, default=None, help="tolerance of --integrator rosenbrock/rosenbrock3")
     p.add_argument("--skip-strain", type=float, default=0.0, metavar="S",
                    help="discard the first S of strain of every run (default 0, as the paper)")
@@ -96,12 +99,12 @@ def _check(args):
 
 def _settings(args):
     """The integrator settings of the runs (None: the protocol's default), checked before any work."""
-    if args.integrator is None and args.tol is None:
+    if args.integrator is None and args.tol is None and args.dt is None:
         return None
     from simcore.settings import default_settings
 
     try:
-        return default_settings(2, protocol="steady-shear", integrator=args.integrator, tol=args.tol)
+        return default_settings(2, protocol="steady-shear", integrator=args.integrator, tol=args.tol, dt=args.dt)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 
