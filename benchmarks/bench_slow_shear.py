@@ -2,7 +2,7 @@
 
 For each size, one equilibrated packing is sheared at ``--rate`` to ``--strain`` by
 ``trapezoid-jacobi`` at ``dt = 0.1``, by ``rosenbrock`` at each ``--tols`` and by ``rosenbrock3`` at
-each ``--tols3``, alternating
+each ``--tols3`` and by each ``--fixed`` scheme and step, alternating
 on ``--seeds`` packings (the fastest of ``--repeats`` timings of each run).  The events of each
 scheme (:func:`avalanche.events.detect_events`), pooled over the seeds, are compared with the
 fixed step's: their number, the mean and median of ``dE / E_b`` with bootstrap standard errors,
@@ -10,6 +10,7 @@ and a two-sample Kolmogorov-Smirnov test of the sizes.
 
     python benchmarks/bench_slow_shear.py                       # 12 x 12 and 30 x 30, strain 2, seed 0
     python benchmarks/bench_slow_shear.py --sizes 12 --seeds 5 -o benchmarks/results/slow_shear_seeds.csv
+    python benchmarks/bench_slow_shear.py --sizes 12 --seeds 5 --tols3 --fixed euler:0.25 trapezoid-block:0.5
 
 Writes ``benchmarks/results/slow_shear.csv`` (the CPU model on its first line).
 """
@@ -65,6 +66,9 @@ def schemes(args):
     runs = [("trapezoid-jacobi", "dt=0.1", IntegratorSettings(integrator="trapezoid-jacobi", dt=0.1))]
     runs += [("rosenbrock", f"tol={t:g}", IntegratorSettings(integrator="rosenbrock", tol=t)) for t in args.tols]
     runs += [("rosenbrock3", f"tol={t:g}", IntegratorSettings(integrator="rosenbrock3", tol=t)) for t in args.tols3]
+    for spec in args.fixed:
+        name, dt = spec.split(":")
+        runs.append((name, f"dt={float(dt):g}", IntegratorSettings(integrator=name, dt=float(dt))))
     return runs
 
 
@@ -98,8 +102,10 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[12, 30])
     ap.add_argument("--rate", type=float, default=1e-5)
     ap.add_argument("--strain", type=float, default=2.0)
-    ap.add_argument("--tols", type=float, nargs="+", default=[1e-4], help="tolerances of 'rosenbrock'")
-    ap.add_argument("--tols3", type=float, nargs="+", default=[1e-5, 1e-6], help="tolerances of 'rosenbrock3'")
+    ap.add_argument("--tols", type=float, nargs="*", default=[1e-4], help="tolerances of 'rosenbrock'")
+    ap.add_argument("--tols3", type=float, nargs="*", default=[1e-5, 1e-6], help="tolerances of 'rosenbrock3'")
+    ap.add_argument("--fixed", nargs="*", default=[], metavar="SCHEME:DT",
+                    help="more fixed-step runs, e.g. euler:0.25 trapezoid-block:0.5")
     ap.add_argument("--repeats", type=int, default=1, help="timings per run (the fastest is kept)")
     ap.add_argument("--seed", type=int, default=0, help="first seed")
     ap.add_argument("--seeds", type=int, default=1, help="packings per size; events pooled over them")
