@@ -35,18 +35,26 @@ def blocks():
     return dict(pi=pi, pj=pj, kp=kp, nb=nb, n=n, bxx=b[0], bxy=b[1], byy=b[2])
 
 
+def _sym(a, b, c):
+    """The symmetric 2 x 2 block ``[[a, b], [b, c]]``."""
+    return np.array([[a, b], [b, c]])
+
+
+def _add_pair(W, i, j, K):
+    """``W_ij += K`` and ``W_ji += K``."""
+    W[2 * i:2 * i + 2, 2 * j:2 * j + 2] += K
+    W[2 * j:2 * j + 2, 2 * i:2 * i + 2] += K
+
+
 def _dense(bl, hh):
     """``W = I - hh J`` over the bulk, from the pair list: ``W_ii = I - hh D_i``, ``W_ij = hh K_ij``."""
     nb = bl["nb"]
     W = np.eye(2 * nb)
     for i in range(nb):
-        W[2 * i:2 * i + 2, 2 * i:2 * i + 2] -= hh * np.array([[bl["bxx"][i], bl["bxy"][i]],
-                                                               [bl["bxy"][i], bl["byy"][i]]])
+        W[2 * i:2 * i + 2, 2 * i:2 * i + 2] -= hh * _sym(bl["bxx"][i], bl["bxy"][i], bl["byy"][i])
     for k, (i, j) in enumerate(zip(bl["pi"], bl["pj"])):
         if i < nb and j < nb:
-            K = hh * np.array([[bl["kp"][0, k], bl["kp"][1, k]], [bl["kp"][1, k], bl["kp"][2, k]]])
-            W[2 * i:2 * i + 2, 2 * j:2 * j + 2] += K
-            W[2 * j:2 * j + 2, 2 * i:2 * i + 2] += K
+            _add_pair(W, i, j, hh * _sym(*bl["kp"][:, k]))
     return W
 
 
@@ -70,15 +78,13 @@ def test_tables_hold_the_matrix(blocks, hh):
     t = _tables(blocks, hh)
     W = np.zeros((2 * nb, 2 * nb))
     for i in range(nb):
-        a, b, c = t["pc"][:, i]
-        W[2 * i:2 * i + 2, 2 * i:2 * i + 2] = [[a, b], [b, c]]
+        W[2 * i:2 * i + 2, 2 * i:2 * i + 2] = _sym(*t["pc"][:, i])
     for k in range(t["mc"]):
         i, j = t["ci"][k], t["cj"][k]
         assert i < nb and j < nb and i != j
-        K = hh * np.array([[t["ck"][0, k], t["ck"][1, k]], [t["ck"][1, k], t["ck"][2, k]]])
+        K = hh * _sym(*t["ck"][:, k])
         assert np.abs(K).max() > 0.0
-        W[2 * i:2 * i + 2, 2 * j:2 * j + 2] += K
-        W[2 * j:2 * j + 2, 2 * i:2 * i + 2] += K
+        _add_pair(W, i, j, K)
     dense = _dense(blocks, hh)
     assert t["mc"] > nb  # a jammed packing: more than one bulk contact per bubble
     np.testing.assert_allclose(W, dense, rtol=1e-14, atol=1e-14 * np.abs(dense).max())
