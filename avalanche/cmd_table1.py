@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from simcore.settings import INTEGRATORS, ShearDrive
+from simcore.settings import DEFAULT_DT, INTEGRATORS, ShearDrive
 
 from .cli import UsageError, check_output_dir, check_scheduler
 from .progress import note
@@ -47,8 +47,8 @@ def register(subparsers) -> None:
     p.add_argument("--integrator", default=None, choices=list(INTEGRATORS),
                    help="default: the steady-shear default (trapezoid-jacobi, dt 0.1; docs/numerics.md)")
     p.add_argument("--dt", type=float, default=None,
-                   help="step of a fixed-step --integrator (tau_d; default 0.1); each run's stability guard "
-                        "refuses a step above its bound before the run starts")
+                   help=f"step of a fixed-step --integrator (tau_d; default {DEFAULT_DT['steady-shear']}); each run's "
+                        "stability guard refuses a step above its bound before the run starts")
     p.add_argument("--tol", type=float, default=None, help="tolerance of --integrator rosenbrock/rosenbrock3")
     p.add_argument("--skip-strain", type=float, default=0.0, metavar="S",
                    help="discard the first S of strain of every run (default 0, as the paper)")
