@@ -66,6 +66,7 @@ def schemes(args):
     runs = [("trapezoid-jacobi", "dt=0.1", IntegratorSettings(integrator="trapezoid-jacobi", dt=0.1))]
     runs += [("rosenbrock", f"tol={t:g}", IntegratorSettings(integrator="rosenbrock", tol=t)) for t in args.tols]
     runs += [("rosenbrock3", f"tol={t:g}", IntegratorSettings(integrator="rosenbrock3", tol=t)) for t in args.tols3]
+    runs += [("rkc", f"tol={t:g}", IntegratorSettings(integrator="rkc", tol=t)) for t in args.rkc]
     for spec in args.fixed:
         name, dt = spec.split(":")
         runs.append((name, f"dt={float(dt):g}", IntegratorSettings(integrator=name, dt=float(dt))))
@@ -104,6 +105,7 @@ def main(argv=None):
     ap.add_argument("--strain", type=float, default=2.0)
     ap.add_argument("--tols", type=float, nargs="*", default=[1e-4], help="tolerances of 'rosenbrock'")
     ap.add_argument("--tols3", type=float, nargs="*", default=[1e-5, 1e-6], help="tolerances of 'rosenbrock3'")
+    ap.add_argument("--rkc", type=float, nargs="*", default=[], help="tolerances of 'rkc'")
     ap.add_argument("--fixed", nargs="*", default=[], metavar="SCHEME:DT",
                     help="more fixed-step runs, e.g. euler:0.25 trapezoid-block:0.5")
     ap.add_argument("--repeats", type=int, default=1, help="timings per run (the fastest is kept)")

@@ -85,6 +85,9 @@ def scalar_scheme(settings, n, d, nb, m, vel, drprev, radius):
     if integ == "trapezoid-block":
         from .steppers import block
         return block.new(n, d, m, nb, vel, drprev)
+    if integ == "rkc":
+        from .steppers import chebyshev
+        return chebyshev.new(n, nb, vel, drprev, radius)
     if integ == "rosenbrock3":
         from .steppers import rosenbrock
         return rosenbrock.new_ros34_2d(n, nb, vel, drprev, radius)

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 #: the schemes (each a stepper of :mod:`simcore.steppers`)
-INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive", "rosenbrock", "rosenbrock3")
+INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive", "rosenbrock", "rosenbrock3", "rkc")
 #: the drag closures of Eq. 3 (docs/model.md "Equation of motion")
 CLOSURES = ("mean-field", "contact")
 #: how the 2-D mean-field harmonic steps evaluate their forces
@@ -25,7 +25,7 @@ KERNELS = ("auto", "vector", "scalar")
 BOUNDED_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
 #: the error-controlled schemes: their steps stop at each time of a recording grid (a step-strain
 #: relaxation is sampled where the fixed step samples it), the fixed steps keep theirs
-ADAPTIVE_INTEGRATORS = ("adaptive", "rosenbrock", "rosenbrock3")
+ADAPTIVE_INTEGRATORS = ("adaptive", "rosenbrock", "rosenbrock3", "rkc")
 #: what the stability guard does with a fixed step (simcore.stability.Guard): refuse one above the
 #: bound, take ``min(dt, SAFETY * bound)``, only watch the run for an instability, or nothing
 STABILITY_MODES = ("check", "auto", "watch", "off")
@@ -114,7 +114,7 @@ class IntegratorSettings:
         for name, allowed in (("stability", STABILITY_MODES), ("kernel", KERNELS), ("integrator", INTEGRATORS), ("drag", CLOSURES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
-        if self.drag == "contact" and self.integrator in ("trapezoid-block", "trapezoid-jacobi", "rosenbrock3"):
+        if self.drag == "contact" and self.integrator in ("trapezoid-block", "trapezoid-jacobi", "rosenbrock3", "rkc"):
             raise ValueError(f"{self.integrator} is defined for the mean-field drag only; "
                              "use integrator='trapezoid' (full sparse Jacobian) with drag='contact'")
         for name in ("sweeps", "cg_maxit"):
@@ -128,7 +128,7 @@ class IntegratorSettings:
 
     def check_dim(self, dim: int):
         """Refuse the schemes that have no stepper in ``dim`` dimensions."""
-        if self.integrator in ("trapezoid-jacobi", "rosenbrock3") and dim != 2:
+        if self.integrator in ("trapezoid-jacobi", "rosenbrock3", "rkc") and dim != 2:
             raise ValueError(f"{self.integrator} is implemented in 2-D; use 'trapezoid' or 'rosenbrock' in 3-D")
 
     def uses_vector_kernel(self, dim: int, alpha: float) -> bool:

@@ -31,6 +31,7 @@ between a build and any force evaluation of a step.
 from __future__ import annotations
 
 import collections
+import importlib
 import math
 
 import numpy as np
@@ -407,7 +408,8 @@ def attempt(s, pos, pi, pj, prm, h):
 
 @overload(attempt, jit_options=NJIT_INNER, inline="always")
 def _attempt(s, pos, pi, pj, prm, h):
-    fn = {"MFROS2": mf_attempt, "MFROS34": mf3_attempt, "ROS2": sparse_attempt}[s.instance_class.__name__]
+    cls = s.instance_class
+    fn = importlib.import_module(cls.__module__).ATTEMPT[cls.__name__]
     return lambda s, pos, pi, pj, prm, h: fn(s, pos, pi, pj, prm, h)
 
 
@@ -464,6 +466,9 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
                            s.ycut) else 0
     return RUNNING, h, due, False
 
+
+#: the try of a step of each stepper that :func:`control` drives (looked up by its class's module)
+ATTEMPT = {"MFROS2": mf_attempt, "MFROS34": mf3_attempt, "ROS2": sparse_attempt}
 
 IMPL = {"ROS2": (ros2_refresh, sparse_evaluate, ros2_advance),
        "MFROS2": (mf_refresh, mf_evaluate, ros2_advance),

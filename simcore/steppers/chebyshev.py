@@ -1,0 +1,323 @@
+"""``rkc``: the second-order Runge-Kutta-Chebyshev method with error control (2-D mean-field drag).
+
+RKC (Sommeijer, Shampine and Verwer, J. Comput. Appl. Math. 88, 315 (1998)) is explicit: a step
+of size ``h`` takes ``m`` force evaluations, with ``m`` chosen so that the step's stability
+interval, about ``0.65 m^2``, covers ``h rho`` (``rho``: the spectral radius of the velocity
+Jacobian).  The stable step grows as ``m^2`` and its cost as ``m``, so where the foam loads
+elastically between rearrangements the step is limited by accuracy, not by the stiffest contact,
+and costs ``sqrt(rho / h)`` force evaluations per unit time instead of Euler's ``rho / 2``.  For
+``dr/dt = g(r)`` (``g = F + v_aff`` over the bulk, the walls' prescribed velocities on the walls),
+with Chebyshev polynomials ``T_j``, ``w0 = 1 + eps / m^2`` (damping ``eps = 2/13``),
+``w1 = T_m'(w0) / T_m''(w0)``, ``b_j = T_j''(w0) / T_j'(w0)^2`` (``b_0 = b_1 = b_2``),
+``a_j = 1 - b_j T_j(w0)``, the stages in displacements ``D_j = Y_j - r_n`` are
+
+    D_0 = 0,    D_1 = b_1 w1 h g(r_n)
+    D_j = mu_j D_{j-1} + nu_j D_{j-2} + mut_j h (g(r_n + D_{j-1}) - a_{j-1} g(r_n)),   j = 2 .. m
+    mu_j = 2 w0 b_j / b_{j-1},   nu_j = -b_j / b_{j-2},   mut_j = mu_j w1 / w0
+
+and ``r_{n+1} = r_n + D_m``: second order for every ``m``.  The error estimate of the published
+code, ``0.8 (r_n - r_{n+1}) + 0.4 h (g(r_n) + g(r_{n+1}))`` (order ``h^3``), is taken as the
+largest bubble's length and held to ``tol`` by the step control of
+:func:`simcore.steppers.rosenbrock.control` (rejections, PI control, the quarter-skin limit on
+every stage's move).  ``g(r_{n+1})`` is the next step's ``g(r_n)``: the forces of an accepted
+step are kept and the next evaluation reuses them, so a step costs ``m`` force passes.
+
+``rho`` is estimated once per Verlet list (after each build, and at each chunk's start) at the
+positions of the build (``ref``, which a checkpoint holds), so a run's bits do not depend on how
+it is chunked: power iteration on the bulk stiffness, warm-started from the previous estimate's
+vector (kept in ``vel``, which a checkpoint also holds), times :data:`RHO_SAFETY` for the
+contacts that close while the list lives, and never above the Gershgorin bound of the same
+matrix times that factor.  The forces come from the scalar pass of :mod:`.meanfield`.
+"""
+from __future__ import annotations
+
+import collections
+import math
+
+import numpy as np
+
+from ..cells import copy_into
+from ..config import jit, jit_glue
+from .common import RUNNING, inverse_contact_distance, wall_observables
+from .meanfield import mf_pass_2d
+from .rosenbrock import control
+
+#: the damping of the Chebyshev polynomial (the published code's)
+EPS = 2.0 / 13.0
+#: most stages in a step (the step is shortened to fit)
+MAX_STAGES = 200
+#: the estimated spectral radius is multiplied by this: contacts close while a list lives
+RHO_SAFETY = 1.25
+#: power iterations for a fresh estimate, and warm-started from the previous list's vector
+POWER_FRESH, POWER_WARM = 40, 12
+
+MFRKC = collections.namedtuple("MFRKC", ["f", "f2", "g0", "dr", "drprev", "vel", "k0", "work", "pos2", "sinv",
+                                         "bxx", "bxy", "byy", "cx", "cy", "kp", "radius", "ycut", "cache", "rho"])
+
+
+def new(n, nb, vel, drprev, radius):
+    """An :class:`MFRKC` stepper for ``n`` bubbles (``nb`` bulk); ``vel`` holds the power-iteration vector."""
+    z = lambda: np.zeros((n, 2))  # noqa: E731
+    b = lambda: np.zeros(nb)  # noqa: E731
+    return MFRKC(z(), z(), z(), z(), drprev, vel, z(), np.zeros((3, n, 2)), z(), np.zeros(0), b(), b(), b(), b(),
+                 b(), np.zeros((3, 0)), radius, 0.0, np.zeros(5), np.zeros(2))
+
+
+def stages_for(h_rho):
+    """The number of stages whose stability interval covers ``h rho`` (the published code's rule)."""
+    return max(2, 1 + int(math.sqrt(1.0 + 1.54 * h_rho)))
+
+
+@jit
+def _stages_for(h_rho):
+    return max(2, 1 + int(np.sqrt(1.0 + 1.54 * h_rho)))
+
+
+@jit
+def rkc_refresh(s, pos, radius, pi, pj, prm):
+    """New tables for the list; the cached forces and the spectral radius are stale."""
+    return MFRKC(s.f, s.f2, s.g0, s.dr, s.drprev, s.vel, s.k0, s.work, s.pos2,
+                 inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)),
+                 radius, 2.0 * radius.max() + prm.skin, np.zeros(5), np.zeros(2))
+
+
+@jit_glue
+def rkc_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
+    """The forces at ``pos``: the accepted step's last pass when it is kept, else a new pass."""
+    c = s.cache
+    if c[0] == 1.0:
+        return c[1], c[2], c[3], c[4]
+    e, worst = mf_pass_2d(pos, radius, s.sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, False, 0.0, s.f,
+                          s.bxx, s.bxx, s.bxx, s.bxx, s.bxx, False, s.kp)
+    sig, P = wall_observables(s.f, prm.nb, prm.nw)
+    return e, worst, sig, P
+
+
+@jit
+def _stiffness_times(x, y, pi, pj, kp, bxx, bxy, byy, nb):
+    """``y = J x`` over the bulk (``J = D - O``, the force Jacobian with the walls held; :func:`._jacobi_sweep`)."""
+    for i in range(nb):
+        y[i, 0] = bxx[i] * x[i, 0] + bxy[i] * x[i, 1]
+        y[i, 1] = bxy[i] * x[i, 0] + byy[i] * x[i, 1]
+    for k in range(pi.size):
+        j = pj[k]
+        if j >= nb:
+            continue
+        i = pi[k]
+        kxx, kxy, kyy = kp[0, k], kp[1, k], kp[2, k]
+        y[i, 0] -= kxx * x[j, 0] + kxy * x[j, 1]
+        y[i, 1] -= kxy * x[j, 0] + kyy * x[j, 1]
+        y[j, 0] -= kxx * x[i, 0] + kxy * x[i, 1]
+        y[j, 1] -= kxy * x[i, 0] + kyy * x[i, 1]
+
+
+@jit
+def _gershgorin(pi, pj, kp, bxx, bxy, byy, nb, out):
+    """The Gershgorin bound of ``|J|`` by 2 x 2 blocks: ``max_i (|D_i| + sum_j |K_ij|)`` (spectral norms)."""
+    for i in range(nb):
+        out[i] = _sym_norm(bxx[i], bxy[i], byy[i])
+    for k in range(pi.size):
+        j = pj[k]
+        if j >= nb:
+            continue
+        q = _sym_norm(kp[0, k], kp[1, k], kp[2, k])
+        out[pi[k]] += q
+        out[j] += q
+    g = 0.0
+    for i in range(nb):
+        g = max(g, out[i])
+    return g
+
+
+@jit
+def _sym_norm(a, b, c):
+    """Spectral norm of the symmetric block ``[[a, b], [b, c]]``."""
+    m = 0.5 * (a + c)
+    r = np.sqrt(0.25 * (a - c) * (a - c) + b * b)
+    return abs(m) + r
+
+
+@jit
+def spectral_radius(s, ref, pi, pj, prm):
+    """``rho`` of the bulk force Jacobian at the list's build positions ``ref`` (see the module docstring)."""
+    nb = prm.nb
+    mf_pass_2d(ref, s.radius, s.sinv, pi, pj, prm.L, prm.alpha, nb, prm.nw, True, 0.0, s.f2, s.bxx, s.bxy, s.byy,
+               s.cx, s.cy, True, s.kp)
+    x, y = s.vel, s.k0
+    nrm = 0.0
+    for i in range(nb):
+        nrm += x[i, 0] * x[i, 0] + x[i, 1] * x[i, 1]
+    its = POWER_WARM
+    if not (nrm > 0.0) or not np.isfinite(nrm):
+        its = POWER_FRESH
+        nrm = 0.0
+        for i in range(nb):  # a fixed start that is not orthogonal to any mode, in practice
+            x[i, 0] = np.sin(1.0 + 2.3 * i)
+            x[i, 1] = np.cos(0.7 + 1.9 * i)
+            nrm += x[i, 0] * x[i, 0] + x[i, 1] * x[i, 1]
+    lam = 0.0
+    for it in range(its):
+        inv = 1.0 / np.sqrt(nrm)
+        for i in range(nb):
+            x[i, 0] *= inv
+            x[i, 1] *= inv
+        _stiffness_times(x, y, pi, pj, s.kp, s.bxx, s.bxy, s.byy, nb)
+        lam = 0.0
+        nrm = 0.0
+        for i in range(nb):
+            lam += x[i, 0] * y[i, 0] + x[i, 1] * y[i, 1]
+            nrm += y[i, 0] * y[i, 0] + y[i, 1] * y[i, 1]
+        if nrm == 0.0:  # no contacts among the bulk
+            break
+        for i in range(nb):
+            x[i, 0] = y[i, 0]
+            x[i, 1] = y[i, 1]
+    if nrm > 0.0:
+        inv = 1.0 / np.sqrt(nrm)
+        for i in range(nb):
+            x[i, 0] *= inv
+            x[i, 1] *= inv
+    g = _gershgorin(pi, pj, s.kp, s.bxx, s.bxy, s.byy, nb, s.cx)
+    return RHO_SAFETY * min(abs(lam), g)
+
+
+@jit
+def _velocity(f, pos, i, prm):
+    """Row ``i`` of ``g``: ``F + v_aff`` for a bulk bubble, the prescribed velocity for a wall bubble."""
+    nb, nw = prm.nb, prm.nw
+    if i < nb:
+        return f[i, 0] + prm.rate * (pos[i, 1] - 0.5 * prm.H), f[i, 1]
+    return (-0.5 if i < nb + nw else 0.5) * prm.rate * prm.H, 0.0
+
+
+@jit
+def _positions(pos, d, out):
+    """``out = pos + d`` (every row); the largest squared move of a bulk bubble is returned by the caller."""
+    n = pos.shape[0]
+    for i in range(n):
+        out[i, 0] = pos[i, 0] + d[i, 0]
+        out[i, 1] = pos[i, 1] + d[i, 1]
+
+
+@jit
+def _coefficients(m):
+    """``w0, w1, b_2`` of an ``m``-stage step."""
+    w0 = 1.0 + EPS / (m * m)
+    t1 = w0 * w0 - 1.0
+    t2 = np.sqrt(t1)
+    arg = m * np.log(w0 + t2)
+    w1 = np.sinh(arg) * t1 / (np.cosh(arg) * m * t2 - w0 * np.sinh(arg))
+    return w0, w1, 1.0 / (4.0 * w0 * w0)
+
+
+@jit
+def rkc_attempt(s, pos, pi, pj, prm, h):
+    """One try of a step of size ``h``: ``(stages, error, largest move)``; ``s.dr`` the step, ``s.f2`` its forces."""
+    n = pos.shape[0]
+    nb = prm.nb
+    m = _stages_for(h * s.rho[0])
+    w0, w1, bjm1 = _coefficients(m)
+    bjm2 = bjm1
+    g0 = s.g0
+    for i in range(n):
+        g0[i, 0], g0[i, 1] = _velocity(s.f, pos, i, prm)
+    # the rotating displacements D_{j-2}, D_{j-1}, D_j
+    a, b, c = 0, 1, 2
+    w = s.work
+    mus = w1 * bjm1
+    for i in range(n):
+        w[a, i, 0] = 0.0
+        w[a, i, 1] = 0.0
+        w[b, i, 0] = h * mus * g0[i, 0]
+        w[b, i, 1] = h * mus * g0[i, 1]
+    big = _largest_move(w[b], nb)
+    zjm1, zjm2, dzjm1, dzjm2, d2zjm1, d2zjm2 = w0, 1.0, 1.0, 0.0, 0.0, 0.0
+    for j in range(2, m + 1):
+        zj = 2.0 * w0 * zjm1 - zjm2
+        dzj = 2.0 * w0 * dzjm1 - dzjm2 + 2.0 * zjm1
+        d2zj = 2.0 * w0 * d2zjm1 - d2zjm2 + 4.0 * dzjm1
+        bj = d2zj / (dzj * dzj)
+        ajm1 = 1.0 - zjm1 * bjm1
+        mu = 2.0 * w0 * bj / bjm1
+        nu = -bj / bjm2
+        mus = mu * w1 / w0
+        _positions(pos, w[b], s.pos2)
+        mf_pass_2d(s.pos2, s.radius, s.sinv, pi, pj, prm.L, prm.alpha, nb, prm.nw, False, 0.0, s.f2, s.bxx, s.bxx,
+                   s.bxx, s.bxx, s.bxx, False, s.kp)
+        hm = h * mus
+        for i in range(n):
+            v0, v1 = _velocity(s.f2, s.pos2, i, prm)
+            w[c, i, 0] = mu * w[b, i, 0] + nu * w[a, i, 0] + hm * (v0 - ajm1 * g0[i, 0])
+            w[c, i, 1] = mu * w[b, i, 1] + nu * w[a, i, 1] + hm * (v1 - ajm1 * g0[i, 1])
+        big = max(big, _largest_move(w[c], nb))
+        a, b, c = b, c, a
+        zjm2, zjm1, dzjm2, dzjm1, d2zjm2, d2zjm1 = zjm1, zj, dzjm1, dzj, d2zjm1, d2zj
+        bjm2, bjm1 = bjm1, bj
+    return m, _finish(s, pos, w[b], pi, pj, prm, h), big
+
+
+@jit
+def _largest_move(d, nb):
+    big = 0.0
+    for i in range(nb):
+        big = max(big, d[i, 0] * d[i, 0] + d[i, 1] * d[i, 1])
+    return np.sqrt(big)
+
+
+@jit
+def _finish(s, pos, dm, pi, pj, prm, h):
+    """The step ``s.dr = D_m`` (the walls exactly as :func:`.common.move` moves them), the forces at its end
+    into ``s.f2`` with the energy and overlap in ``s.cache[1:3]``, and the error estimate."""
+    n = pos.shape[0]
+    nb, nw = prm.nb, prm.nw
+    dw = 0.5 * prm.rate * prm.H * h
+    for i in range(n):
+        if i < nb:
+            s.dr[i, 0] = dm[i, 0]
+            s.dr[i, 1] = dm[i, 1]
+            s.pos2[i, 0] = pos[i, 0] + dm[i, 0]
+            s.pos2[i, 1] = pos[i, 1] + dm[i, 1]
+        else:
+            s.pos2[i, 0] = pos[i, 0] - dw if i < nb + nw else pos[i, 0] + dw
+            s.pos2[i, 1] = pos[i, 1]
+    e, worst = mf_pass_2d(s.pos2, s.radius, s.sinv, pi, pj, prm.L, prm.alpha, nb, nw, False, 0.0, s.f2, s.bxx,
+                          s.bxx, s.bxx, s.bxx, s.bxx, False, s.kp)
+    s.cache[1] = e
+    s.cache[2] = worst
+    err = 0.0
+    for i in range(nb):
+        v0, v1 = _velocity(s.f2, s.pos2, i, prm)
+        e0 = -0.8 * dm[i, 0] + 0.4 * h * (s.g0[i, 0] + v0)
+        e1 = -0.8 * dm[i, 1] + 0.4 * h * (s.g0[i, 1] + v1)
+        err = max(err, e0 * e0 + e1 * e1)
+    return np.sqrt(err)
+
+
+@jit_glue
+def rkc_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
+    """The spectral radius when stale, the step by :func:`.rosenbrock.control`, the accepted step's forces kept."""
+    rec = st[0]
+    if s.rho[1] == 0.0:
+        s.rho[0] = spectral_radius(s, ref, pi, pj, prm)
+        s.rho[1] = 1.0
+    rho = s.rho[0]
+    if rho > 0.0:
+        hcap = ((MAX_STAGES - 1.0) ** 2 - 1.0) / (1.54 * rho)
+        if h > hcap:
+            h = hcap
+            clipped = False
+    status, h, due, swapped = control(s, pos, ref, pi, pj, prm, st, h, clipped, 3.0)
+    if status == RUNNING:
+        copy_into(s.f, s.f2)
+        sig, P = wall_observables(s.f, prm.nb, prm.nw)
+        s.cache[3] = sig
+        s.cache[4] = P
+        s.cache[0] = 1.0 if due == 0 else 0.0
+        if rho > 0.0:
+            rec.h = min(rec.h, ((MAX_STAGES - 1.0) ** 2 - 1.0) / (1.54 * rho))
+    return status, h, due, swapped
+
+
+ATTEMPT = {"MFRKC": rkc_attempt}
+
+IMPL = {"MFRKC": (rkc_refresh, rkc_evaluate, rkc_advance)}
