@@ -22,7 +22,7 @@ def _runner(pos, radius, roles, L, H, nb, nw, stride=1, **kw):
 
 
 @pytest.mark.parametrize("integrator", ["trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive", "rosenbrock",
-                                        "rosenbrock3"])
+                                        "rosenbrock3", "rkc"])
 @pytest.mark.parametrize("fixed", [False, True])
 def test_two_bubble_relaxation(integrator, fixed):
     # xi(t) = xi0 exp(-2 k t) for two free bubbles, exp(-k t) with one held (a wall bubble)
@@ -123,7 +123,7 @@ def test_contact_closure_velocities_match_dense_solve():
 
 
 @pytest.mark.parametrize("integrator", ["euler", "trapezoid-block", "trapezoid-jacobi", "trapezoid", "adaptive",
-                                        "rosenbrock", "rosenbrock3"])
+                                        "rosenbrock", "rosenbrock3", "rkc"])
 def test_energy_never_rises_at_zero_rate(integrator):
     s = build_system(SystemParams(n=8, phi=0.95, w=0.75, seed=2))
     r = Runner(s, IntegratorSettings(integrator=integrator, dt=0.05, tol=1e-5), stride=1)

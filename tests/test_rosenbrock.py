@@ -98,7 +98,7 @@ def _drops(e, floor):
     return out[out > floor]
 
 
-@pytest.mark.parametrize("integrator,tol", [("rosenbrock", 1e-4), ("rosenbrock3", 1e-5)])
+@pytest.mark.parametrize("integrator,tol", [("rosenbrock", 1e-4), ("rosenbrock3", 1e-5), ("rkc", 1e-4)])
 def test_slow_shear_keeps_every_rearrangement(foam, integrator, tol):
     """Every energy drop the fixed step sees (above round-off) is seen, with its size to 2 %."""
     def series(**kw):

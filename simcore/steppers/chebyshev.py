@@ -32,7 +32,6 @@ matrix times that factor.  The forces come from the scalar pass of :mod:`.meanfi
 from __future__ import annotations
 
 import collections
-import math
 
 import numpy as np
 
@@ -52,7 +51,7 @@ RHO_SAFETY = 1.25
 POWER_FRESH, POWER_WARM = 40, 12
 
 MFRKC = collections.namedtuple("MFRKC", ["f", "f2", "g0", "dr", "drprev", "vel", "k0", "work", "pos2", "sinv",
-                                         "bxx", "bxy", "byy", "cx", "cy", "kp", "radius", "ycut", "cache", "rho"])
+                                         "bxx", "bxy", "byy", "cx", "cy", "kp", "radius", "ycut", "cache", "rho", "coef"])
 
 
 def new(n, nb, vel, drprev, radius):
@@ -60,16 +59,12 @@ def new(n, nb, vel, drprev, radius):
     z = lambda: np.zeros((n, 2))  # noqa: E731
     b = lambda: np.zeros(nb)  # noqa: E731
     return MFRKC(z(), z(), z(), z(), drprev, vel, z(), np.zeros((3, n, 2)), z(), np.zeros(0), b(), b(), b(), b(),
-                 b(), np.zeros((3, 0)), radius, 0.0, np.zeros(5), np.zeros(2))
-
-
-def stages_for(h_rho):
-    """The number of stages whose stability interval covers ``h rho`` (the published code's rule)."""
-    return max(2, 1 + int(math.sqrt(1.0 + 1.54 * h_rho)))
+                 b(), np.zeros((3, 0)), radius, 0.0, np.zeros(5), np.zeros(2), np.zeros((4, MAX_STAGES + 1)))
 
 
 @jit
 def _stages_for(h_rho):
+    """The number of stages whose stability interval covers ``h rho`` (the published code's rule)."""
     return max(2, 1 + int(np.sqrt(1.0 + 1.54 * h_rho)))
 
 
@@ -78,7 +73,7 @@ def rkc_refresh(s, pos, radius, pi, pj, prm):
     """New tables for the list; the cached forces and the spectral radius are stale."""
     return MFRKC(s.f, s.f2, s.g0, s.dr, s.drprev, s.vel, s.k0, s.work, s.pos2,
                  inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)),
-                 radius, 2.0 * radius.max() + prm.skin, np.zeros(5), np.zeros(2))
+                 radius, 2.0 * radius.max() + prm.skin, np.zeros(5), np.zeros(2), s.coef)
 
 
 @jit_glue
@@ -200,14 +195,29 @@ def _positions(pos, d, out):
 
 
 @jit
-def _coefficients(m):
-    """``w0, w1, b_2`` of an ``m``-stage step."""
+def stage_coefficients(m, out):
+    """The coefficients of an ``m``-stage step into ``out`` (4, m + 1): rows ``mu, nu, mut, a_{j-1}`` of stage
+    ``j`` (column ``j``, from 2), and ``mut_1 = b_1 w1`` in ``out[2, 1]``."""
     w0 = 1.0 + EPS / (m * m)
     t1 = w0 * w0 - 1.0
     t2 = np.sqrt(t1)
     arg = m * np.log(w0 + t2)
     w1 = np.sinh(arg) * t1 / (np.cosh(arg) * m * t2 - w0 * np.sinh(arg))
-    return w0, w1, 1.0 / (4.0 * w0 * w0)
+    bjm1 = 1.0 / (4.0 * w0 * w0)
+    bjm2 = bjm1
+    out[2, 1] = w1 * bjm1
+    zjm1, zjm2, dzjm1, dzjm2, d2zjm1, d2zjm2 = w0, 1.0, 1.0, 0.0, 0.0, 0.0
+    for j in range(2, m + 1):
+        zj = 2.0 * w0 * zjm1 - zjm2
+        dzj = 2.0 * w0 * dzjm1 - dzjm2 + 2.0 * zjm1
+        d2zj = 2.0 * w0 * d2zjm1 - d2zjm2 + 4.0 * dzjm1
+        bj = d2zj / (dzj * dzj)
+        out[0, j] = 2.0 * w0 * bj / bjm1
+        out[1, j] = -bj / bjm2
+        out[2, j] = out[0, j] * w1 / w0
+        out[3, j] = 1.0 - zjm1 * bjm1
+        zjm2, zjm1, dzjm2, dzjm1, d2zjm2, d2zjm1 = zjm1, zj, dzjm1, dzj, d2zjm1, d2zj
+        bjm2, bjm1 = bjm1, bj
 
 
 @jit
@@ -215,44 +225,31 @@ def rkc_attempt(s, pos, pi, pj, prm, h):
     """One try of a step of size ``h``: ``(stages, error, largest move)``; ``s.dr`` the step, ``s.f2`` its forces."""
     n = pos.shape[0]
     nb = prm.nb
-    m = _stages_for(h * s.rho[0])
-    w0, w1, bjm1 = _coefficients(m)
-    bjm2 = bjm1
-    g0 = s.g0
+    m = min(MAX_STAGES, _stages_for(h * s.rho[0]))
+    cf = s.coef
+    stage_coefficients(m, cf)
+    g0, w = s.g0, s.work
     for i in range(n):
         g0[i, 0], g0[i, 1] = _velocity(s.f, pos, i, prm)
     # the rotating displacements D_{j-2}, D_{j-1}, D_j
     a, b, c = 0, 1, 2
-    w = s.work
-    mus = w1 * bjm1
     for i in range(n):
         w[a, i, 0] = 0.0
         w[a, i, 1] = 0.0
-        w[b, i, 0] = h * mus * g0[i, 0]
-        w[b, i, 1] = h * mus * g0[i, 1]
+        w[b, i, 0] = h * cf[2, 1] * g0[i, 0]
+        w[b, i, 1] = h * cf[2, 1] * g0[i, 1]
     big = _largest_move(w[b], nb)
-    zjm1, zjm2, dzjm1, dzjm2, d2zjm1, d2zjm2 = w0, 1.0, 1.0, 0.0, 0.0, 0.0
     for j in range(2, m + 1):
-        zj = 2.0 * w0 * zjm1 - zjm2
-        dzj = 2.0 * w0 * dzjm1 - dzjm2 + 2.0 * zjm1
-        d2zj = 2.0 * w0 * d2zjm1 - d2zjm2 + 4.0 * dzjm1
-        bj = d2zj / (dzj * dzj)
-        ajm1 = 1.0 - zjm1 * bjm1
-        mu = 2.0 * w0 * bj / bjm1
-        nu = -bj / bjm2
-        mus = mu * w1 / w0
+        mu, nu, hm, ajm1 = cf[0, j], cf[1, j], h * cf[2, j], cf[3, j]
         _positions(pos, w[b], s.pos2)
         mf_pass_2d(s.pos2, s.radius, s.sinv, pi, pj, prm.L, prm.alpha, nb, prm.nw, False, 0.0, s.f2, s.bxx, s.bxx,
                    s.bxx, s.bxx, s.bxx, False, s.kp)
-        hm = h * mus
         for i in range(n):
             v0, v1 = _velocity(s.f2, s.pos2, i, prm)
             w[c, i, 0] = mu * w[b, i, 0] + nu * w[a, i, 0] + hm * (v0 - ajm1 * g0[i, 0])
             w[c, i, 1] = mu * w[b, i, 1] + nu * w[a, i, 1] + hm * (v1 - ajm1 * g0[i, 1])
         big = max(big, _largest_move(w[c], nb))
         a, b, c = b, c, a
-        zjm2, zjm1, dzjm2, dzjm1, d2zjm2, d2zjm1 = zjm1, zj, dzjm1, dzj, d2zjm1, d2zj
-        bjm2, bjm1 = bjm1, bj
     return m, _finish(s, pos, w[b], pi, pj, prm, h), big
 
 

@@ -1,0 +1,105 @@
+"""The error-controlled explicit stepper ``rkc`` (Runge-Kutta-Chebyshev): its polynomial, its spectral radius,
+its accuracy and what it keeps between steps.
+
+The two-bubble relaxation, the energy at zero rate, the resume and the slow-shear events are checked with
+the other steppers (test_dynamics.py, test_state.py, test_rosenbrock.py).
+"""
+import numpy as np
+import pytest
+from numpy.polynomial import chebyshev as T
+
+from simcore.forces import forces
+from simcore.minimize import equilibrate
+from simcore.runner import Runner
+from simcore.settings import IntegratorSettings, loop_params
+from simcore.stability import bulk_matrices
+from simcore.steppers import chebyshev
+from simcore.system import SystemParams, build_system
+
+
+@pytest.fixture(scope="module")
+def foam():
+    s = build_system(SystemParams(n=8, phi=1.0, seed=6))
+    equilibrate(s)
+    return s
+
+
+def _amplification(m, z):
+    """``R(z)``: one step on ``y' = lambda y`` (``z = h lambda``) by the stage recursion with the module's
+    coefficients."""
+    cf = np.zeros((4, chebyshev.MAX_STAGES + 1))
+    chebyshev.stage_coefficients(m, cf)
+    d2, d1 = 0.0, cf[2, 1] * z
+    for j in range(2, m + 1):
+        mu, nu, mut, a = cf[:, j]
+        d2, d1 = d1, mu * d1 + nu * d2 + mut * z * ((1.0 + d1) - a)
+    return 1.0 + d1
+
+
+def _closed_form(m, z):
+    """RKC's polynomial ``a_m + b_m T_m(w0 + w1 z)`` (Sommeijer, Shampine and Verwer 1998, Eq. 2.6)."""
+    w0 = 1.0 + chebyshev.EPS / m**2
+    tm = T.Chebyshev.basis(m)
+    d1, d2 = tm.deriv(1)(w0), tm.deriv(2)(w0)
+    w1 = d1 / d2
+    b = d2 / d1**2
+    return 1.0 - b * tm(w0) + b * tm(w0 + w1 * z)
+
+
+@pytest.mark.parametrize("m", [2, 3, 5, 12, 40, chebyshev.MAX_STAGES])
+def test_the_stage_recursion_is_the_damped_chebyshev_polynomial(m):
+    hi = (m * m - 1) / 1.54  # the largest h rho that takes m stages
+    z = -np.linspace(0.0, hi, 801)
+    r = np.array([_amplification(m, x) for x in z])
+    np.testing.assert_allclose(r, _closed_form(m, z), rtol=0, atol=1e-9)
+    assert np.all(np.abs(r) <= 1.0 + 1e-12)
+    # second order: R(z) = exp(z) + O(z^3)
+    for x in (-1e-2, -1e-3):
+        assert abs(_amplification(m, x) - np.exp(x)) < 0.2 * abs(x) ** 3
+
+
+def test_spectral_radius_is_the_largest_eigenvalue_with_its_margin(foam):
+    s = foam
+    r = Runner(s, IntegratorSettings(integrator="rkc"), rate=0.0)
+    prm = loop_params(r.settings, r.geometry, 0.0, 0.0, 0, 0, True)
+    sc = chebyshev.rkc_refresh(r.scheme, r.pos, r.radius, r.pi, r.pj, prm)
+    rho = chebyshev.spectral_radius(sc, r.pos, r.pi, r.pj, prm)
+    K, _ = bulk_matrices(r.pos, r.radius, r.pi, r.pj, s.L, s.params.alpha, s.n_bulk)
+    lam = np.linalg.eigvalsh(K.toarray()).max()
+    assert 0.97 * lam <= rho / chebyshev.RHO_SAFETY <= lam * (1 + 1e-9)
+    # warm-started from the vector it kept, a second estimate agrees
+    assert chebyshev.spectral_radius(sc, r.pos, r.pi, r.pj, prm) == pytest.approx(rho, rel=0.01)
+
+
+def test_the_kept_forces_are_the_forces_at_the_positions(foam):
+    """An accepted step's last force pass is the next step's first: it must be the forces at the new positions."""
+    r = Runner(foam, IntegratorSettings(integrator="rkc", tol=1e-5), rate=1e-4)
+    for _ in range(4):
+        r.advance(steps=3)
+        f = np.zeros_like(r.pos)
+        forces(r.pos, r.radius, r.pi, r.pj, foam.L, foam.params.alpha, f)
+        np.testing.assert_allclose(r.scheme.f, f, rtol=0, atol=1e-14)
+
+
+def test_error_follows_the_tolerance(foam):
+    def final(**kw):
+        r = Runner(foam, IntegratorSettings(**kw), rate=1e-3, stride=0)
+        r.advance(until=20.0)
+        return r
+
+    ref = final(integrator="trapezoid", dt=2e-3).unwrapped()[: foam.n_bulk]
+    runs = [final(integrator="rkc", tol=t) for t in (1e-5, 1e-7)]
+    errs = [np.abs(r.unwrapped()[: foam.n_bulk] - ref).max() for r in runs]
+    assert errs[1] < errs[0] / 10
+    assert errs[0] < 1e-3 and errs[1] < 1e-5
+    assert runs[0].step < 20.0 / 0.1  # fewer steps than the fixed step takes
+
+
+def test_long_steps_where_the_foam_loads_elastically(foam):
+    """At zero rate the steps grow to ``dt_max``; far above Euler's stability limit, still stable."""
+    r = Runner(foam, IntegratorSettings(integrator="rkc", tol=1e-6, dt_max=40.0), rate=0.0, stride=1)
+    out = r.advance(until=2000.0)
+    h = np.diff(out["time"])
+    assert h.max() == pytest.approx(40.0)
+    assert np.all(np.diff(out["energy"]) <= 1e-14 * out["energy"][0])
+    assert r.step < 120
