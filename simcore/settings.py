@@ -56,13 +56,14 @@ class IntegratorSettings:
 
     Parameters
     ----------
-    integrator : {'euler', 'trapezoid-block', 'trapezoid-jacobi', 'trapezoid', 'adaptive', 'rosenbrock'}
+    integrator : {'euler', 'trapezoid-block', 'trapezoid-jacobi', 'trapezoid', 'adaptive', 'rosenbrock',
+                  'rosenbrock3', 'rkc'}
     dt : float
-        Step size (tau_d); the first step for 'adaptive' and 'rosenbrock'.
+        Step size (tau_d); the first step of the error-controlled schemes (``ADAPTIVE_INTEGRATORS``).
     tol : float
-        Local error tolerance of 'adaptive' and 'rosenbrock' (length units, max over bubbles).
+        Local error tolerance of the error-controlled schemes (length units, max over bubbles).
     dt_max : float
-        Largest step 'adaptive' and 'rosenbrock' may take.
+        Largest step the error-controlled schemes may take.
     drag : {'mean-field', 'contact'}
     beta : float
         Background drag of the contact closure (Eq. 4's beta2 / b), > 0.
@@ -138,7 +139,7 @@ class IntegratorSettings:
         return self.kernel in ("auto", "vector")
 
 
-#: the local error tolerance of 'rosenbrock' when none is given: length units for steady shear; for a
+#: the local error tolerance of 'rosenbrock', 'rosenbrock3' and 'rkc' when none is given: length units for steady shear; for a
 #: step strain, per unit of the step (the displacements of the relaxation scale with it)
 DEFAULT_TOL = {"steady-shear": 1e-4, "step-strain": 1e-4}
 
@@ -163,7 +164,7 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
 
     The step (the first step of the error-controlled schemes) is the
     protocol's :data:`DEFAULT_DT` unless ``dt`` is given; the tolerance of
-    'rosenbrock' and 'rosenbrock3' is :data:`DEFAULT_TOL` (times ``|gamma|``, default
+    'rosenbrock', 'rosenbrock3' and 'rkc' is :data:`DEFAULT_TOL` (times ``|gamma|``, default
     ``StepDrive.gamma``, for a step strain) unless ``tol`` is given.
     """
     if kw.get("dt") is None:
@@ -171,7 +172,7 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
     name = kw.pop("integrator", None) or default_integrator(dim, drag, protocol)
     if kw.get("tol") is None:
         kw.pop("tol", None)
-        if name in ("rosenbrock", "rosenbrock3"):
+        if name in ("rosenbrock", "rosenbrock3", "rkc"):
             step = abs(StepDrive.gamma if gamma is None else gamma) if protocol == "step-strain" else 1.0
             kw["tol"] = DEFAULT_TOL[protocol] * step
     return IntegratorSettings(**{"integrator": name, "drag": drag, **kw})
