@@ -6,7 +6,8 @@ import os
 import sys
 import time
 
-from simcore.settings import DEFAULT_DT, DEFAULT_TOL, INTEGRATORS, IntegratorSettings as _I, RampDrive, ShearDrive, StepDrive
+from simcore.settings import (DEFAULT_DT, DEFAULT_TOL, INTEGRATORS, SLOW_RATE, IntegratorSettings as _I, RampDrive,
+                              ShearDrive, StepDrive)
 
 from .cli import UsageError, check_output
 from .progress import Progress
@@ -44,14 +45,16 @@ def register(sub):
     d.add_argument("--drag", choices=["mean-field", "contact"], help="drag closure (default mean-field)")
     d.add_argument("--integrator", default=None,
                    choices=list(INTEGRATORS),
-                   help="default: rosenbrock (error-controlled) for step-strain; trapezoid-jacobi (2-D mean-field) or "
-                        "trapezoid for steady-shear (docs/numerics.md)")
+                   help="default: rosenbrock3 (2-D mean-field) or rosenbrock for step-strain; for steady-shear, "
+                        f"rkc (error-controlled) at --rate <= {SLOW_RATE:g} and trapezoid-jacobi above in 2-D "
+                        "mean-field, trapezoid otherwise (docs/numerics.md)")
     d.add_argument("--dt", type=_dt, default=None,
                    help="step (tau_d), or 'auto': the default step lowered to 0.8 of the scheme's stability bound "
                         "where that is smaller; default " + ", ".join(f"{v} for {k}" for k, v in DEFAULT_DT.items())
                         + "; a step above the bound is refused (docs/numerics.md)")
     d.add_argument("--tol", type=float, default=None,
-                   help="local error tolerance of rosenbrock and adaptive (length units); default for rosenbrock "
+                   help="local error tolerance of the error-controlled schemes (rosenbrock, rosenbrock3, rkc, adaptive; "
+                        "length units); default for rosenbrock, rosenbrock3 and rkc "
                         + ", ".join(f"{v:g} for {k}" for k, v in DEFAULT_TOL.items()) + " (times |gamma|)")
     d.add_argument("--beta", type=float, help=f"background drag of the contact closure ({_d('beta')})")
     pr = p.add_argument_group("protocol")
@@ -157,6 +160,7 @@ def _inputs(args):
         step = args.protocol == "step-strain"
         auto = args.dt == "auto"
         settings = default_settings(args.dim, args.drag, protocol=args.protocol, gamma=args.gamma if step else None,
+                                    rate=None if step else (ShearDrive.rate if args.rate is None else args.rate),
                                     dt=None if auto else args.dt, tol=args.tol, beta=args.beta,
                                     stability="auto" if auto else "check",
                                     **({"integrator": args.integrator} if args.integrator else {}))

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from simcore.settings import DEFAULT_DT, INTEGRATORS, ShearDrive
+from simcore.settings import DEFAULT_DT, DEFAULT_TOL, INTEGRATORS, SLOW_RATE, ShearDrive
 
 from .cli import UsageError, check_output_dir, check_scheduler
 from .progress import note
@@ -45,11 +45,12 @@ def register(subparsers) -> None:
                    help="multiply the paper's total strains (116, 40, 22.8, 11.2) by F (default 1)")
     p.add_argument("--rate", type=float, default=1e-5, help="strain rate (default 1e-5)")
     p.add_argument("--integrator", default=None, choices=list(INTEGRATORS),
-                   help="default: the steady-shear default (trapezoid-jacobi, dt 0.1; docs/numerics.md)")
+                   help=f"default: the steady-shear default at --rate (rkc at tol {DEFAULT_TOL['steady-shear']:g} for rates "
+                        f"<= {SLOW_RATE:g}, trapezoid-jacobi at dt {DEFAULT_DT['steady-shear']} above; docs/numerics.md)")
     p.add_argument("--dt", type=float, default=None,
                    help=f"step of a fixed-step --integrator (tau_d; default {DEFAULT_DT['steady-shear']}); each run's "
                         "stability guard refuses a step above its bound before the run starts")
-    p.add_argument("--tol", type=float, default=None, help="tolerance of --integrator rosenbrock/rosenbrock3")
+    p.add_argument("--tol", type=float, default=None, help="tolerance of an error-controlled --integrator (rkc, rosenbrock, rosenbrock3)")
     p.add_argument("--skip-strain", type=float, default=0.0, metavar="S",
                    help="discard the first S of strain of every run (default 0, as the paper)")
     p.add_argument("--runs-dir", default=os.path.join("data", "results", "runs"),
@@ -104,7 +105,8 @@ def _settings(args):
     from simcore.settings import default_settings
 
     try:
-        return default_settings(2, protocol="steady-shear", integrator=args.integrator, tol=args.tol, dt=args.dt)
+        return default_settings(2, protocol="steady-shear", rate=args.rate, integrator=args.integrator, tol=args.tol,
+                                dt=args.dt)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 

@@ -183,8 +183,12 @@ def _dynamics(task: Task) -> dict:
 
         rs = task.settings or RampSettings()
         return {"minimiser": rs.method, "ramp_dt": rs.dt, "ramp_ftol": rs.ftol}
+    from simcore.settings import ShearDrive
+
     protocol = "step-strain" if task.protocol == "step-strain" else "steady-shear"
-    st = task.settings or default_settings(task.params.dim, protocol=protocol, gamma=dict(task.options).get("gamma"))
+    opts = dict(task.options)
+    rate = None if protocol == "step-strain" else opts.get("rate", ShearDrive.rate)
+    st = task.settings or default_settings(task.params.dim, protocol=protocol, gamma=opts.get("gamma"), rate=rate)
     return {"integrator": st.integrator, "dt": st.dt, "drag": st.drag, "tolerance": st.tol}
 
 

@@ -192,8 +192,8 @@ def steady_shear(path, params: SystemParams, settings: IntegratorSettings | None
     ``record.stride``-th step: the events of the stored series are exactly
     those of the full-resolution series.
     """
-    settings = settings or default_settings(params.dim)
     ShearDrive(rate, strain)
+    settings = settings or default_settings(params.dim, rate=rate)
     record = record or Recording()
     return _runner_protocol(path, params, settings, "steady-shear", rate, strain / rate, 0.0, record, overwrite,
                             progress, fire, extra_attrs={"strain_total": strain})

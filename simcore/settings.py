@@ -144,23 +144,33 @@ class IntegratorSettings:
 DEFAULT_TOL = {"steady-shear": 1e-4, "step-strain": 1e-4}
 
 
-def default_integrator(dim: int, drag: str, protocol: str) -> str:
+#: steady shear at this rate or slower takes the error-controlled 'rkc' by default (2-D mean-field): its
+#: steps are long where the foam loads elastically, which is most of the strain at slow rates
+#: (docs/numerics.md, "Which scheme where")
+SLOW_RATE = 1e-4
+
+
+def default_integrator(dim: int, drag: str, protocol: str, rate: float | None = None) -> str:
     """The recommended scheme of a scene (docs/numerics.md, "Which scheme where").
 
     Step strain: the error-controlled steps, which grow with the relaxation:
     'rosenbrock3' (third order) in 2-D mean-field, 'rosenbrock' otherwise.
-    Steady shear: the fixed step, 'trapezoid-jacobi' in 2-D mean-field and
-    'trapezoid' otherwise (benchmarks/results/slow_shear.csv: the
-    error-controlled steppers either move events or are not faster there).
+    Steady shear in 2-D mean-field: 'rkc' (explicit, error-controlled) at
+    ``rate <= SLOW_RATE``, the fixed step 'trapezoid-jacobi' at faster rates
+    and when no rate is given (benchmarks/results/slow_shear_rkc*.csv);
+    'trapezoid' otherwise.
     """
     if protocol == "step-strain":
         return "rosenbrock3" if (dim == 2 and drag == "mean-field") else "rosenbrock"
-    return "trapezoid-jacobi" if (dim == 2 and drag == "mean-field") else "trapezoid"
+    if not (dim == 2 and drag == "mean-field"):
+        return "trapezoid"
+    return "rkc" if rate is not None and rate <= SLOW_RATE else "trapezoid-jacobi"
 
 
 def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "steady-shear", gamma: float | None = None,
-                     **kw) -> IntegratorSettings:
-    """The recommended settings for a scene: :func:`default_integrator` unless ``integrator`` is given.
+                     rate: float | None = None, **kw) -> IntegratorSettings:
+    """The recommended settings for a scene: :func:`default_integrator` (for a shear at ``rate``) unless
+    ``integrator`` is given.
 
     The step (the first step of the error-controlled schemes) is the
     protocol's :data:`DEFAULT_DT` unless ``dt`` is given; the tolerance of
@@ -169,7 +179,7 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
     """
     if kw.get("dt") is None:
         kw["dt"] = DEFAULT_DT[protocol]
-    name = kw.pop("integrator", None) or default_integrator(dim, drag, protocol)
+    name = kw.pop("integrator", None) or default_integrator(dim, drag, protocol, rate)
     if kw.get("tol") is None:
         kw.pop("tol", None)
         if name in ("rosenbrock", "rosenbrock3", "rkc"):

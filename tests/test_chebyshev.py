@@ -103,3 +103,20 @@ def test_long_steps_where_the_foam_loads_elastically(foam):
     assert h.max() == pytest.approx(40.0)
     assert np.all(np.diff(out["energy"]) <= 1e-14 * out["energy"][0])
     assert r.step < 120
+
+
+def test_slow_steady_shear_takes_rkc_by_default():
+    from simcore.settings import SLOW_RATE, default_integrator, default_settings
+
+    assert default_integrator(2, "mean-field", "steady-shear", 1e-5) == "rkc"
+    assert default_integrator(2, "mean-field", "steady-shear", SLOW_RATE) == "rkc"
+    assert default_integrator(2, "mean-field", "steady-shear", 1e-3) == "trapezoid-jacobi"
+    assert default_integrator(2, "mean-field", "steady-shear") == "trapezoid-jacobi"  # no rate: the fixed step
+    assert default_integrator(3, "mean-field", "steady-shear", 1e-5) == "trapezoid"
+    assert default_integrator(2, "contact", "steady-shear", 1e-5) == "trapezoid"
+    st = default_settings(2, rate=1e-5)
+    assert (st.integrator, st.tol) == ("rkc", 1e-4)
+    with pytest.raises(ValueError, match="2-D"):
+        IntegratorSettings(integrator="rkc").check_dim(3)
+    with pytest.raises(ValueError, match="mean-field"):
+        IntegratorSettings(integrator="rkc", drag="contact")

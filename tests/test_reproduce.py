@@ -201,9 +201,9 @@ def test_table1_takes_a_step_and_refuses_a_bad_one_before_any_work(tmp_path, cap
 
     from avalanche.cmd_table1 import _settings
 
-    st = _settings(argparse.Namespace(integrator="euler", tol=None, dt=0.25))
+    st = _settings(argparse.Namespace(integrator="euler", tol=None, dt=0.25, rate=1e-5))
     assert (st.integrator, st.dt) == ("euler", 0.25)
-    assert _settings(argparse.Namespace(integrator=None, tol=None, dt=None)) is None
+    assert _settings(argparse.Namespace(integrator=None, tol=None, dt=None, rate=1e-5)) is None
     rc = main(["table1", "--sizes", "6", "--integrator", "euler", "--dt", "-0.1", "--runs-dir",
                str(tmp_path / "runs"), "--out-dir", str(tmp_path)])
     assert rc == 2 and "dt" in capsys.readouterr().err and not (tmp_path / "runs").exists()
