@@ -82,7 +82,8 @@ def _check(args):
 def rate_settings(rate: float, dim: int, drag: str):
     """The settings of one flow run (docs/rheology.md).
 
-    The steady-shear default scheme with a step of at most 1e-3 strain; except below
+    The fixed step (the steady-shear default without a rate: 'trapezoid-jacobi' in 2-D mean-field,
+    'trapezoid' otherwise) with a step of at most 1e-3 strain; except below
     ``ERROR_CONTROLLED_BELOW`` outside 2-D mean-field, where 'rosenbrock' at ``ERROR_TOL``
     replaces the fixed-step sparse trapezoid (its conjugate-gradient solve every 0.1 tau_d
     is 3.3 times (contact drag) and 1.9 times (3-D) slower at rate 1e-4 for the same

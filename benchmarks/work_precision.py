@@ -69,7 +69,7 @@ from simcore.cells import build_pairs  # noqa: E402
 from simcore.forces import forces, forces_and_stiffness, jacobian_sparse, wall_stress  # noqa: E402
 from simcore.minimize import equilibrate  # noqa: E402
 from simcore.runner import BlowUpError, Runner, stable_step  # noqa: E402
-from simcore.settings import BOUNDED_INTEGRATORS, IntegratorSettings  # noqa: E402
+from simcore.settings import ADAPTIVE_INTEGRATORS, BOUNDED_INTEGRATORS, IntegratorSettings  # noqa: E402
 from simcore.stability import UnstableStepError  # noqa: E402
 from simcore.system import SystemParams, build_system  # noqa: E402
 
@@ -122,6 +122,8 @@ def scheme_plan(kind, quick):
     ros = [1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 1e-6, 1e-7] if not quick else [1e-4, 1e-6]
     plan += [("rosenbrock", tol) for tol in ros]
     plan += [("rosenbrock3", tol) for tol in ros]
+    if kind != "step":
+        plan += [("rkc", tol) for tol in ros]
     return tuple(plan)
 
 
@@ -274,7 +276,7 @@ def output_times(scene, t_pos=None):
 
 def settings_for(scheme, param):
     """``IntegratorSettings`` of a runner scheme: ``param`` is dt (fixed step) or tol (first step 1e-3)."""
-    if scheme in ("adaptive", "rosenbrock", "rosenbrock3"):
+    if scheme in ADAPTIVE_INTEGRATORS:
         return IntegratorSettings(integrator=scheme, tol=param, dt=1e-3)
     return IntegratorSettings(integrator=scheme, dt=param, stability="watch")
 
@@ -593,14 +595,15 @@ def log_line(run, ref):
           flush=True)
 
 
-def run_scene(scene, quick):
-    """Run one scene and write its CSV and figure."""
+def run_scene(scene, quick, schemes=None):
+    """Run one scene and write its CSV and figure (``schemes``: only these, beside the references, into files
+    named after them)."""
     t0 = time.perf_counter()
     print(f"[{scene.name}] preparing", flush=True)
     ctx = context(scene)
     refs, runs = runs_of(scene, ctx, log_line)
     rows = rows_of(scene, ctx, refs, runs)
-    suffix = "_quick" if quick else ""
+    suffix = ("_quick" if quick else "") + ("_" + "-".join(schemes) if schemes else "")
     csv = os.path.join(HERE, "results", f"work_precision_{scene.name}{suffix}.csv")
     png = os.path.join(ROOT, "docs", "figures", f"work_precision_{scene.name}{suffix}.png")
     os.makedirs(os.path.dirname(csv), exist_ok=True)
@@ -616,10 +619,15 @@ def main(argv=None):
     ap.add_argument("--scene", choices=("step", "slow", "fast", "all"), default="all")
     ap.add_argument("--quick", action="store_true", help="fewer points and looser references (development)")
     ap.add_argument("--phi", type=float, nargs="+", default=[0.88], help="gas fractions of the step scene")
+    ap.add_argument("--schemes", nargs="+", default=None, metavar="NAME",
+                    help="run only these schemes of each plan (the references always), into "
+                         "work_precision_<scene>_<names>.csv")
     args = ap.parse_args(argv)
     for scene in make_scenes(args.quick, args.phi):
         if args.scene in ("all", scene.kind):
-            run_scene(scene, args.quick)
+            if args.schemes:
+                scene = dataclasses.replace(scene, plan=tuple(x for x in scene.plan if x[0] in args.schemes))
+            run_scene(scene, args.quick, args.schemes)
 
 
 if __name__ == "__main__":
