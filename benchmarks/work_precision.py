@@ -116,7 +116,7 @@ def scheme_plan(kind, quick):
         plan = [(s, dt) for s in ("euler", "trapezoid-block", "trapezoid-jacobi") for dt in fixed]
         plan += [("trapezoid", dt) for dt in ([1.0, 0.3, 0.1] if not quick else [0.3])]
     plan += [("adaptive", tol) for tol in ([1e-5, 1e-6, 1e-7, 1e-8, 1e-9] if not quick else [1e-5, 1e-7])]
-    rtols = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9] if kind != "slow" else [1e-3, 1e-5, 1e-7, 1e-9]
+    rtols = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9] if kind != "slow" else [1e-3, 1e-5, 1e-6, 1e-7, 1e-9]
     rtols = rtols if not quick else [1e-4, 1e-6]
     plan += [(m, rt) for m in ("scipy-BDF", "scipy-Radau", "scipy-LSODA") for rt in rtols]
     ros = [1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 1e-6, 1e-7] if not quick else [1e-4, 1e-6]

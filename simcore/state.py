@@ -30,7 +30,7 @@ FIELDS = (
     ("have_prev", "i8", "1 once a previous sample exists"),
     ("grid_index", "i8", "next entry of the forced-sample time grid"),
     ("rejected", "i8", "steps rejected by the adaptive step control"),
-    ("cg_iterations", "i8", "conjugate-gradient iterations so far"),
+    ("cg_iterations", "i8", "conjugate-gradient iterations so far ('rkc': force passes of its tries)"),
     ("last_frame", "i8", "last step written as a frame (-1: none)"),
     ("drops", "i8", "completed decreasing runs of E (raw events, for progress)"),
     ("prev_de", "f8", "the last change of E (the stability watch, simcore.stability.unstable)"),

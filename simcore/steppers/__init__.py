@@ -24,8 +24,9 @@ vector ones, cached apart), importing the stepper's module only then; they are i
 
 Steppers: :mod:`.meanfield` (2-D mean-field scalar pass: explicit, block and
 Jacobi trapezoid), :mod:`.explicit`, :mod:`.block`, :mod:`.implicit` (full
-trapezoid and adaptive, conjugate gradients), and the vector steppers of
-:mod:`simcore.accel.steppers`.
+trapezoid and adaptive, conjugate gradients), :mod:`.rosenbrock` (ROS2 and
+ROS34PW2 with step control), :mod:`.chebyshev` (``rkc``, under the same
+control), and the vector steppers of :mod:`simcore.accel.steppers`.
 """
 from __future__ import annotations
 
