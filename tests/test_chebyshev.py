@@ -67,8 +67,15 @@ def test_spectral_radius_is_the_largest_eigenvalue_with_its_margin(foam):
     K, _ = bulk_matrices(r.pos, r.radius, r.pi, r.pj, s.L, s.params.alpha, s.n_bulk)
     lam = np.linalg.eigvalsh(K.toarray()).max()
     assert 0.97 * lam <= rho / chebyshev.RHO_SAFETY <= lam * (1 + 1e-9)
-    # warm-started from the vector it kept, a second estimate agrees
-    assert chebyshev.spectral_radius(sc, r.pos, r.pi, r.pj, prm) == pytest.approx(rho, rel=0.01)
+    # the estimate of a list starts from vel and leaves it; the next list starts from this one's vector
+    assert not sc.vel.any() and np.linalg.norm(sc.pvec) == pytest.approx(1.0)
+    sc.rho[:] = (0.0, 0.0, 1.0)
+    assert chebyshev.current_rho(sc, r.pos, r.pi, r.pj, prm, 1) == rho  # the same list: the same bits
+    sc.rho[1] = 0.0
+    last = sc.pvec.copy()
+    warm = chebyshev.current_rho(sc, r.pos, r.pi, r.pj, prm, 2)  # a new list: warm-started from the last vector
+    assert np.array_equal(sc.vel, last)
+    assert warm == pytest.approx(rho, rel=0.01)
 
 
 def test_the_kept_forces_are_the_forces_at_the_positions(foam):
@@ -79,6 +86,20 @@ def test_the_kept_forces_are_the_forces_at_the_positions(foam):
         f = np.zeros_like(r.pos)
         forces(r.pos, r.radius, r.pi, r.pj, foam.L, foam.params.alpha, f)
         np.testing.assert_allclose(r.scheme.f, f, rtol=0, atol=1e-14)
+
+
+def test_bits_do_not_depend_on_the_chunking(foam):
+    """The spectral radius is estimated again at each chunk's start: from the same inputs, to the same bits."""
+    def run(chunks):
+        r = Runner(foam, IntegratorSettings(integrator="rkc", tol=1e-5), rate=1e-4, stride=0)
+        while r.step < 600:
+            r.advance(steps=min(chunks, 600 - r.step))
+        return r
+
+    one, many = run(600), run(37)
+    assert one.state["rebuilds"][0] > 3
+    assert np.array_equal(one.pos, many.pos) and one.time == many.time
+    assert one.scheme.rho[0] == many.scheme.rho[0]  # which sets the stage counts: equal bits, not nearly
 
 
 def test_error_follows_the_tolerance(foam):

@@ -5,7 +5,7 @@ of size ``h`` takes ``m`` force evaluations, with ``m`` chosen so that the step'
 interval, about ``0.65 m^2``, covers ``h rho`` (``rho``: the spectral radius of the velocity
 Jacobian).  The stable step grows as ``m^2`` and its cost as ``m``, so where the foam loads
 elastically between rearrangements the step is limited by accuracy, not by the stiffest contact,
-and costs ``sqrt(rho / h)`` force evaluations per unit time instead of Euler's ``rho / 2``.  For
+and costs about ``sqrt(1.54 rho / h)`` force evaluations per unit time instead of Euler's ``rho / 2``.  For
 ``dr/dt = g(r)`` (``g = F + v_aff`` over the bulk, the walls' prescribed velocities on the walls),
 with Chebyshev polynomials ``T_j``, ``w0 = 1 + eps / m^2`` (damping ``eps = 2/13``),
 ``w1 = T_m'(w0) / T_m''(w0)``, ``b_j = T_j''(w0) / T_j'(w0)^2`` (``b_0 = b_1 = b_2``),
@@ -24,8 +24,8 @@ step are kept and the next evaluation reuses them, so a step costs ``m`` force p
 
 ``rho`` is estimated once per Verlet list (after each build, and at each chunk's start) at the
 positions of the build (``ref``, which a checkpoint holds), so a run's bits do not depend on how
-it is chunked: power iteration on the bulk stiffness, warm-started from the previous estimate's
-vector (kept in ``vel``, which a checkpoint also holds), times :data:`RHO_SAFETY` for the
+it is chunked: power iteration on the bulk stiffness, warm-started from the previous list's
+vector (``vel``, which a checkpoint also holds; :func:`current_rho`), times :data:`RHO_SAFETY` for the
 contacts that close while the list lives, and never above the Gershgorin bound of the same
 matrix times that factor.  The forces come from the scalar pass of :mod:`.meanfield`.
 """
@@ -51,7 +51,8 @@ RHO_SAFETY = 1.25
 POWER_FRESH, POWER_WARM = 40, 12
 
 MFRKC = collections.namedtuple("MFRKC", ["f", "f2", "g0", "dr", "drprev", "vel", "k0", "work", "pos2", "sinv",
-                                         "bxx", "bxy", "byy", "cx", "cy", "kp", "radius", "ycut", "cache", "rho", "coef"])
+                                         "bxx", "bxy", "byy", "cx", "cy", "kp", "radius", "ycut", "cache", "rho", "coef",
+                                         "pvec"])
 
 
 def new(n, nb, vel, drprev, radius):
@@ -59,7 +60,8 @@ def new(n, nb, vel, drprev, radius):
     z = lambda: np.zeros((n, 2))  # noqa: E731
     b = lambda: np.zeros(nb)  # noqa: E731
     return MFRKC(z(), z(), z(), z(), drprev, vel, z(), np.zeros((3, n, 2)), z(), np.zeros(0), b(), b(), b(), b(),
-                 b(), np.zeros((3, 0)), radius, 0.0, np.zeros(5), np.zeros(2), np.zeros((4, MAX_STAGES + 1)))
+                 b(), np.zeros((3, 0)), radius, 0.0, np.zeros(5), np.array([0.0, 0.0, -1.0]),
+                 np.zeros((4, MAX_STAGES + 1)), z())
 
 
 @jit
@@ -70,10 +72,11 @@ def _stages_for(h_rho):
 
 @jit
 def rkc_refresh(s, pos, radius, pi, pj, prm):
-    """New tables for the list; the cached forces and the spectral radius are stale."""
+    """New tables for the list; the kept forces and the spectral radius are stale."""
+    s.rho[1] = 0.0
     return MFRKC(s.f, s.f2, s.g0, s.dr, s.drprev, s.vel, s.k0, s.work, s.pos2,
                  inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)),
-                 radius, 2.0 * radius.max() + prm.skin, np.zeros(5), np.zeros(2), s.coef)
+                 radius, 2.0 * radius.max() + prm.skin, np.zeros(5), s.rho, s.coef, s.pvec)
 
 
 @jit_glue
@@ -134,13 +137,16 @@ def _sym_norm(a, b, c):
 
 @jit
 def spectral_radius(s, ref, pi, pj, prm):
-    """``rho`` of the bulk force Jacobian at the list's build positions ``ref`` (see the module docstring)."""
+    """``rho`` of the bulk force Jacobian at the list's build positions ``ref``: power iteration from ``s.vel``
+    (left as it is) into ``s.pvec`` (see the module docstring)."""
     nb = prm.nb
     mf_pass_2d(ref, s.radius, s.sinv, pi, pj, prm.L, prm.alpha, nb, prm.nw, True, 0.0, s.f2, s.bxx, s.bxy, s.byy,
                s.cx, s.cy, True, s.kp)
-    x, y = s.vel, s.k0
+    x, y = s.pvec, s.k0
     nrm = 0.0
     for i in range(nb):
+        x[i, 0] = s.vel[i, 0]
+        x[i, 1] = s.vel[i, 1]
         nrm += x[i, 0] * x[i, 0] + x[i, 1] * x[i, 1]
     its = POWER_WARM
     if not (nrm > 0.0) or not np.isfinite(nrm):
@@ -174,6 +180,25 @@ def spectral_radius(s, ref, pi, pj, prm):
             x[i, 1] *= inv
     g = _gershgorin(pi, pj, s.kp, s.bxx, s.bxy, s.byy, nb, s.cx)
     return RHO_SAFETY * min(abs(lam), g)
+
+
+@jit
+def current_rho(s, ref, pi, pj, prm, rebuilds):
+    """The spectral radius of the current list, estimated when stale.
+
+    The estimate starts from ``s.vel``, which changes only when a new list is estimated (it then takes
+    the last estimate's vector ``s.pvec``), so a re-estimate at a chunk's start, or after a resume from
+    a checkpoint (which holds ``vel`` and ``ref``), gives the same bits.  ``s.rho``: the value, whether
+    it is current, and the list (build count) it belongs to (-1: none in this process).
+    """
+    r = s.rho
+    if r[1] == 0.0:
+        if r[2] >= 0.0 and r[2] != rebuilds:
+            copy_into(s.vel, s.pvec)
+        r[0] = spectral_radius(s, ref, pi, pj, prm)
+        r[1] = 1.0
+        r[2] = rebuilds
+    return r[0]
 
 
 @jit
@@ -294,10 +319,7 @@ def _finish(s, pos, dm, pi, pj, prm, h):
 def rkc_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     """The spectral radius when stale, the step by :func:`.rosenbrock.control`, the accepted step's forces kept."""
     rec = st[0]
-    if s.rho[1] == 0.0:
-        s.rho[0] = spectral_radius(s, ref, pi, pj, prm)
-        s.rho[1] = 1.0
-    rho = s.rho[0]
+    rho = current_rho(s, ref, pi, pj, prm, rec.rebuilds)
     if rho > 0.0:
         hcap = ((MAX_STAGES - 1.0) ** 2 - 1.0) / (1.54 * rho)
         if h > hcap:
