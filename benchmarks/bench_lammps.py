@@ -5,7 +5,7 @@ r += dt F / gamma with the noise switched off, the overdamped harmonic step;
 this LAMMPS refuses temperature 0, and ``rng none`` is its noiseless form) on 900
 monodisperse discs (R = 1) in a periodic 2-D box at phi = 0.9, against this
 project's explicit Euler, the paper's block trapezoid (both with the vector
-and the scalar force kernel) and the default 'trapezoid-jacobi' on a 30 x 30
+and the scalar force kernel) and the fixed-step 'trapezoid-jacobi' on a 30 x 30
 system at phi = 0.9 (w = 0.75, walls, equilibrated).  Runs alternate (LAMMPS,
 ours, ours, ..., LAMMPS, ...) so that all see the same machine load; figures
 are medians of 5.

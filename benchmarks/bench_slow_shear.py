@@ -1,8 +1,8 @@
-"""Slow shear side by side: the fixed step against the error-controlled ``rosenbrock`` and ``rosenbrock3``.
+"""Slow shear side by side: the fixed step against the error-controlled ``rosenbrock``, ``rosenbrock3`` and ``rkc``.
 
 For each size, one equilibrated packing is sheared at ``--rate`` to ``--strain`` by
-``trapezoid-jacobi`` at ``dt = 0.1``, by ``rosenbrock`` at each ``--tols`` and by ``rosenbrock3`` at
-each ``--tols3`` and by each ``--fixed`` scheme and step, alternating
+``trapezoid-jacobi`` at ``dt = 0.1``, by ``rosenbrock`` at each ``--tols``, by ``rosenbrock3`` at
+each ``--tols3``, by ``rkc`` at each ``--rkc`` and by each ``--fixed`` scheme and step, alternating
 on ``--seeds`` packings (the fastest of ``--repeats`` timings of each run).  The events of each
 scheme (:func:`avalanche.events.detect_events`), pooled over the seeds, are compared with the
 fixed step's: their number, the mean and median of ``dE / E_b`` with bootstrap standard errors,

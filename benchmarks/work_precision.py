@@ -390,7 +390,7 @@ def run_scheme(scene, system, e_wall, scheme, param, times):
 def warm_up(scene, system, e_wall, plan):
     """Compile every runner scheme of ``plan`` on a short run (the time loops are cached per stepper)."""
     for scheme in dict.fromkeys(s for s, _ in plan if not s.startswith("scipy-")):
-        r = Runner(system, settings_for(scheme, 0.05 if scheme not in ("adaptive", "rosenbrock", "rosenbrock3") else 1e-5),
+        r = Runner(system, settings_for(scheme, 0.05 if scheme not in ADAPTIVE_INTEGRATORS else 1e-5),
                    rate=scene.rate, e_wall=e_wall, strain0=scene.gamma, stride=1, guard=False)
         r.advance(until=2.0)
 

@@ -172,11 +172,15 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
     """The recommended settings for a scene: :func:`default_integrator` (for a shear at ``rate``) unless
     ``integrator`` is given.
 
-    The step (the first step of the error-controlled schemes) is the
-    protocol's :data:`DEFAULT_DT` unless ``dt`` is given; the tolerance of
+    A steady shear given a ``dt`` (or ``stability='auto'``) and no
+    ``integrator`` takes the fixed step, whatever its rate.  The step (the
+    first step of the error-controlled schemes) is the protocol's
+    :data:`DEFAULT_DT` unless ``dt`` is given; the tolerance of
     'rosenbrock', 'rosenbrock3' and 'rkc' is :data:`DEFAULT_TOL` (times ``|gamma|``, default
     ``StepDrive.gamma``, for a step strain) unless ``tol`` is given.
     """
+    if protocol == "steady-shear" and (kw.get("dt") is not None or kw.get("stability") == "auto"):
+        rate = None  # a step (or --dt auto) without a scheme asks for the fixed step
     if kw.get("dt") is None:
         kw["dt"] = DEFAULT_DT[protocol]
     name = kw.pop("integrator", None) or default_integrator(dim, drag, protocol, rate)

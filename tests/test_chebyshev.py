@@ -102,6 +102,31 @@ def test_bits_do_not_depend_on_the_chunking(foam):
     assert one.scheme.rho[0] == many.scheme.rho[0]  # which sets the stage counts: equal bits, not nearly
 
 
+def test_resume_right_after_a_list_build_gives_the_same_bits(foam):
+    """A chunk may end on the step that built a list; a runner restored from that state continues on the bits of
+    the one that goes on (the new list's spectral radius is estimated before the chunk ends)."""
+    from simcore.state import checkpoint_fields
+
+    r = Runner(foam, IntegratorSettings(integrator="rkc", tol=1e-5), rate=1e-3, stride=0)
+    hits = 0
+    while hits < 3 and r.step < 3000:
+        before = r.state["rebuilds"][0]
+        r.advance(steps=1)
+        if r.state["rebuilds"][0] == before:
+            continue
+        hits += 1
+        cp = checkpoint_fields(r)
+        r2 = Runner(foam, IntegratorSettings(integrator="rkc", tol=1e-5), rate=1e-3, stride=0)
+        r2.restore({k: cp[k] for k in cp if k != "state"}, cp["state"])
+        a = r.pos.copy()
+        r.advance(steps=40)
+        r2.advance(steps=40)
+        assert np.array_equal(r.pos, r2.pos) and r.time == r2.time
+        assert r.scheme.rho[0] == r2.scheme.rho[0]  # which sets the stage counts: equal bits, not nearly
+        assert not np.array_equal(a, r.pos)
+    assert hits == 3
+
+
 def test_error_follows_the_tolerance(foam):
     def final(**kw):
         r = Runner(foam, IntegratorSettings(**kw), rate=1e-3, stride=0)
@@ -137,6 +162,9 @@ def test_slow_steady_shear_takes_rkc_by_default():
     assert default_integrator(2, "contact", "steady-shear", 1e-5) == "trapezoid"
     st = default_settings(2, rate=1e-5)
     assert (st.integrator, st.tol) == ("rkc", 1e-4)
+    # a step, or --dt auto, without a scheme asks for the fixed step
+    assert default_settings(2, rate=1e-5, dt=0.05).integrator == "trapezoid-jacobi"
+    assert default_settings(2, rate=1e-5, stability="auto").integrator == "trapezoid-jacobi"
     with pytest.raises(ValueError, match="2-D"):
         IntegratorSettings(integrator="rkc").check_dim(3)
     with pytest.raises(ValueError, match="mean-field"):

@@ -81,7 +81,9 @@ def rkc_refresh(s, pos, radius, pi, pj, prm):
 
 @jit_glue
 def rkc_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
-    """The forces at ``pos``: the accepted step's last pass when it is kept, else a new pass."""
+    """The forces at ``pos``: the accepted step's last pass when it is kept, else a new pass.  The spectral
+    radius of a new list is estimated here, before the loop may end its chunk on this step."""
+    current_rho(s, ref, pi, pj, prm, st[0].rebuilds)
     c = s.cache
     if c[0] == 1.0:
         return c[1], c[2], c[3], c[4]

@@ -20,13 +20,14 @@ the step exact for a stiff mode that tracks a moving wall.  The embedded first-o
 (:class:`MFROS34`): four stages on the same kind of ``W``, third order for any ``W``, L-stable,
 with an embedded second-order solution (an estimate of order ``h^3``).
 
-Common to both (:func:`control`): a step is rejected and shrunk when the estimate (length
-units, max over bubbles) exceeds ``tol`` or a bubble would move more than a quarter skin; the
-next step follows a PI controller; the solves are CG with block-Jacobi preconditioning,
-stopped at a residual that follows the tolerance (:data:`SOLVE_FRACTION`), warm-started from
-the previous step's first stage (kept in ``vel``, so a checkpoint holds it); the list is
-rebuilt on the half-skin rule for half the skin, so no bubble moves more than half a skin
-between a build and any force evaluation of a step.
+The step control, :func:`control` (also that of ``rkc``, :mod:`.chebyshev`): a step is rejected
+and shrunk when the estimate (length units, max over bubbles) exceeds ``tol`` or a bubble would
+move more than a quarter skin; the next step follows a PI controller; the list is rebuilt on the
+half-skin rule for half the skin, so no bubble moves more than half a skin between a build and
+any force evaluation of a step.  Common to both Rosenbrock methods: the solves are CG with
+block-Jacobi preconditioning, stopped at a residual that follows the tolerance
+(:data:`SOLVE_FRACTION`), warm-started from the previous step's first stage (kept in ``vel``, so a
+checkpoint holds it).
 """
 from __future__ import annotations
 
@@ -402,7 +403,8 @@ def _combine(pos, u, a, i, dt, prm, out):
 
 
 def attempt(s, pos, pi, pj, prm, h):
-    """One try of a step of size ``h``: ``(CG iterations or -1, filtered error, largest move)`` (numba only)."""
+    """One try of a step of size ``h``: ``(its work, CG iterations or rkc's force passes, or -1; its error;
+    largest move)`` (numba only)."""
     raise NotImplementedError
 
 
