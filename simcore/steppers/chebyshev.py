@@ -214,7 +214,7 @@ def _velocity(f, pos, i, prm):
 
 @jit
 def _positions(pos, d, out):
-    """``out = pos + d`` (every row); the largest squared move of a bulk bubble is returned by the caller."""
+    """``out = pos + d`` (every row)."""
     n = pos.shape[0]
     for i in range(n):
         out[i, 0] = pos[i, 0] + d[i, 0]
@@ -322,11 +322,10 @@ def rkc_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     """The spectral radius when stale, the step by :func:`.rosenbrock.control`, the accepted step's forces kept."""
     rec = st[0]
     rho = current_rho(s, ref, pi, pj, prm, rec.rebuilds)
-    if rho > 0.0:
-        hcap = ((MAX_STAGES - 1.0) ** 2 - 1.0) / (1.54 * rho)
-        if h > hcap:
-            h = hcap
-            clipped = False
+    hcap = ((MAX_STAGES - 1.0) ** 2 - 1.0) / (1.54 * rho) if rho > 0.0 else np.inf
+    if h > hcap:
+        h = hcap
+        clipped = False
     status, h, due, swapped = control(s, pos, ref, pi, pj, prm, st, h, clipped, 3.0)
     if status == RUNNING:
         copy_into(s.f, s.f2)
@@ -334,8 +333,7 @@ def rkc_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
         s.cache[3] = sig
         s.cache[4] = P
         s.cache[0] = 1.0 if due == 0 else 0.0
-        if rho > 0.0:
-            rec.h = min(rec.h, ((MAX_STAGES - 1.0) ** 2 - 1.0) / (1.54 * rho))
+        rec.h = min(rec.h, hcap)
     return status, h, due, swapped
 
 
