@@ -11,6 +11,7 @@ and a two-sample Kolmogorov-Smirnov test of the sizes.
     python benchmarks/bench_slow_shear.py                       # 12 x 12 and 30 x 30, strain 2, seed 0
     python benchmarks/bench_slow_shear.py --sizes 12 --seeds 5 -o benchmarks/results/slow_shear_seeds.csv
     python benchmarks/bench_slow_shear.py --sizes 12 --seeds 5 --tols3 --fixed euler:0.25 trapezoid-block:0.5
+    python benchmarks/bench_slow_shear.py --sizes 30 --tols --tols3 --rkc 1e-4:0.3 1e-4:0.6 1e-4:0.8
 
 Writes ``benchmarks/results/slow_shear.csv`` (the CPU model on its first line).
 """
@@ -66,7 +67,10 @@ def schemes(args):
     runs = [("trapezoid-jacobi", "dt=0.1", IntegratorSettings(integrator="trapezoid-jacobi", dt=0.1))]
     runs += [("rosenbrock", f"tol={t:g}", IntegratorSettings(integrator="rosenbrock", tol=t)) for t in args.tols]
     runs += [("rosenbrock3", f"tol={t:g}", IntegratorSettings(integrator="rosenbrock3", tol=t)) for t in args.tols3]
-    runs += [("rkc", f"tol={t:g}", IntegratorSettings(integrator="rkc", tol=t)) for t in args.rkc]
+    for spec in args.rkc:
+        tol, _, skin = spec.partition(":")
+        st = IntegratorSettings(integrator="rkc", tol=float(tol), skin=float(skin) if skin else None)
+        runs.append(("rkc", f"tol={float(tol):g} skin={st.skin:g}", st))
     for spec in args.fixed:
         name, dt = spec.split(":")
         runs.append((name, f"dt={float(dt):g}", IntegratorSettings(integrator=name, dt=float(dt))))
@@ -105,7 +109,8 @@ def main(argv=None):
     ap.add_argument("--strain", type=float, default=2.0)
     ap.add_argument("--tols", type=float, nargs="*", default=[1e-4], help="tolerances of 'rosenbrock'")
     ap.add_argument("--tols3", type=float, nargs="*", default=[1e-5, 1e-6], help="tolerances of 'rosenbrock3'")
-    ap.add_argument("--rkc", type=float, nargs="*", default=[], help="tolerances of 'rkc'")
+    ap.add_argument("--rkc", nargs="*", default=[], metavar="TOL[:SKIN]",
+                    help="tolerances of 'rkc', each with its Verlet skin (default: the integrator's)")
     ap.add_argument("--fixed", nargs="*", default=[], metavar="SCHEME:DT",
                     help="more fixed-step runs, e.g. euler:0.25 trapezoid-block:0.5")
     ap.add_argument("--repeats", type=int, default=1, help="timings per run (the fastest is kept)")

@@ -353,6 +353,14 @@ def rebuild_threshold2(dgamma, skin, ycut):
 
 
 @jit
+def list_margin(pos, ref, dgamma, H, skin, ycut):
+    """How much farther every bubble may move (co-moving, length units) before the list must be rebuilt:
+    ``thr - max |u_i|`` of :func:`rebuild_threshold2` (negative: rebuild now)."""
+    thr = 0.5 * (skin - abs(dgamma) * ycut)
+    return thr - np.sqrt(comoving_displacement2(pos, ref, dgamma, H))
+
+
+@jit
 def rebuild_due(pos, ref, dgamma, H, skin, ycut):
     """True when some bubble's co-moving displacement since the build exceeds :func:`rebuild_threshold2`."""
     thr2 = rebuild_threshold2(dgamma, skin, ycut)

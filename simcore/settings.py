@@ -46,6 +46,13 @@ def check_positive(name, value, allow_zero=False):
     return float(value)
 
 
+#: the Verlet skin (length units) of each integrator when none is given (``None``: the others).  The
+#: error-controlled steppers rebuild the list when a step would leave its margin, and each build of
+#: 'rkc' also estimates the spectral radius, so a wider skin, with more pairs in each force pass,
+#: pays there (benchmarks/results/skin_rkc.csv)
+DEFAULT_SKIN = {None: 0.3, "rkc": 0.6}
+
+
 @dataclasses.dataclass(frozen=True)
 class IntegratorSettings:
     """How Eq. 3 is integrated.
@@ -68,7 +75,7 @@ class IntegratorSettings:
     beta : float
         Background drag of the contact closure (Eq. 4's beta2 / b), > 0.
     skin : float
-        Verlet skin (length units).
+        Verlet skin (length units); default :data:`DEFAULT_SKIN` of the integrator.
     cg_tol, cg_maxit : float, int
         Relative residual and iteration cap of the sparse solves.
     sweeps : int
@@ -103,7 +110,7 @@ class IntegratorSettings:
     dt_max: float = 50.0
     drag: str = "mean-field"
     beta: float = 1e-3
-    skin: float = 0.3
+    skin: float | None = None
     cg_tol: float = 1e-13
     cg_maxit: int = 2000
     sweeps: int = 2
@@ -112,6 +119,8 @@ class IntegratorSettings:
     allow_deep_overlaps: bool = False
 
     def __post_init__(self):
+        if self.skin is None and self.integrator in INTEGRATORS:
+            object.__setattr__(self, "skin", DEFAULT_SKIN.get(self.integrator, DEFAULT_SKIN[None]))
         for name, allowed in (("stability", STABILITY_MODES), ("kernel", KERNELS), ("integrator", INTEGRATORS), ("drag", CLOSURES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")

@@ -42,7 +42,7 @@ def test_ctrl_c_in_the_time_loop_stops_at_a_checkpoint_and_resumes(tmp_path):
     # a run long enough that the signal lands inside the time loop on a fast machine too (a short
     # one can finish before the signal is sent)
     proc = subprocess.Popen([sys.executable, "-m", "avalanche.cli", "simulate", "steady-shear", "--n", "6",
-                             "--strain", "4", "--rate", "1e-4", "--quiet", "-o", str(out)],
+                             "--strain", "40", "--rate", "1e-4", "--quiet", "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=_default_sigint)
     deadline = time.monotonic() + 240

@@ -111,3 +111,41 @@ def test_slow_shear_keeps_every_rearrangement(foam, integrator, tol):
     assert a.size >= 3 and a.size == b.size
     np.testing.assert_allclose(b, a, rtol=0.02)
     assert r.step < 100001 / 5
+
+
+@pytest.mark.parametrize("integrator", ["rosenbrock", "rkc"])
+def test_every_step_ends_inside_its_list(foam, integrator):
+    """The step control keeps every stage inside what the half-skin rule leaves of the list and rebuilds it when the
+    next step would not fit: after each step the margin is not negative and every contact is a listed pair."""
+    from simcore.cells import list_margin
+
+    r = Runner(foam, IntegratorSettings(integrator=integrator, tol=1e-4), rate=1e-3, stride=0)
+    ycut = 2.0 * r.radius.max() + r.settings.skin
+    tight = np.inf
+    while r.step < 800:
+        r.advance(steps=1)
+        st = r.state[0]
+        margin = list_margin(r.pos, r.ref, st["strain"] - st["strain_ref"], r.geometry.H, r.settings.skin, ycut)
+        assert margin >= 0.0, r.step
+        tight = min(tight, margin)
+        listed = set(zip(r.pi.tolist(), r.pj.tolist()))
+        d = r.pos[:, None, :] - r.pos[None, :, :]
+        d[..., 0] -= foam.L * np.round(d[..., 0] / foam.L)
+        touch = np.argwhere(np.triu(np.hypot(d[..., 0], d[..., 1]) < r.radius[:, None] + r.radius[None, :], 1))
+        bulk = foam.n_bulk
+        assert all((i, j) in listed for i, j in touch.tolist() if i < bulk or j < bulk), r.step
+    assert r.state["rebuilds"][0] > 5 and tight < 0.05 * r.settings.skin  # lists were used to their end
+
+
+@pytest.mark.parametrize("integrator", ["rosenbrock", "rkc"])
+def test_a_step_moves_no_bubble_beyond_the_margin_left(foam, integrator):
+    """A list with 0.01 left of its margin: a bubble pushed 0.05 off its place relaxes by at most that much in the
+    next step, where the quarter-skin limit alone would let it move 0.05."""
+    r = Runner(foam, IntegratorSettings(integrator=integrator, tol=1e-3, dt=10.0), rate=0.0, stride=0)
+    r.pos[0, 1] += 0.05
+    r.ref[1, 0] = r.pos[1, 0] - (0.5 * r.settings.skin - 0.01)  # bubble 1 "moved" all but 0.01 of the margin
+    before, builds = r.pos.copy(), r.state["rebuilds"][0]
+    r.advance(steps=1)
+    moves = np.hypot(*(r.pos - before)[: foam.n_bulk].T)
+    assert 1e-3 < moves.max() <= 0.01
+    assert r.state["rebuilds"][0] == builds + 1  # after the step: what is left would hold the next one back

@@ -21,10 +21,11 @@ the step exact for a stiff mode that tracks a moving wall.  The embedded first-o
 with an embedded second-order solution (an estimate of order ``h^3``).
 
 The step control, :func:`control` (also that of ``rkc``, :mod:`.chebyshev`): a step is rejected
-and shrunk when the estimate (length units, max over bubbles) exceeds ``tol`` or a bubble would
-move more than a quarter skin; the next step follows a PI controller; the list is rebuilt on the
-half-skin rule for half the skin, so no bubble moves more than half a skin between a build and
-any force evaluation of a step.  Common to both Rosenbrock methods: the solves are CG with
+and shrunk when the estimate (length units, max over bubbles) exceeds ``tol`` or a stage would
+move a bubble farther than the list allows (a quarter skin at most, and never beyond what the
+half-skin rule leaves of the current list: :func:`simcore.cells.list_margin`), so every force
+evaluation of a step is on a valid list; the next step follows a PI controller and is held to
+the same limit; the list is rebuilt when what is left of it would hold the next step back.  Common to both Rosenbrock methods: the solves are CG with
 block-Jacobi preconditioning, stopped at a residual that follows the tolerance
 (:data:`SOLVE_FRACTION`), warm-started from the previous step's first stage (kept in ``vel``, so a
 checkpoint holds it).
@@ -39,7 +40,7 @@ import numpy as np
 
 from numba.extending import overload
 
-from ..cells import copy_into, rebuild_due
+from ..cells import copy_into, list_margin
 from ..config import NJIT_INNER, jit, jit_glue
 from ..forces import forces
 from ..solvers import bulk_contacts_2d, diagonal_blocks_2d, pcg, pcg_blocks_2d, precondition_one_2d, preconditioner
@@ -427,45 +428,59 @@ def ros3_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     return control(s, pos, ref, pi, pj, prm, st, h, clipped, 3.0)
 
 
+@jit
+def _move_limit(margin, quarter, prm, h, ycut):
+    """How far a bubble may move in a step of size ``h`` (every stage measured from the step's start) on a list
+    with ``margin`` (:func:`simcore.cells.list_margin`) left: at most a quarter skin, less the wall strain's
+    share over the step (its growth of the rule's ``|dgamma| ycut`` and the affine part of the moves)."""
+    return min(quarter, margin - 0.5 * prm.rate * h * (ycut + prm.H))
+
+
 @jit_glue
 def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
-    """Shrink ``h`` until the estimate meets ``prm.tol`` (and no bubble moves a quarter skin), take the step,
-    propose the next ``h`` (PI control for an estimate of order ``h^k``); the rebuild verdict on the
-    half-skin rule for half the skin."""
+    """Shrink ``h`` until the estimate meets ``prm.tol`` and no stage leaves the list's margin
+    (:func:`_move_limit`), take the step, propose the next ``h`` (PI control for an estimate of order
+    ``h^k``); the rebuild verdict: rebuild when the margin left would hold the next step back."""
     rec = st[0]
     quarter = 0.25 * prm.skin
+    margin = list_margin(pos, ref, rec.strain - rec.strain_ref, prm.H, prm.skin, s.ycut)
     copy_into(s.k0, s.vel)
     rejected = False
     while True:
+        lim = _move_limit(margin, quarter, prm, h, s.ycut)
         it, err, big = attempt(s, pos, pi, pj, prm, h)
         if it < 0:
             return SOLVER_FAILED, h, -1, False
         rec.cg_iterations += it
         if not np.isfinite(err):
             return BLOWUP, h, -1, False
-        if err <= prm.tol and big <= quarter:
+        if err <= prm.tol and big <= lim:
             break
         rec.rejected += 1
         fac = SHRINK if err == 0.0 else min(1.0, max(SHRINK, SAFETY * (prm.tol / err) ** (1.0 / k)))
-        if big > quarter:
-            fac = min(fac, 0.9 * quarter / big)
+        if big > lim:
+            fac = min(fac, 0.9 * lim / big)
         h *= fac
         rec.h = h
         rejected = True
         copy_into(s.vel, s.k0)  # the warm start of the retry
     ratio = max(err / prm.tol, RATIO_FLOOR)
+    hn = rec.h
     if not clipped:
         prev = rec.err_prev if rec.err_prev > 0.0 else ratio
         fac = min(1.0 if rejected else GROW, max(SHRINK, SAFETY * ratio ** (-K_I / k) * prev ** (K_P / k)))
-        if big > 0.0:
-            fac = min(fac, 0.9 * quarter / big)  # the next step too moves no bubble a quarter skin
-        rec.h = min(prm.hmax, h * fac)
+        hn = min(prm.hmax, h * fac)
     rec.err_prev = ratio
     status = move(pos, s.dr, s.drprev, prm, h)
     if status != RUNNING:
         return status, h, -1, False
-    due = 1 if rebuild_due(pos, ref, rec.strain + prm.rate * h - rec.strain_ref, prm.H, 0.5 * prm.skin,
-                           s.ycut) else 0
+    margin = list_margin(pos, ref, rec.strain + prm.rate * h - rec.strain_ref, prm.H, prm.skin, s.ycut)
+    lim = _move_limit(margin, quarter, prm, hn, s.ycut)
+    due = 1 if big * (hn / h) >= 0.9 * lim else 0
+    if due == 1:
+        lim = _move_limit(0.5 * prm.skin, quarter, prm, hn, s.ycut)  # a new list's margin
+    if not clipped:
+        rec.h = min(hn, 0.9 * lim / big * h) if big > 0.0 else hn  # the next step too stays inside the margin
     return RUNNING, h, due, False
 
 
