@@ -22,12 +22,17 @@ import time
 
 import numpy as np
 
-from simcore.settings import DEFAULT_DT, DEFAULT_TOL, INTEGRATORS, SLOW_RATE, ShearDrive
+from simcore.settings import DEFAULT_DT, INTEGRATORS, SLOW_RATE, ShearDrive
 
 from .cli import UsageError, check_output_dir, check_scheduler
 from .progress import note
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "TABLE1_TOL"]
+
+#: the tolerance of an error-controlled integrator in Table I's runs when ``--tol`` is not given (the
+#: steady-shear default is ``simcore.settings.DEFAULT_TOL``): at 1e-5 the default ``rkc`` gives every column within 0.13 of the
+#: fixed-step record's standard errors up to N = 18, at 1e-4 within 0.34 (docs/numerics.md, "Table I")
+TABLE1_TOL = 1e-5
 
 
 def register(subparsers) -> None:
@@ -45,12 +50,13 @@ def register(subparsers) -> None:
                    help="multiply the paper's total strains (116, 40, 22.8, 11.2) by F (default 1)")
     p.add_argument("--rate", type=float, default=1e-5, help="strain rate (default 1e-5)")
     p.add_argument("--integrator", default=None, choices=list(INTEGRATORS),
-                   help=f"default: the steady-shear default at --rate (rkc at tol {DEFAULT_TOL['steady-shear']:g} for rates "
+                   help=f"default: the steady-shear default at --rate (rkc at tol {TABLE1_TOL:g} for rates "
                         f"<= {SLOW_RATE:g}, trapezoid-jacobi at dt {DEFAULT_DT['steady-shear']} above; docs/numerics.md)")
     p.add_argument("--dt", type=float, default=None,
                    help=f"step of a fixed-step --integrator (tau_d; default {DEFAULT_DT['steady-shear']}); each run's "
                         "stability guard refuses a step above its bound before the run starts")
-    p.add_argument("--tol", type=float, default=None, help="tolerance of an error-controlled --integrator (rkc, rosenbrock, rosenbrock3)")
+    p.add_argument("--tol", type=float, default=None,
+                   help=f"tolerance of an error-controlled --integrator (rkc, rosenbrock, rosenbrock3; default {TABLE1_TOL:g})")
     p.add_argument("--skip-strain", type=float, default=0.0, metavar="S",
                    help="discard the first S of strain of every run (default 0, as the paper)")
     p.add_argument("--runs-dir", default=os.path.join("data", "results", "runs"),
@@ -99,13 +105,17 @@ def _check(args):
 
 
 def _settings(args):
-    """The integrator settings of the runs (None: the protocol's default), checked before any work."""
-    if args.integrator is None and args.tol is None and args.dt is None:
-        return None
-    from simcore.settings import default_settings
+    """The integrator settings of the runs, checked before any work: the steady-shear default at ``--rate``, its
+    error-controlled schemes at :data:`TABLE1_TOL` unless ``--tol`` is given."""
+    from simcore.settings import default_integrator, default_settings
 
+    tol = args.tol
+    if tol is None and args.dt is None:
+        name = args.integrator or default_integrator(2, "mean-field", "steady-shear", args.rate)
+        if name in ("rosenbrock", "rosenbrock3", "rkc"):
+            tol = TABLE1_TOL
     try:
-        return default_settings(2, protocol="steady-shear", rate=args.rate, integrator=args.integrator, tol=args.tol,
+        return default_settings(2, protocol="steady-shear", rate=args.rate, integrator=args.integrator, tol=tol,
                                 dt=args.dt)
     except ValueError as exc:
         raise UsageError(str(exc)) from None

@@ -78,6 +78,23 @@ def test_spectral_radius_is_the_largest_eigenvalue_with_its_margin(foam):
     assert warm == pytest.approx(rho, rel=0.01)
 
 
+def test_a_list_without_contacts_takes_the_radius_of_its_first_contact():
+    """With no bubble touching, the stiffness is zero; the radius is that of the stiffest listed pair on touching, so
+    a long step on this list still takes the stages that a contact closing during it needs."""
+    s = build_system(SystemParams(n=6, phi=0.5, seed=1))
+    equilibrate(s)
+    r = Runner(s, IntegratorSettings(integrator="rkc"), rate=0.0)
+    prm = loop_params(r.settings, r.geometry, 0.0, 0.0, 0, 0, True)
+    sc = chebyshev.rkc_refresh(r.scheme, r.pos, r.radius, r.pi, r.pj, prm)
+    K, _ = bulk_matrices(r.pos, r.radius, r.pi, r.pj, s.L, s.params.alpha, s.n_bulk)
+    assert not K.toarray().any() and r.pi.size > 0
+    S = r.radius[r.pi] + r.radius[r.pj]
+    bulk = (r.pi < s.n_bulk) & (r.pj < s.n_bulk)
+    wall = (r.pi < s.n_bulk) ^ (r.pj < s.n_bulk)
+    first = max((2.0 / S[bulk]).max(initial=0.0), (1.0 / S[wall]).max(initial=0.0))
+    assert chebyshev.spectral_radius(sc, r.pos, r.pi, r.pj, prm) == pytest.approx(chebyshev.RHO_SAFETY * first)
+
+
 def test_the_kept_forces_are_the_forces_at_the_positions(foam):
     """An accepted step's last force pass is the next step's first: it must be the forces at the new positions."""
     r = Runner(foam, IntegratorSettings(integrator="rkc", tol=1e-5), rate=1e-4)

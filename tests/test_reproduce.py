@@ -199,11 +199,17 @@ def test_table1_takes_an_integrator_and_refuses_a_bad_one_before_any_work(tmp_pa
 def test_table1_takes_a_step_and_refuses_a_bad_one_before_any_work(tmp_path, capsys):
     import argparse
 
-    from avalanche.cmd_table1 import _settings
+    from avalanche.cmd_table1 import TABLE1_TOL, _settings
+    from simcore.settings import default_settings
 
     st = _settings(argparse.Namespace(integrator="euler", tol=None, dt=0.25, rate=1e-5))
     assert (st.integrator, st.dt) == ("euler", 0.25)
-    assert _settings(argparse.Namespace(integrator=None, tol=None, dt=None, rate=1e-5)) is None
+    # the default at the paper's rate: rkc at Table I's tolerance; at a fast rate the fixed step
+    st = _settings(argparse.Namespace(integrator=None, tol=None, dt=None, rate=1e-5))
+    assert (st.integrator, st.tol) == ("rkc", TABLE1_TOL)
+    assert _settings(argparse.Namespace(integrator="rkc", tol=3e-4, dt=None, rate=1e-5)).tol == 3e-4
+    st = _settings(argparse.Namespace(integrator=None, tol=None, dt=None, rate=1e-3))
+    assert st == default_settings(2, rate=1e-3)
     rc = main(["table1", "--sizes", "6", "--integrator", "euler", "--dt", "-0.1", "--runs-dir",
                str(tmp_path / "runs"), "--out-dir", str(tmp_path)])
     assert rc == 2 and "dt" in capsys.readouterr().err and not (tmp_path / "runs").exists()

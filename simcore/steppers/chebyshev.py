@@ -27,7 +27,8 @@ positions of the build (``ref``, which a checkpoint holds), so a run's bits do n
 it is chunked: power iteration on the bulk stiffness, warm-started from the previous list's
 vector (``vel``, which a checkpoint also holds; :func:`current_rho`), times :data:`RHO_SAFETY` for the
 contacts that close while the list lives, and never above the Gershgorin bound of the same
-matrix times that factor.  The forces come from the scalar pass of :mod:`.meanfield`.
+matrix times that factor; a list on which no bubble touches yet takes what its first contact
+would give (:func:`_first_contact`).  The forces come from the scalar pass of :mod:`.meanfield`.
 """
 from __future__ import annotations
 
@@ -181,7 +182,25 @@ def spectral_radius(s, ref, pi, pj, prm):
             x[i, 0] *= inv
             x[i, 1] *= inv
     g = _gershgorin(pi, pj, s.kp, s.bxx, s.bxy, s.byy, nb, s.cx)
-    return RHO_SAFETY * min(abs(lam), g)
+    lam = min(abs(lam), g)
+    if lam == 0.0:  # no bubble touches yet: what the first listed contact would give
+        lam = _first_contact(s.sinv, pi, pj, nb)
+    return RHO_SAFETY * lam
+
+
+@jit
+def _first_contact(sinv, pi, pj, nb):
+    """The largest eigenvalue that one listed pair gives when it first touches (the harmonic stiffness
+    ``1 / (R_i + R_j)`` at zero overlap): ``2 / (R_i + R_j)`` for two bulk bubbles, ``1 / (R_i + R_j)`` for a bulk
+    bubble on a held wall bubble, 0 with no such pair."""
+    best = 0.0
+    for k in range(pi.size):
+        i, j = pi[k], pj[k]
+        if i < nb and j < nb:
+            best = max(best, 2.0 * sinv[k])
+        elif i < nb or j < nb:
+            best = max(best, sinv[k])
+    return best
 
 
 @jit
