@@ -30,8 +30,8 @@ from .progress import note
 __all__ = ["register", "run", "TABLE1_TOL"]
 
 #: the tolerance of an error-controlled integrator in Table I's runs when ``--tol`` is not given (the
-#: steady-shear default is ``simcore.settings.DEFAULT_TOL``): at 1e-5 the default ``rkc`` gives every column within 0.13 of the
-#: fixed-step record's standard errors up to N = 18, at 1e-4 within 0.34 (docs/numerics.md, "Table I")
+#: steady-shear default is ``simcore.settings.DEFAULT_TOL``): the one at which ``rkc`` follows the fixed-step
+#: record's trajectory (docs/numerics.md, "Table I with rkc")
 TABLE1_TOL = 1e-5
 
 
@@ -110,8 +110,10 @@ def _settings(args):
     from simcore.settings import default_integrator, default_settings
 
     tol = args.tol
-    if tol is None and args.dt is None:
-        name = args.integrator or default_integrator(2, "mean-field", "steady-shear", args.rate)
+    if tol is None:
+        # a step without a scheme asks for the fixed step (default_settings)
+        name = args.integrator or default_integrator(2, "mean-field", "steady-shear",
+                                                     None if args.dt is not None else args.rate)
         if name in ("rosenbrock", "rosenbrock3", "rkc"):
             tol = TABLE1_TOL
     try:

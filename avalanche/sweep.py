@@ -189,7 +189,7 @@ def _dynamics(task: Task) -> dict:
     opts = dict(task.options)
     rate = None if protocol == "step-strain" else opts.get("rate", ShearDrive.rate)
     st = task.settings or default_settings(task.params.dim, protocol=protocol, gamma=opts.get("gamma"), rate=rate)
-    return {"integrator": st.integrator, "dt": st.dt, "drag": st.drag, "tolerance": st.tol}
+    return {"integrator": st.integrator, "dt": st.dt, "drag": st.drag, "tolerance": st.tol, "skin": st.skin}
 
 
 def _start(task: Task, overwrite: bool, resume: bool = False):

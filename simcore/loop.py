@@ -74,16 +74,17 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
     due = -1  # rebuild verdict for this step: -1 unknown (test it), 0 no, 1 yes
     status = RUNNING
     while True:
-        if buffers_full(buf, prm.frame_every):
-            status = BUFFER_FULL
-            break
         s = st[0]
         t, strain, step = s.t, s.strain, s.step
         if due < 0:
             due = 1 if rebuild_due(pos, ref, strain - s.strain_ref, prm.H, prm.skin, ycut) else 0
-        if due == 1:
+        if due == 1:  # before the buffer test: a stepper's verdict must not be lost when the buffers fill
             pi, pj = _refresh_list(scheme, pos, image, ref, radius, group, prm, st)
             scheme = refresh(scheme, pos, radius, pi, pj, prm)
+            due = 0
+        if buffers_full(buf, prm.frame_every):
+            status = BUFFER_FULL
+            break
         h = s.h
         clipped = t + h > prm.t_end
         if clipped:

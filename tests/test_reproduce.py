@@ -208,6 +208,8 @@ def test_table1_takes_a_step_and_refuses_a_bad_one_before_any_work(tmp_path, cap
     st = _settings(argparse.Namespace(integrator=None, tol=None, dt=None, rate=1e-5))
     assert (st.integrator, st.tol) == ("rkc", TABLE1_TOL)
     assert _settings(argparse.Namespace(integrator="rkc", tol=3e-4, dt=None, rate=1e-5)).tol == 3e-4
+    assert _settings(argparse.Namespace(integrator="rkc", tol=None, dt=0.5, rate=1e-5)).tol == TABLE1_TOL
+    assert _settings(argparse.Namespace(integrator=None, tol=None, dt=0.05, rate=1e-5)).integrator == "trapezoid-jacobi"
     st = _settings(argparse.Namespace(integrator=None, tol=None, dt=None, rate=1e-3))
     assert st == default_settings(2, rate=1e-3)
     rc = main(["table1", "--sizes", "6", "--integrator", "euler", "--dt", "-0.1", "--runs-dir",

@@ -146,6 +146,35 @@ def test_a_step_moves_no_bubble_beyond_the_margin_left(foam, integrator):
     r.ref[1, 0] = r.pos[1, 0] - (0.5 * r.settings.skin - 0.01)  # bubble 1 "moved" all but 0.01 of the margin
     before, builds = r.pos.copy(), r.state["rebuilds"][0]
     r.advance(steps=1)
-    moves = np.hypot(*(r.pos - before)[: foam.n_bulk].T)
+    d = (r.pos - before)[: foam.n_bulk]
+    d[:, 0] -= foam.L * np.round(d[:, 0] / foam.L)  # a rebuild wraps the positions
+    moves = np.hypot(*d.T)
     assert 1e-3 < moves.max() <= 0.01
     assert r.state["rebuilds"][0] == builds + 1  # after the step: what is left would hold the next one back
+
+
+@pytest.mark.parametrize("integrator", ["rosenbrock", "rkc"])
+def test_steps_limited_by_the_list_stay_positive(integrator):
+    """Where the error allows long steps and the moves do not (fast shear, a loose tolerance), the steps are
+    shortened to fit the list, never to zero or below, and the run reaches its end."""
+    s = build_system(SystemParams(n=10, phi=1.0, seed=2))
+    equilibrate(s)
+    r = Runner(s, IntegratorSettings(integrator=integrator, tol=1e-1), rate=1e-3, stride=1)
+    out = r.advance(until=200.0)
+    t = np.asarray(out["time"])
+    assert r.time == 200.0 and np.all(np.diff(t) > 0.0)
+    assert r.state["rebuilds"][0] > 3
+
+
+@pytest.mark.parametrize("integrator", ["rosenbrock", "rkc"])
+def test_bits_do_not_depend_on_where_the_buffers_fill(foam, integrator):
+    """A full buffer ends a call of the time loop; a rebuild the step asked for must still happen on that step."""
+    def run(buffer):
+        r = Runner(foam, IntegratorSettings(integrator=integrator, tol=1e-5), rate=1e-3, stride=1, buffer=buffer)
+        r.advance(steps=1500)
+        return r
+
+    big, small = run(65536), run(7)
+    assert big.state["rebuilds"][0] > 10
+    assert np.array_equal(big.pos, small.pos) and big.time == small.time
+    assert big.state["rebuilds"][0] == small.state["rebuilds"][0]

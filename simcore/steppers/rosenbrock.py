@@ -24,8 +24,9 @@ The step control, :func:`control` (also that of ``rkc``, :mod:`.chebyshev`): a s
 and shrunk when the estimate (length units, max over bubbles) exceeds ``tol`` or a stage would
 move a bubble farther than the list allows (a quarter skin at most, and never beyond what the
 half-skin rule leaves of the current list: :func:`simcore.cells.list_margin`), so every force
-evaluation of a step is on a valid list; the next step follows a PI controller and is held to
-the same limit; the list is rebuilt when what is left of it would hold the next step back.  Common to both Rosenbrock methods: the solves are CG with
+evaluation of an accepted step is on a valid list (a rejected try's are discarded with it); the
+next step follows a PI controller and is shortened to fit the same limit; the list is rebuilt
+when what is left of it would hold the next step back more than the quarter skin does.  Common to both Rosenbrock methods: the solves are CG with
 block-Jacobi preconditioning, stopped at a residual that follows the tolerance
 (:data:`SOLVE_FRACTION`), warm-started from the previous step's first stage (kept in ``vel``, so a
 checkpoint holds it).
@@ -431,22 +432,44 @@ def ros3_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
 @jit
 def _move_limit(margin, quarter, prm, h, ycut):
     """How far a bubble may move in a step of size ``h`` (every stage measured from the step's start) on a list
-    with ``margin`` (:func:`simcore.cells.list_margin`) left: at most a quarter skin, less the wall strain's
-    share over the step (its growth of the rule's ``|dgamma| ycut`` and the affine part of the moves)."""
+    with ``margin`` (:func:`simcore.cells.list_margin`) left: the smaller of a quarter skin and the margin less
+    the wall strain's share over the step (its growth of the rule's ``|dgamma| ycut`` and the affine part of
+    the moves)."""
     return min(quarter, margin - 0.5 * prm.rate * h * (ycut + prm.H))
+
+
+@jit
+def _margin_step(v, margin, prm, ycut):
+    """The longest step whose moves stay inside the ``margin`` left (with 10 % to spare) when the largest
+    move grows as ``v h``: ``v h <= 0.9 (margin - c h)``, ``c = rate (ycut + H) / 2`` (:func:`_move_limit`);
+    positive while the margin is."""
+    c = 0.5 * prm.rate * (ycut + prm.H)
+    return 0.9 * margin / (v + 0.9 * c) if v + c > 0.0 else np.inf
+
+
+@jit
+def _fitting_step(h, v, margin, quarter, prm, ycut):
+    """``h``, shortened so that a step whose largest move grows as ``v h`` moves no bubble more than 0.9 of a
+    quarter skin and stays inside the margin left (:func:`_margin_step`)."""
+    if v > 0.0:
+        h = min(h, 0.9 * quarter / v)
+    return min(h, _margin_step(v, margin, prm, ycut))
 
 
 @jit_glue
 def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
     """Shrink ``h`` until the estimate meets ``prm.tol`` and no stage leaves the list's margin
     (:func:`_move_limit`), take the step, propose the next ``h`` (PI control for an estimate of order
-    ``h^k``); the rebuild verdict: rebuild when the margin left would hold the next step back."""
+    ``h^k``, shortened to fit the list); the rebuild verdict: rebuild when the margin left would hold the
+    next step back."""
     rec = st[0]
     quarter = 0.25 * prm.skin
     margin = list_margin(pos, ref, rec.strain - rec.strain_ref, prm.H, prm.skin, s.ycut)
     copy_into(s.k0, s.vel)
     rejected = False
     while True:
+        if not (h > 0.0 and margin > 0.0):
+            return SOLVER_FAILED, h, -1, False
         lim = _move_limit(margin, quarter, prm, h, s.ycut)
         it, err, big = attempt(s, pos, pi, pj, prm, h)
         if it < 0:
@@ -458,9 +481,7 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
             break
         rec.rejected += 1
         fac = SHRINK if err == 0.0 else min(1.0, max(SHRINK, SAFETY * (prm.tol / err) ** (1.0 / k)))
-        if big > lim:
-            fac = min(fac, 0.9 * lim / big)
-        h *= fac
+        h = _fitting_step(h * fac, big / h, margin, quarter, prm, s.ycut) if big > lim else h * fac
         rec.h = h
         rejected = True
         copy_into(s.vel, s.k0)  # the warm start of the retry
@@ -474,13 +495,12 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
     status = move(pos, s.dr, s.drprev, prm, h)
     if status != RUNNING:
         return status, h, -1, False
+    v = big / h
     margin = list_margin(pos, ref, rec.strain + prm.rate * h - rec.strain_ref, prm.H, prm.skin, s.ycut)
-    lim = _move_limit(margin, quarter, prm, hn, s.ycut)
-    due = 1 if big * (hn / h) >= 0.9 * lim else 0
-    if due == 1:
-        lim = _move_limit(0.5 * prm.skin, quarter, prm, hn, s.ycut)  # a new list's margin
-    if not clipped:
-        rec.h = min(hn, 0.9 * lim / big * h) if big > 0.0 else hn  # the next step too stays inside the margin
+    quarter_step = 0.9 * quarter / v if v > 0.0 else np.inf
+    due = 1 if _margin_step(v, margin, prm, s.ycut) < min(hn, quarter_step) else 0
+    if not clipped:  # the next step too fits the list it will run on
+        rec.h = _fitting_step(hn, v, 0.5 * prm.skin if due == 1 else margin, quarter, prm, s.ycut)
     return RUNNING, h, due, False
 
 
