@@ -428,9 +428,12 @@ def sample_truncated_powerlaw(n: int, tau: float, x_c: float, xmin: float, rng=N
     """``n`` exact samples of ``p(x) ∝ x^-tau exp(-x/x_c)`` on ``x >= xmin``.
 
     * ``tau < 1``: this is a gamma distribution (shape ``k = 1 - tau``, scale ``x_c``)
-      truncated below ``xmin``; inverse CDF through ``scipy.special.gammaincinv`` on the lower
-      regularised function (or ``gammainccinv`` on the upper one, whichever is < 1/2, so no
-      precision is lost near either end).
+      truncated below ``xmin``.  Where the truncation keeps at least half of the gamma
+      (``Q(k, xmin / x_c) >= 1/2``, the case of the events, whose ``xmin`` is far below
+      ``x_c``), gamma variates (``Generator.gamma``) below ``xmin`` are drawn again; elsewhere
+      the inverse CDF through ``scipy.special.gammaincinv`` on the lower regularised function
+      (or ``gammainccinv`` on the upper one, whichever is < 1/2, so no precision is lost near
+      either end), about a hundred times slower per sample.
     * ``tau >= 1``: rejection from an envelope made of a power law on ``[xmin, x1]`` and an
       exponential on ``[x1, inf)``, ``x1 = max(xmin, x_c)``; the acceptance is at least about
       1/e on the first piece and ``E[(1 + E')^-tau]`` on the second.
@@ -453,6 +456,12 @@ def sample_truncated_powerlaw(n: int, tau: float, x_c: float, xmin: float, rng=N
         zmin = xmin / x_c
         p0 = special.gammainc(k, zmin)
         q0 = special.gammaincc(k, zmin)
+        if q0 >= 0.5:
+            out = np.empty(0)
+            while out.size < n:
+                z = rng.gamma(k, 1.0, size=int((n - out.size) / q0) + 16)
+                out = np.concatenate([out, z[z >= zmin]])
+            return np.maximum(out[:n] * x_c, xmin)
         v = rng.random(n)
         p = p0 + v * q0
         q = (1.0 - v) * q0

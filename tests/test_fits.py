@@ -65,11 +65,14 @@ def test_truncated_density_normalised_and_cdf_consistent(tau):
     assert float(truncated_powerlaw_cdf(xmin, tau, xc, xmin)) == 0.0
 
 
-@pytest.mark.parametrize("tau", [0.7, -0.5, 1.0, 2.0])
-def test_truncated_sampler_matches_cdf(tau):
-    x = sample_truncated_powerlaw(4000, tau, 5.0, 1e-4, rng=11)
-    assert x.min() >= 1e-4
-    p = stats.kstest(x, lambda v: truncated_powerlaw_cdf(v, tau, 5.0, 1e-4)).pvalue
+@pytest.mark.parametrize("tau,xmin", [(0.7, 1e-4), (-0.5, 1e-4), (1.0, 1e-4), (2.0, 1e-4),
+                                      (0.7, 0.5), (-0.5, 2.0), (0.7, 3.0), (0.7, 20.0), (-0.5, 20.0)])
+def test_truncated_sampler_matches_cdf(tau, xmin):
+    """Both ways of sampling tau < 1 (gamma variates drawn again below xmin, kept where at least half of the gamma
+    lies above xmin; the inverse CDF beyond) and the rejection sampler of tau >= 1."""
+    x = sample_truncated_powerlaw(4000, tau, 5.0, xmin, rng=11)
+    assert x.min() >= xmin
+    p = stats.kstest(x, lambda v: truncated_powerlaw_cdf(v, tau, 5.0, xmin)).pvalue
     assert p > 1e-3
 
 
