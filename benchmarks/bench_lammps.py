@@ -74,10 +74,13 @@ neighbor 0.3 bin
 neigh_modify every 1 delay 0 check yes
 fix 1 all brownian 1.0 1234 gamma_t 1.0 rng none
 fix 2 all enforce2d
-timestep {dt}
-thermo 0
-run 200
 """)
+    return _ns_per_particle_step(lmp, steps, n, dt)
+
+
+def _ns_per_particle_step(lmp, steps, n, dt):
+    """Run 200 steps of ``dt`` to warm up, then time ``steps`` of them: ns per particle-step (closes ``lmp``)."""
+    lmp.commands_string(f"timestep {dt}\nthermo 0\nrun 200\n")
     t0 = time.perf_counter()
     lmp.command(f"run {steps}")
     wall = time.perf_counter() - t0
@@ -131,15 +134,8 @@ fix 1 bulk brownian 1.0 1234 gamma_t 1.0 rng none
 fix 2 bottom move linear {-v} 0 0
 fix 3 top move linear {v} 0 0
 fix 4 all enforce2d
-timestep {dt}
-thermo 0
-run 200
 """)
-    t0 = time.perf_counter()
-    lmp.command(f"run {steps}")
-    wall = time.perf_counter() - t0
-    lmp.close()
-    return wall / steps / R.size * 1e9
+    return _ns_per_particle_step(lmp, steps, R.size, dt)
 
 
 def table1(args, lammps):
