@@ -27,7 +27,7 @@ import importlib
 import numpy as np
 from numba.extending import overload
 
-from .config import NJIT_INNER, jit, jit_inner
+from .config import NJIT_INNER, jit, jit_glue, jit_inner
 
 #: the scalar candidate test of the 2-D list build (:func:`_run`); ``simcore.accel.cells8.LaneCandidates``
 #: is its vector twin, same pairs in the same order
@@ -199,9 +199,11 @@ def _build_pairs_2d(pos, radius, L, skin, exclude_group, nc0, nc1, w0, w1, ymin,
         cap *= 2
 
 
-@jit
+@jit_glue
 def _run(i, xi, yi, ri, gi, lo, hi, member, sx, sy, sr, sg, L, invL, pi, pj, m):
-    """Test the candidates ``lo:hi`` of one run against bubble ``i`` (branch-free); returns the new count."""
+    """Test the candidates ``lo:hi`` of one run against bubble ``i`` (branch-free); returns the new count.
+
+    Inlined into the candidate test's caller (:func:`_runs`): a call per run costs more than its tests."""
     for k in range(lo, hi):
         j = member[k]
         u = xi - sx[k]
