@@ -107,18 +107,16 @@ def _check(args):
 def _settings(args):
     """The integrator settings of the runs, checked before any work: the steady-shear default at ``--rate``, its
     error-controlled schemes at :data:`TABLE1_TOL` unless ``--tol`` is given."""
-    from simcore.settings import default_integrator, default_settings
+    import dataclasses
 
-    tol = args.tol
-    if tol is None:
-        # a step without a scheme asks for the fixed step (default_settings)
-        name = args.integrator or default_integrator(2, "mean-field", "steady-shear",
-                                                     None if args.dt is not None else args.rate)
-        if name in ("rosenbrock", "rosenbrock3", "rkc"):
-            tol = TABLE1_TOL
+    from simcore.settings import TOLERANCE_INTEGRATORS, default_settings
+
     try:
-        return default_settings(2, protocol="steady-shear", rate=args.rate, integrator=args.integrator, tol=tol,
-                                dt=args.dt)
+        st = default_settings(2, protocol="steady-shear", rate=args.rate, integrator=args.integrator, tol=args.tol,
+                              dt=args.dt)
+        if args.tol is None and st.integrator in TOLERANCE_INTEGRATORS:
+            st = dataclasses.replace(st, tol=TABLE1_TOL)
+        return st
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 

@@ -454,7 +454,6 @@ def sample_truncated_powerlaw(n: int, tau: float, x_c: float, xmin: float, rng=N
     if tau < 1.0:
         k = 1.0 - tau
         zmin = xmin / x_c
-        p0 = special.gammainc(k, zmin)
         q0 = special.gammaincc(k, zmin)
         if q0 >= 0.5:
             out = np.empty(0)
@@ -462,6 +461,7 @@ def sample_truncated_powerlaw(n: int, tau: float, x_c: float, xmin: float, rng=N
                 z = rng.gamma(k, 1.0, size=int((n - out.size) / q0) + 16)
                 out = np.concatenate([out, z[z >= zmin]])
             return np.maximum(out[:n] * x_c, xmin)
+        p0 = special.gammainc(k, zmin)
         v = rng.random(n)
         p = p0 + v * q0
         q = (1.0 - v) * q0

@@ -342,6 +342,13 @@ def comoving_displacement2(pos, ref, dgamma, H):
 
 
 @jit
+def rebuild_threshold(dgamma, skin, ycut):
+    """``(skin - |dgamma| ycut) / 2``: how far the farthest-moved bubble may have gone (co-moving) on a valid
+    list (:func:`rebuild_threshold2`)."""
+    return 0.5 * (skin - abs(dgamma) * ycut)
+
+
+@jit
 def rebuild_threshold2(dgamma, skin, ycut):
     """Squared co-moving displacement beyond which the list must be rebuilt (negative: rebuild now).
 
@@ -350,16 +357,15 @@ def rebuild_threshold2(dgamma, skin, ycut):
     that an update loop can test each bubble as it moves it (no square root, no
     running maximum).
     """
-    thr = 0.5 * (skin - abs(dgamma) * ycut)
+    thr = rebuild_threshold(dgamma, skin, ycut)
     return thr * thr if thr > 0.0 else -1.0
 
 
 @jit
 def list_margin(pos, ref, dgamma, H, skin, ycut):
     """How much farther every bubble may move (co-moving, length units) before the list must be rebuilt:
-    ``thr - max |u_i|`` of :func:`rebuild_threshold2` (negative: rebuild now)."""
-    thr = 0.5 * (skin - abs(dgamma) * ycut)
-    return thr - np.sqrt(comoving_displacement2(pos, ref, dgamma, H))
+    ``thr - max |u_i|`` (:func:`rebuild_threshold`; negative: rebuild now)."""
+    return rebuild_threshold(dgamma, skin, ycut) - np.sqrt(comoving_displacement2(pos, ref, dgamma, H))
 
 
 @jit

@@ -152,6 +152,9 @@ class IntegratorSettings:
 #: step strain, per unit of the step (the displacements of the relaxation scale with it)
 DEFAULT_TOL = {"steady-shear": 1e-4, "step-strain": 1e-4}
 
+#: the schemes that take :data:`DEFAULT_TOL` when no tolerance is given
+TOLERANCE_INTEGRATORS = ("rosenbrock", "rosenbrock3", "rkc")
+
 
 #: steady shear at this rate or slower takes the error-controlled 'rkc' by default (2-D mean-field): its
 #: steps are long where the foam loads elastically, which is most of the strain at slow rates
@@ -195,7 +198,7 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
     name = kw.pop("integrator", None) or default_integrator(dim, drag, protocol, rate)
     if kw.get("tol") is None:
         kw.pop("tol", None)
-        if name in ("rosenbrock", "rosenbrock3", "rkc"):
+        if name in TOLERANCE_INTEGRATORS:
             step = abs(StepDrive.gamma if gamma is None else gamma) if protocol == "step-strain" else 1.0
             kw["tol"] = DEFAULT_TOL[protocol] * step
     return IntegratorSettings(**{"integrator": name, "drag": drag, **kw})

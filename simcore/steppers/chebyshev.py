@@ -19,8 +19,9 @@ and ``r_{n+1} = r_n + D_m``: second order for every ``m``.  The error estimate o
 code, ``0.8 (r_n - r_{n+1}) + 0.4 h (g(r_n) + g(r_{n+1}))`` (order ``h^3``), is taken as the
 largest bubble's length and held to ``tol`` by the step control of
 :func:`simcore.steppers.rosenbrock.control` (rejections, PI control, the limit on every stage's
-move that keeps it on a valid list, the rebuild when the list is used up).  ``g(r_{n+1})`` is the next step's ``g(r_n)``: the forces of an accepted
-step are kept and the next evaluation reuses them, so a step costs ``m`` force passes.
+move that keeps it on a valid list, the rebuild when the list is used up).  ``g(r_{n+1})`` is
+the next step's ``g(r_n)``: the forces of an accepted step are kept and the next evaluation
+reuses them, so a step costs ``m`` force passes.
 
 ``rho`` is estimated once per Verlet list (after each build, and at each chunk's start) at the
 positions of the build (``ref``, which a checkpoint holds), so a run's bits do not depend on how
@@ -223,55 +224,21 @@ def current_rho(s, ref, pi, pj, prm, rebuilds):
 
 
 @jit
-def _velocities(f, pos, prm, out):
-    """``out = g``: ``F + v_aff`` for the bulk, the prescribed velocities for the walls."""
+def _velocity(f, pos, i, prm):
+    """Row ``i`` of ``g``: ``F + v_aff`` for a bulk bubble, the prescribed velocity for a wall bubble."""
     nb, nw = prm.nb, prm.nw
-    for i in range(nb):
-        out[i, 0] = f[i, 0] + prm.rate * (pos[i, 1] - 0.5 * prm.H)
-        out[i, 1] = f[i, 1]
-    vw = 0.5 * prm.rate * prm.H
-    for i in range(nb, pos.shape[0]):
-        out[i, 0] = -vw if i < nb + nw else vw
-        out[i, 1] = 0.0
+    if i < nb:
+        return f[i, 0] + prm.rate * (pos[i, 1] - 0.5 * prm.H), f[i, 1]
+    return (-0.5 if i < nb + nw else 0.5) * prm.rate * prm.H, 0.0
 
 
 @jit
-def _first_stage(hm, g0, pos, da, db, pos2, nb):
-    """``D_0 = 0``, ``D_1 = hm g0`` and ``pos2 = pos + D_1``; the largest bulk move ``|D_1|``."""
-    big = 0.0
-    for i in range(pos.shape[0]):
-        da[i, 0] = 0.0
-        da[i, 1] = 0.0
-        db[i, 0] = hm * g0[i, 0]
-        db[i, 1] = hm * g0[i, 1]
-        pos2[i, 0] = pos[i, 0] + db[i, 0]
-        pos2[i, 1] = pos[i, 1] + db[i, 1]
-        if i < nb:
-            big = max(big, db[i, 0] * db[i, 0] + db[i, 1] * db[i, 1])
-    return np.sqrt(big)
-
-
-@jit
-def _stage(mu, nu, hm, ajm1, f, pos, g0, da, db, dc, pos2, prm):
-    """``dc = mu db + nu da + hm (g(pos2) - ajm1 g0)`` (``g`` from the forces ``f`` at ``pos2``, as in
-    :func:`_velocities`), then ``pos2 = pos + dc`` for the next pass; the largest bulk move ``|dc|``."""
-    nb, nw = prm.nb, prm.nw
-    big = 0.0
-    for i in range(nb):
-        v0 = f[i, 0] + prm.rate * (pos2[i, 1] - 0.5 * prm.H)
-        dc[i, 0] = mu * db[i, 0] + nu * da[i, 0] + hm * (v0 - ajm1 * g0[i, 0])
-        dc[i, 1] = mu * db[i, 1] + nu * da[i, 1] + hm * (f[i, 1] - ajm1 * g0[i, 1])
-        pos2[i, 0] = pos[i, 0] + dc[i, 0]
-        pos2[i, 1] = pos[i, 1] + dc[i, 1]
-        big = max(big, dc[i, 0] * dc[i, 0] + dc[i, 1] * dc[i, 1])
-    vw = 0.5 * prm.rate * prm.H
-    for i in range(nb, pos.shape[0]):
-        v0 = -vw if i < nb + nw else vw
-        dc[i, 0] = mu * db[i, 0] + nu * da[i, 0] + hm * (v0 - ajm1 * g0[i, 0])
-        dc[i, 1] = mu * db[i, 1] + nu * da[i, 1] - hm * ajm1 * g0[i, 1]
-        pos2[i, 0] = pos[i, 0] + dc[i, 0]
-        pos2[i, 1] = pos[i, 1] + dc[i, 1]
-    return np.sqrt(big)
+def _positions(pos, d, out):
+    """``out = pos + d`` (every row)."""
+    n = pos.shape[0]
+    for i in range(n):
+        out[i, 0] = pos[i, 0] + d[i, 0]
+        out[i, 1] = pos[i, 1] + d[i, 1]
 
 
 @jit
@@ -303,22 +270,42 @@ def stage_coefficients(m, out):
 @jit
 def rkc_attempt(s, pos, pi, pj, prm, h):
     """One try of a step of size ``h``: ``(stages, error, largest move)``; ``s.dr`` the step, ``s.f2`` its forces."""
+    n = pos.shape[0]
     nb = prm.nb
     m = min(MAX_STAGES, _stages_for(h * s.rho[0]))
     cf = s.coef
     stage_coefficients(m, cf)
     g0, w = s.g0, s.work
-    _velocities(s.f, pos, prm, g0)
-    # the rotating displacements D_{j-2}, D_{j-1}, D_j; s.pos2 = pos + D_{j-1} for each pass
+    for i in range(n):
+        g0[i, 0], g0[i, 1] = _velocity(s.f, pos, i, prm)
+    # the rotating displacements D_{j-2}, D_{j-1}, D_j
     a, b, c = 0, 1, 2
-    big = _first_stage(h * cf[2, 1], g0, pos, w[a], w[b], s.pos2, nb)
+    for i in range(n):
+        w[a, i, 0] = 0.0
+        w[a, i, 1] = 0.0
+        w[b, i, 0] = h * cf[2, 1] * g0[i, 0]
+        w[b, i, 1] = h * cf[2, 1] * g0[i, 1]
+    big = _largest_move(w[b], nb)
     for j in range(2, m + 1):
+        mu, nu, hm, ajm1 = cf[0, j], cf[1, j], h * cf[2, j], cf[3, j]
+        _positions(pos, w[b], s.pos2)
         mf_pass_2d(s.pos2, s.radius, s.sinv, pi, pj, prm.L, prm.alpha, nb, prm.nw, False, 0.0, s.f2, s.bxx, s.bxx,
                    s.bxx, s.bxx, s.bxx, False, s.kp)
-        big = max(big, _stage(cf[0, j], cf[1, j], h * cf[2, j], cf[3, j], s.f2, pos, g0, w[a], w[b], w[c], s.pos2,
-                              prm))
+        for i in range(n):
+            v0, v1 = _velocity(s.f2, s.pos2, i, prm)
+            w[c, i, 0] = mu * w[b, i, 0] + nu * w[a, i, 0] + hm * (v0 - ajm1 * g0[i, 0])
+            w[c, i, 1] = mu * w[b, i, 1] + nu * w[a, i, 1] + hm * (v1 - ajm1 * g0[i, 1])
+        big = max(big, _largest_move(w[c], nb))
         a, b, c = b, c, a
     return m, _finish(s, pos, w[b], pi, pj, prm, h), big
+
+
+@jit
+def _largest_move(d, nb):
+    big = 0.0
+    for i in range(nb):
+        big = max(big, d[i, 0] * d[i, 0] + d[i, 1] * d[i, 1])
+    return np.sqrt(big)
 
 
 @jit
@@ -343,9 +330,9 @@ def _finish(s, pos, dm, pi, pj, prm, h):
     s.cache[2] = worst
     err = 0.0
     for i in range(nb):
-        v0 = s.f2[i, 0] + prm.rate * (s.pos2[i, 1] - 0.5 * prm.H)
+        v0, v1 = _velocity(s.f2, s.pos2, i, prm)
         e0 = -0.8 * dm[i, 0] + 0.4 * h * (s.g0[i, 0] + v0)
-        e1 = -0.8 * dm[i, 1] + 0.4 * h * (s.g0[i, 1] + s.f2[i, 1])
+        e1 = -0.8 * dm[i, 1] + 0.4 * h * (s.g0[i, 1] + v1)
         err = max(err, e0 * e0 + e1 * e1)
     return np.sqrt(err)
 

@@ -448,12 +448,16 @@ def _margin_step(v, margin, prm, ycut):
 
 
 @jit
+def _quarter_step(v, quarter):
+    """The longest step whose largest move, growing as ``v h``, stays within 0.9 of a quarter skin."""
+    return 0.9 * quarter / v if v > 0.0 else np.inf
+
+
+@jit
 def _fitting_step(h, v, margin, quarter, prm, ycut):
     """``h``, shortened so that a step whose largest move grows as ``v h`` moves no bubble more than 0.9 of a
-    quarter skin and stays inside the margin left (:func:`_margin_step`)."""
-    if v > 0.0:
-        h = min(h, 0.9 * quarter / v)
-    return min(h, _margin_step(v, margin, prm, ycut))
+    quarter skin (:func:`_quarter_step`) and stays inside the margin left (:func:`_margin_step`)."""
+    return min(h, _quarter_step(v, quarter), _margin_step(v, margin, prm, ycut))
 
 
 @jit_glue
@@ -497,8 +501,7 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
         return status, h, -1, False
     v = big / h
     margin = list_margin(pos, ref, rec.strain + prm.rate * h - rec.strain_ref, prm.H, prm.skin, s.ycut)
-    quarter_step = 0.9 * quarter / v if v > 0.0 else np.inf
-    due = 1 if _margin_step(v, margin, prm, s.ycut) < min(hn, quarter_step) else 0
+    due = 1 if _margin_step(v, margin, prm, s.ycut) < min(hn, _quarter_step(v, quarter)) else 0
     if not clipped:  # the next step too fits the list it will run on
         rec.h = _fitting_step(hn, v, 0.5 * prm.skin if due == 1 else margin, quarter, prm, s.ycut)
     return RUNNING, h, due, False
