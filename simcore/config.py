@@ -82,9 +82,11 @@ def jit(fn):
 def jit_glue(fn):
     """Like :func:`jit`, inlined into its callers at numba's IR level (``inline='always'``): for the short
     glue between the time loop and a stepper's kernels, which compiles with the loop and costs no call of its
-    own.  A variable holding a named tuple holds a reference to each of its arrays, and one kept alive across
-    a kernel call costs an atomic increment and decrement per array and step, so glue reads the fields it
-    needs first (``simcore/accel/steppers.py``; ``benchmarks/nrt_calls.py`` counts them)."""
+    own.  Reference counts: a variable holding a named tuple holds a reference to each of its arrays, and
+    handing a named tuple to glue copies it, an atomic increment and decrement per array and call, so glue
+    reads the fields it needs first and the loop hands the recorder its arrays, not the tuple; arrays handed
+    to glue cost nothing, while a compiled kernel that takes arrays may count each one on entry and exit
+    (``benchmarks/nrt_calls.py --by-function`` names where they happen)."""
     return numba.njit(inline="always", **NJIT_INNER)(fn)
 
 

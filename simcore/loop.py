@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cells import copy_into, rebuild_due, wrap
-from .config import jit, jit_glue
+from .config import jit, jit_glue, jit_inner
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
 from .stability import unstable
@@ -55,7 +55,8 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
 
     ``pos``, ``image``, ``ref``, ``st`` and the buffers are updated in place;
     ``posb`` is the second position buffer of the steppers that write the
-    next positions beside the current ones (empty for the others).
+    next positions beside the current ones (empty for the others).  One
+    Verlet list per pass of this loop; its steps are :func:`_steps`.
 
     Returns
     -------
@@ -70,19 +71,44 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
         rmax = max(rmax, radius[i])
     ycut = 2.0 * rmax + prm.skin
     scheme = refresh(scheme, pos, radius, pi, pj, prm)
+    caller = pos
     flips = 0
     due = -1  # rebuild verdict for this step: -1 unknown (test it), 0 no, 1 yes
+    while True:
+        if due == 1:  # before the buffer test: a stepper's verdict must not be lost when the buffers fill
+            pi, pj = _refresh_list(scheme, pos, image, ref, radius, group, prm, st)
+            scheme = refresh(scheme, pos, radius, pi, pj, prm)
+            due = 0
+        status, due, swaps = _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, ycut, due)
+        if swaps % 2 == 1:
+            pos, posb = posb, pos
+        flips += swaps
+        if status != RUNNING or due != 1:
+            break
+    if flips % 2 == 1:
+        copy_into(caller, pos)  # the caller's array holds the state
+    return status, pi, pj, scheme
+
+
+@jit_inner
+def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, ycut, due):
+    """The steps of one Verlet list: until a rebuild is due (``RUNNING, 1``), or another status.
+
+    A function of its own, compiled with the loop: within it the scheme and the list are arguments that no
+    step reassigns, so numba keeps no reference counts of their arrays per step (``benchmarks/nrt_calls.py``).
+    Returns the status, the rebuild verdict and how many times the steppers swapped ``pos`` and ``posb``.
+    """
+    rec_step, rec_val, frame_step, frame_time, frames, counts = buf
+    flips = 0
     status = RUNNING
     while True:
         s = st[0]
         t, strain, step = s.t, s.strain, s.step
         if due < 0:
             due = 1 if rebuild_due(pos, ref, strain - s.strain_ref, prm.H, prm.skin, ycut) else 0
-        if due == 1:  # before the buffer test: a stepper's verdict must not be lost when the buffers fill
-            pi, pj = _refresh_list(scheme, pos, image, ref, radius, group, prm, st)
-            scheme = refresh(scheme, pos, radius, pi, pj, prm)
-            due = 0
-        if buffers_full(buf, prm.frame_every):
+        if due == 1:
+            break
+        if buffers_full(rec_step, frame_step, counts, prm.frame_every):
             status = BUFFER_FULL
             break
         h = s.h
@@ -102,8 +128,8 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
             status = UNSTABLE
             break
         done = step >= prm.step_end or t >= prm.t_end
-        record(st, prm, grid, buf, e, sig, P, done)
-        record_frame(st, prm, buf, pos, image, done)
+        record(st, prm, grid, rec_step, rec_val, counts, e, sig, P, done)
+        record_frame(st, prm, frame_step, frame_time, frames, counts, pos, image, done)
         if done:
             status = DONE
             break
@@ -116,6 +142,4 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
         s.t = land if (land > 0.0 and h == land - t) else t + h
         s.strain = strain + prm.rate * h
         s.step = step + 1
-    if flips % 2 == 1:
-        copy_into(posb, pos)  # posb is the caller's array again: leave the state there
-    return status, pi, pj, scheme
+    return status, due, flips

@@ -31,21 +31,21 @@ def new_buffers(n, d, samples, frames, with_frames):
 
 
 @jit_glue
-def buffers_full(buf, frame_every):
+def buffers_full(rec_step, frame_step, counts, frame_every):
     """Whether the next step might not fit: flush first."""
-    return buf.counts[0] >= buf.rec_step.size - 3 or (frame_every > 0 and buf.counts[1] >= buf.frame_step.size)
+    return counts[0] >= rec_step.size - 3 or (frame_every > 0 and counts[1] >= frame_step.size)
 
 
 @jit_glue
-def _emit(buf, step, t, strain, e, sig, P):
-    m = buf.counts[0]
-    buf.rec_step[m] = step
-    buf.rec_val[m, 0] = t
-    buf.rec_val[m, 1] = strain
-    buf.rec_val[m, 2] = e
-    buf.rec_val[m, 3] = sig
-    buf.rec_val[m, 4] = P
-    buf.counts[0] = m + 1
+def _emit(rec_step, rec_val, counts, step, t, strain, e, sig, P):
+    m = counts[0]
+    rec_step[m] = step
+    rec_val[m, 0] = t
+    rec_val[m, 1] = strain
+    rec_val[m, 2] = e
+    rec_val[m, 3] = sig
+    rec_val[m, 4] = P
+    counts[0] = m + 1
 
 
 @jit_glue
@@ -70,7 +70,7 @@ def _extremum(s, e, sig):
 
 
 @jit_glue
-def record(st, prm, grid, buf, e, sig, P, done):
+def record(st, prm, grid, rec_step, rec_val, counts, e, sig, P, done):
     """Apply the recording rule to the step at ``st``'s time with observables ``e, sig, P``."""
     s = st[0]
     step, t, strain = s.step, s.t, s.strain
@@ -80,7 +80,7 @@ def record(st, prm, grid, buf, e, sig, P, done):
     else:
         ext = _extremum(s, e, sig)
         if ext and prm.extrema and s.last_emitted != step - 1:
-            _emit(buf, step - 1, s.prev_t, s.prev_strain, s.prev_energy, s.prev_stress, s.prev_pressure)
+            _emit(rec_step, rec_val, counts, step - 1, s.prev_t, s.prev_strain, s.prev_energy, s.prev_stress, s.prev_pressure)
             s.last_emitted = step - 1
         forced = (done and (prm.final or t >= prm.t_end)) or (prm.stride > 0 and step % prm.stride == 0)
         g = s.grid_index
@@ -90,7 +90,7 @@ def record(st, prm, grid, buf, e, sig, P, done):
         s.grid_index = g
     # a chunk that ended on its step budget is re-entered at the same step: write it once
     if forced and s.last_emitted != step:
-        _emit(buf, step, t, strain, e, sig, P)
+        _emit(rec_step, rec_val, counts, step, t, strain, e, sig, P)
         s.last_emitted = step
     s.prev_t = t
     s.prev_strain = strain
@@ -100,18 +100,18 @@ def record(st, prm, grid, buf, e, sig, P, done):
 
 
 @jit_glue
-def record_frame(st, prm, buf, pos, image, done):
+def record_frame(st, prm, frame_step, frame_time, frames, counts, pos, image, done):
     """Store the unwrapped positions when the frame rule asks for this step."""
     s = st[0]
     step = s.step
     if prm.frame_every > 0 and s.last_frame != step and (
             step % prm.frame_every == 0 or (done and (prm.final or s.t >= prm.t_end))):
         s.last_frame = step
-        nf = buf.counts[1]
-        buf.frame_step[nf] = step
-        buf.frame_time[nf] = s.t
+        nf = counts[1]
+        frame_step[nf] = step
+        frame_time[nf] = s.t
         n, d = pos.shape
         for i in range(n):
             for a in range(d):
-                buf.frames[nf, i, a] = pos[i, a] + (image[i, a] * prm.L if a != 1 else 0.0)
-        buf.counts[1] = nf + 1
+                frames[nf, i, a] = pos[i, a] + (image[i, a] * prm.L if a != 1 else 0.0)
+        counts[1] = nf + 1

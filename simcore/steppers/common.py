@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import jit
+from ..config import jit, jit_glue
 
 # status codes (the same as simcore.loop's)
 RUNNING, BLOWUP, SOLVER_FAILED = 0, 3, 4
@@ -35,7 +35,7 @@ def inverse_contact_distance(radius, pi, pj):
     return out
 
 
-@jit
+@jit_glue
 def move(pos, dr, drprev, prm, h):
     """``pos += dr`` for the bulk (kept in ``drprev``), the walls at ``-+ rate H / 2``; BLOWUP if ``dr`` is not finite.
 

@@ -149,21 +149,25 @@ def explicit_refresh(s, pos, radius, pi, pj, prm):
     return MFExplicit(s.f, s.dr, s.drprev, inverse_contact_distance(radius, pi, pj))
 
 
+# The glue below reads the fields of a scheme it needs before any call (simcore.config.jit_glue says why).
+
+
 @jit_glue
 def explicit_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
-    e, worst = mf_pass_2d(pos, radius, s.sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, False, prm.rate * h, s.f,
-                          s.sinv, s.sinv, s.sinv, s.sinv, s.sinv, False, s.f)
-    sig, P = wall_observables(s.f, prm.nb, prm.nw)
+    f, sinv = s.f, s.sinv
+    e, worst = mf_pass_2d(pos, radius, sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, False, prm.rate * h, f,
+                          sinv, sinv, sinv, sinv, sinv, False, f)
+    sig, P = wall_observables(f, prm.nb, prm.nw)
     return e, worst, sig, P
 
 
 @jit_glue
 def explicit_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
-    f, dr, rate, H = s.f, s.dr, prm.rate, prm.H
+    f, dr, drprev, rate, H = s.f, s.dr, s.drprev, prm.rate, prm.H
     for i in range(prm.nb):
         dr[i, 0] = h * (f[i, 0] + rate * (pos[i, 1] - 0.5 * H))
         dr[i, 1] = h * f[i, 1]
-    return move(pos, dr, s.drprev, prm, h), h, -1, False
+    return move(pos, dr, drprev, prm, h), h, -1, False
 
 
 @jit
@@ -175,19 +179,22 @@ def block_refresh(s, pos, radius, pi, pj, prm):
 
 @jit_glue
 def block_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
-    e, worst = mf_pass_2d(pos, radius, s.sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, True, prm.rate * h, s.f,
-                          s.bxx, s.bxy, s.byy, s.cx, s.cy, prm.sweeps > 0, s.kp)
-    sig, P = wall_observables(s.f, prm.nb, prm.nw)
+    f, sinv, bxx, bxy, byy, cx, cy, kp = s.f, s.sinv, s.bxx, s.bxy, s.byy, s.cx, s.cy, s.kp
+    e, worst = mf_pass_2d(pos, radius, sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, True, prm.rate * h, f,
+                          bxx, bxy, byy, cx, cy, prm.sweeps > 0, kp)
+    sig, P = wall_observables(f, prm.nb, prm.nw)
     return e, worst, sig, P
 
 
 @jit_glue
 def block_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
-    status = _block_step(pos, pi, pj, s.kp, s.f, s.du, s.dr, s.drprev, s.tmp, s.bxx, s.bxy, s.byy, s.cx, s.cy, prm, h)
+    kp, f, du, dr, drprev, tmp = s.kp, s.f, s.du, s.dr, s.drprev, s.tmp
+    bxx, bxy, byy, cx, cy = s.bxx, s.bxy, s.byy, s.cx, s.cy
+    status = _block_step(pos, pi, pj, kp, f, du, dr, drprev, tmp, bxx, bxy, byy, cx, cy, prm, h)
     return status, h, -1, False
 
 
-@jit
+@jit_glue
 def _block_step(pos, pi, pj, kp, f, du, dr, drprev, tmp, bxx, bxy, byy, cx, cy, prm, h):
     """Co-moving block trapezoid: ``dr = a + du``, ``(I - h/2 D_i) du_i = h F_i + h/2 c_i``, then the sweeps."""
     hh = 0.5 * h
