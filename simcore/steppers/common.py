@@ -35,7 +35,7 @@ def inverse_contact_distance(radius, pi, pj):
     return out
 
 
-@jit_glue
+@jit
 def move(pos, dr, drprev, prm, h):
     """``pos += dr`` for the bulk (kept in ``drprev``), the walls at ``-+ rate H / 2``; BLOWUP if ``dr`` is not finite.
 
