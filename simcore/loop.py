@@ -95,7 +95,8 @@ def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, yc
     """The steps of one Verlet list: until a rebuild is due (``RUNNING, 1``), or another status.
 
     A function of its own, compiled with the loop: within it the scheme and the list are arguments that no
-    step reassigns, so numba keeps no reference counts of their arrays per step (``benchmarks/nrt_calls.py``).
+    step reassigns, so numba counts no references to them per step; what it still counts per step is the copy
+    of the scheme into its glue (``benchmarks/nrt_calls.py --by-function``).
     Returns the status, the rebuild verdict and how many times the steppers swapped ``pos`` and ``posb``.
     """
     rec_step, rec_val, frame_step, frame_time, frames, counts = buf

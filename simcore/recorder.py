@@ -80,7 +80,8 @@ def record(st, prm, grid, rec_step, rec_val, counts, e, sig, P, done):
     else:
         ext = _extremum(s, e, sig)
         if ext and prm.extrema and s.last_emitted != step - 1:
-            _emit(rec_step, rec_val, counts, step - 1, s.prev_t, s.prev_strain, s.prev_energy, s.prev_stress, s.prev_pressure)
+            _emit(rec_step, rec_val, counts, step - 1, s.prev_t, s.prev_strain, s.prev_energy, s.prev_stress,
+                  s.prev_pressure)
             s.last_emitted = step - 1
         forced = (done and (prm.final or t >= prm.t_end)) or (prm.stride > 0 and step % prm.stride == 0)
         g = s.grid_index

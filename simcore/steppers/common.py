@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import jit, jit_glue
+from ..config import jit
 
 # status codes (the same as simcore.loop's)
 RUNNING, BLOWUP, SOLVER_FAILED = 0, 3, 4
