@@ -314,7 +314,7 @@ def _sweep(pos, radius, L, skin, exclude_group, head, nxt, c0, c1, c2, nc0, nc1,
     return m
 
 
-@jit
+@jit_glue
 def comoving_u2(pos, ref, i, dgamma, H):
     """Squared displacement of bubble ``i`` since the build, in the affine (co-moving) frame.
 
@@ -374,8 +374,12 @@ def rebuild_due(pos, ref, dgamma, H, skin, ycut):
     thr2 = rebuild_threshold2(dgamma, skin, ycut)
     if thr2 < 0.0:
         return True
-    for i in range(pos.shape[0]):
-        if comoving_u2(pos, ref, i, dgamma, H) > thr2:
+    n = pos.shape[0]
+    for i0 in range(0, n, 16):  # a test per block of bubbles, not a branch per bubble
+        far = False
+        for i in range(i0, min(i0 + 16, n)):
+            far |= comoving_u2(pos, ref, i, dgamma, H) > thr2
+        if far:
             return True
     return False
 

@@ -207,3 +207,37 @@ def test_fused_2d_pass_matches_generic_kernels(alpha):
     np.testing.assert_allclose(np.c_[cx, cy], cref, rtol=1e-12, atol=1e-17)
     # stored pair blocks are the generic kernel's K_ij
     np.testing.assert_allclose(kp.T, kb[:, [0, 0, 1], [0, 1, 1]], rtol=1e-12, atol=1e-15 * scale)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(1, 70), dim=st.sampled_from([2, 3]), seed=st.integers(0, 10_000),
+       dgamma=st.floats(-0.05, 0.05), scale=st.floats(0.0, 0.4))
+def test_rebuild_due_is_the_largest_comoving_displacement_against_the_threshold(n, dim, seed, dgamma, scale):
+    """The blocked test of rebuild_due gives the verdict of the plain rule on every bubble (NumPy)."""
+    from simcore.cells import rebuild_due, rebuild_threshold2
+
+    rng = np.random.default_rng(seed)
+    H, skin, ycut = 7.0, 0.3, 2.5
+    ref = rng.uniform(0.0, H, (n, dim))
+    pos = ref + scale * rng.standard_normal((n, dim)) * (rng.random((n, 1)) < 0.1)
+    u = pos - ref
+    u[:, 0] -= dgamma * (ref[:, 1] - 0.5 * H)
+    thr2 = rebuild_threshold2(dgamma, skin, ycut)
+    expect = thr2 < 0.0 or bool(((u * u).sum(axis=1) > thr2).any())
+    assert rebuild_due(pos, ref, dgamma, H, skin, ycut) == expect
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_all_finite_finds_any_nonfinite_entry_of_the_bulk_rows(bad):
+    from simcore.steppers.common import all_finite
+
+    for n in range(1, 11):
+        for dim in (2, 3):
+            a = np.ones((n + 2, dim))
+            a[n:] = bad  # rows past nb are not tested
+            assert all_finite(a, n)
+            for i in range(n):
+                for k in range(dim):
+                    b = a.copy()
+                    b[i, k] = bad
+                    assert not all_finite(b, n)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import jit
+from ..config import jit, jit_glue
 
 # status codes (the same as simcore.loop's)
 RUNNING, BLOWUP, SOLVER_FAILED = 0, 3, 4
@@ -35,19 +35,35 @@ def inverse_contact_distance(radius, pi, pj):
     return out
 
 
+@jit_glue
+def all_finite(a, nb):
+    """Whether the first ``nb`` rows of ``a`` are finite: a sum of ``|a|`` is NaN or inf iff some entry is,
+    taken as four partial sums so that the test is not one chain of dependent additions."""
+    d = a.shape[1]
+    t0, t1, t2, t3 = 0.0, 0.0, 0.0, 0.0
+    i = 0
+    while i + 4 <= nb:
+        for k in range(d):
+            t0 += abs(a[i, k])
+            t1 += abs(a[i + 1, k])
+            t2 += abs(a[i + 2, k])
+            t3 += abs(a[i + 3, k])
+        i += 4
+    for j in range(i, nb):
+        for k in range(d):
+            t0 += abs(a[j, k])
+    return np.isfinite(t0 + t1 + t2 + t3)
+
+
 @jit
 def move(pos, dr, drprev, prm, h):
     """``pos += dr`` for the bulk (kept in ``drprev``), the walls at ``-+ rate H / 2``; BLOWUP if ``dr`` is not finite.
 
-    One pass over ``dr`` tests it (the sum of ``|dr|`` is NaN or inf iff some entry is), then the update.
+    One pass over ``dr`` tests it (:func:`all_finite`), then the update.
     """
     n, d = pos.shape
     nb, nw = prm.nb, prm.nw
-    tot = 0.0
-    for i in range(nb):
-        for a in range(d):
-            tot += abs(dr[i, a])
-    if not np.isfinite(tot):
+    if not all_finite(dr, nb):
         return BLOWUP
     for i in range(nb):
         for a in range(d):
