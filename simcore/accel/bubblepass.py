@@ -85,7 +85,7 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from ..config import jit
+from ..config import jit, jit_glue
 from .lanes import (I32, I64, V8, broadcast, fma, gather, gather_rows, require, scatter, splat, transpose8, vfma,
                     vptr)
 from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes, block_solve,
@@ -371,7 +371,7 @@ _group_euler8 = _group_intrinsic(STEP_EULER)
 _group_block8 = _group_intrinsic(STEP_BLOCK)
 
 
-@jit
+@jit_glue
 def _check(pos, off, nbr, S, iS, X, perm, acc):
     n = pos.shape[0]
     ng = (n + 7) // 8
@@ -381,7 +381,7 @@ def _check(pos, off, nbr, S, iS, X, perm, acc):
         raise ValueError("bubblepass: use the tables of neighbour_groups for these (n, 2) positions and (n, 8) sums")
 
 
-@jit
+@jit_glue
 def _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, lo, hi, acc, elanes, full, kout):
     """The bubbles of lanes ``lo .. hi-1`` (``perm[lo..hi-1]``) in scalar: the operations of one lane of the
     vector pass.
@@ -415,7 +415,7 @@ def _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, lo, hi, acc, elanes, full
     return deep
 
 
-@jit
+@jit_glue
 def _halved_totals(elanes, eout, deep):
     """The energy into ``eout[0]`` and the deep-overlap count returned, from the passes' lanes, which hold twice
     the energy (each pair's from its first partner, doubled) and count each pair on both sides: both halved,
@@ -454,7 +454,7 @@ def bubble_sums_reference(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, full=
     return deep
 
 
-@jit
+@jit_glue
 def bubble_step(kind, pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, ref, out, nb, nw, h, rate, H, wall_dx, dgamma,
                 thr2, elanes, counts):
     """One explicit (``pairpass.STEP_EULER``) or block-trapezoid (``STEP_BLOCK``) step in one pass.
@@ -622,7 +622,7 @@ def _jacobi_sweep8(typingctx, nbr, off, K, gq, du, out, ngb, nb, h, perm):
     return types.void(nbr, off, K, gq, du, out, ngb, nb, h, perm), _jsweep_codegen
 
 
-@jit
+@jit_glue
 def _check_jacobi(pos, off, K, gq, du, nb):
     ng = off.size - 2
     if K.size != off[ng] * 24 or gq.size != ng * 48 or du.shape[0] != pos.shape[0] or du.shape[1] != 2 \
@@ -819,7 +819,7 @@ def _jacobi_pipe8(typingctx, pos, nbr, S, iS, off, L, hr, acc, elanes, K, gq, du
     return sig, _jpipe_codegen
 
 
-@jit
+@jit_glue
 def jacobi_step(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout, K, gq, du, du2, ref, out, nb, nw, h, rate, H, wall_dx,
                 dgamma, thr2, sweeps, lag, elanes, counts):
     """One ``trapezoid-jacobi`` step in a single pass: :func:`jacobi_start`, ``sweeps`` times

@@ -62,7 +62,7 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from ..cells import comoving_u2, min_image
-from ..config import jit
+from ..config import jit, jit_glue
 from ..forces import MAX_RELATIVE_OVERLAP
 from .lanes import (D, F8, I32, I64, V2, V4, V8, broadcast, deinterleave, fma, gather, interleave, require, segment_sum,
                     shuffle4, splat, transpose8, vfma, vptr)
@@ -618,7 +618,7 @@ def _step_move_scalar(kind, acc, du, pos, ref, out, lo, nb, nw, h, rate, H, wall
     return bad, far + _move_walls(pos, ref, out, nb, nw, H, wall_dx, dgamma, thr2)
 
 
-@jit
+@jit_glue
 def step_move_lanes(kind, acc, du, pos, ref, out, perm, lo, nb, nw, h, rate, H, wall_dx, dgamma, thr2):
     """:func:`_step_move_scalar` for the bulk bubbles ``perm[lo..nb-1]`` (the lanes of :mod:`simcore.accel.bubblepass`
     that its vector pass did not move), and then the walls."""
