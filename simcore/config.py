@@ -80,9 +80,10 @@ def jit(fn):
 
 
 def jit_glue(fn):
-    """Like :func:`jit`, inlined into its callers at numba's IR level (``inline='always'``): for the short
-    glue between the time loop and a stepper's kernels, which compiles with the loop and costs no call of its
-    own.  Reference counts: a variable holding a named tuple holds a reference to each of its arrays, and
+    """Like :func:`jit`, inlined into its callers at numba's IR level (``inline='always'``): for the glue
+    between the time loop and a stepper's kernels, and for the kernels a step calls once (the vector steps'
+    ``bubble_step`` and ``jacobi_step``), which compile with the loop and cost no call of their own.
+    Reference counts: a variable holding a named tuple holds a reference to each of its arrays, and
     handing a named tuple to glue copies it, an atomic increment and decrement per array and call, so glue
     reads the fields it needs first and the loop hands the recorder its arrays, not the tuple; arrays handed
     to glue cost nothing, while a compiled kernel that takes arrays may count each one on entry and exit
