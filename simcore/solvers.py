@@ -214,14 +214,27 @@ def diagonal_blocks_2d(bxx, bxy, byy, nb, hh, pc):
 
 @jit
 def _blocks_matvec_pairs_2d(x, y, ci, cj, ck, mc, hh):
-    """``y += hh O x``, the pair part of ``(I - hh J) x`` (``J_ij = -K_ij`` for the bulk pairs)."""
-    for k in range(mc):
-        i, j = ci[k], cj[k]
-        kxx, kxy, kyy = ck[0, k], ck[1, k], ck[2, k]
-        y[i, 0] += hh * (kxx * x[j, 0] + kxy * x[j, 1])
-        y[i, 1] += hh * (kxy * x[j, 0] + kyy * x[j, 1])
-        y[j, 0] += hh * (kxx * x[i, 0] + kxy * x[i, 1])
-        y[j, 1] += hh * (kxy * x[i, 0] + kyy * x[i, 1])
+    """``y += hh O x``, the pair part of ``(I - hh J) x`` (``J_ij = -K_ij`` for the bulk pairs).
+
+    ``y_i`` is summed in registers over each run of pairs with the same ``ci``
+    (the lists hold them together) and stored once per run: no other pair of
+    the run touches ``y_i``, so the sums are those of one update per pair in
+    list order, to the bit, without a chain of stores and loads through ``y_i``.
+    """
+    k = 0
+    while k < mc:
+        i = ci[k]
+        a0, a1 = y[i, 0], y[i, 1]
+        x0, x1 = x[i, 0], x[i, 1]
+        while k < mc and ci[k] == i:
+            j = cj[k]
+            kxx, kxy, kyy = ck[0, k], ck[1, k], ck[2, k]
+            a0 += hh * (kxx * x[j, 0] + kxy * x[j, 1])
+            a1 += hh * (kxy * x[j, 0] + kyy * x[j, 1])
+            y[j, 0] += hh * (kxx * x0 + kxy * x1)
+            y[j, 1] += hh * (kxy * x0 + kyy * x1)
+            k += 1
+        y[i, 0], y[i, 1] = a0, a1
 
 
 @jit

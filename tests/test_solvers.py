@@ -12,7 +12,7 @@ from simcore.minimize import equilibrate
 from simcore.protocols import wall_energy
 from simcore.runner import Runner
 from simcore.settings import IntegratorSettings
-from simcore.solvers import bulk_contacts_2d, diagonal_blocks_2d, pcg_blocks_2d
+from simcore.solvers import _blocks_matvec_pairs_2d, bulk_contacts_2d, diagonal_blocks_2d, pcg_blocks_2d
 from simcore.steppers.common import inverse_contact_distance
 from simcore.steppers.meanfield import mf_pass_2d
 from simcore.system import SystemParams, build_system
@@ -115,3 +115,38 @@ def test_cg_reaches_the_dense_solution(blocks, hh):
     its_loose = _solve(blocks, t, hh, x, rhs, 0.0, atol, 10 * nb)
     assert 0 < its_loose < its
     assert np.linalg.norm(rhs[:nb].ravel() - W @ x[:nb].ravel()) <= atol * (1 + 1e-6)
+
+
+def _pairs_one_by_one(x, y, ci, cj, ck, mc, hh):
+    """The pair product as one update of ``y_i`` and ``y_j`` per pair, in list order (the obvious loop)."""
+    for k in range(mc):
+        i, j = ci[k], cj[k]
+        kxx, kxy, kyy = ck[:, k]
+        y[i, 0] += hh * (kxx * x[j, 0] + kxy * x[j, 1])
+        y[i, 1] += hh * (kxy * x[j, 0] + kyy * x[j, 1])
+        y[j, 0] += hh * (kxx * x[i, 0] + kxy * x[i, 1])
+        y[j, 1] += hh * (kxy * x[i, 0] + kyy * x[i, 1])
+
+
+@pytest.mark.parametrize("order", ["list", "shuffled", "reversed"])
+def test_pair_product_is_the_one_by_one_sum(blocks, order):
+    """The pair product sums ``y_i`` over runs of equal ``ci`` in registers: the same bits as one update per
+    pair, in the list's order and in orders whose runs are broken up, and the dense matrix's product."""
+    nb, n, hh = blocks["nb"], blocks["n"], 7.5
+    t = _tables(blocks, hh)
+    mc = t["mc"]
+    perm = {"list": np.arange(mc), "reversed": np.arange(mc)[::-1],
+            "shuffled": np.random.default_rng(1).permutation(mc)}[order]
+    ci, cj, ck = t["ci"][:mc][perm].copy(), t["cj"][:mc][perm].copy(), np.ascontiguousarray(t["ck"][:, :mc][:, perm])
+    rng = np.random.default_rng(2)
+    x = np.zeros((n, 2))
+    x[:nb] = rng.standard_normal((nb, 2))
+    y0 = np.zeros((n, 2))
+    y0[:nb] = rng.standard_normal((nb, 2))
+    mine, slow = y0.copy(), y0.copy()
+    _blocks_matvec_pairs_2d(x, mine, ci, cj, ck, mc, hh)
+    _pairs_one_by_one(x, slow, ci, cj, ck, mc, hh)
+    assert np.array_equal(mine.view(np.int64), slow.view(np.int64))
+    W = _dense(blocks, hh)
+    off = W - np.kron(np.eye(nb), np.ones((2, 2))) * W  # the pair blocks alone
+    np.testing.assert_allclose(mine[:nb].ravel(), y0[:nb].ravel() + off @ x[:nb].ravel(), rtol=0, atol=1e-12 * hh)
