@@ -88,11 +88,20 @@ def prepare(params: SystemParams, fire: FireSettings | None = None):
     return system, reports, e_wall
 
 
-def _parameters(params, settings, protocol, **extra):
+def system_parameters(params, protocol, **extra):
+    """The run file's parameters of the system and the protocol (every protocol's file holds them)."""
     d = dataclasses.asdict(params)
     d["h_over_l"] = params.h_over_l if params.h_over_l is not None else "default"
-    d.update(dim=params.dim, L=params.L, H=params.H, protocol=protocol, drag=settings.drag,
-             integrator=settings.integrator, dt=settings.dt, tolerance=settings.tol, dt_max=settings.dt_max,
+    d.update(dim=params.dim, L=params.L, H=params.H, protocol=protocol)
+    d.update(extra)
+    return d
+
+
+def _parameters(params, settings, protocol, **extra):
+    """:func:`system_parameters` and the time loop's settings."""
+    d = system_parameters(params, protocol)
+    d.update(drag=settings.drag, integrator=settings.integrator, dt=settings.dt, tolerance=settings.tol,
+             dt_max=settings.dt_max,
              beta=settings.beta, skin=settings.skin, sweeps=settings.sweeps, kernel=settings.kernel,
              stability=settings.stability, allow_deep_overlaps=settings.allow_deep_overlaps)
     d.update(extra)

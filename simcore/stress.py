@@ -33,7 +33,7 @@ from .cells import build_pairs, wrap
 from .forces import forces, wall_stress
 from .interrupt import DeferredInterrupt
 from .minimize import FireSettings, run_relax, wall_groups
-from .settings import RampDrive, default_settings
+from .settings import RampDrive
 from .system import SystemParams
 
 __all__ = ["RAMP_SERIES", "FLOW_SERIES", "RampSettings", "stress_ramp", "stress_flow", "ramp_points"]
@@ -99,12 +99,16 @@ def _measure(system, pos, e_wall):
     return e, s, P
 
 
-def _create(path, params, system, e_wall, protocol, series, overwrite, **attrs):
-    """A new run file for a constant-stress protocol: its frames are wrapped into the box (:func:`_frame`)."""
-    from .protocols import _parameters
+def _create(path, params, system, e_wall, protocol, series, overwrite, rs, **attrs):
+    """A new run file for a constant-stress protocol: its frames are wrapped into the box (:func:`_frame`).
 
-    settings = default_settings(params.dim)
-    runfile.create(path, parameters=_parameters(params, settings, protocol, e_wall=e_wall, **attrs),
+    Its parameters name the relaxation as the integrator ('euler' at ``ramp_dt`` for the overdamped
+    dynamics, 'fire' for FIRE) and hold none of the time loop's settings, which these protocols do not use.
+    """
+    from .protocols import system_parameters
+
+    relax = {"integrator": "euler" if rs.method == "overdamped" else rs.method, "dt": rs.dt, "drag": "mean-field"}
+    runfile.create(path, parameters=system_parameters(params, protocol, e_wall=e_wall, **relax, **attrs),
                    radius=system.radius, role=system.role, L=params.L, H=params.H, dim=params.dim,
                    observables=series, frames=True, overwrite=overwrite, equilibrium_position=system.pos,
                    frames_wrapped=True)
@@ -156,7 +160,7 @@ def stress_ramp(path, params: SystemParams, settings: RampSettings | None = None
     system, reports, e_wall = prepare(params, fire)
     branches = _resumed(path, system, stress_step) if resume else None
     if branches is None:
-        writer = _create(path, params, system, e_wall, "stress-ramp", RAMP_SERIES, overwrite or resume,
+        writer = _create(path, params, system, e_wall, "stress-ramp", RAMP_SERIES, overwrite or resume, rs,
                          stress_step=stress_step, strain_limit=strain_limit, max_points=max_points,
                          slip_factor=slip_factor, release=release, signs=np.asarray(signs, float),
                          minimiser=rs.method, ramp_ftol=rs.ftol, ramp_dt=rs.dt, ramp_max_iter=rs.max_iter,
@@ -275,7 +279,7 @@ def stress_flow(path, params: SystemParams, settings: RampSettings | None = None
     if not (math.isfinite(stress) and math.isfinite(t_end) and t_end > 0 and samples >= 1):
         raise ValueError("stress must be finite, t_end > 0 and samples >= 1")
     system, reports, e_wall = prepare(params, fire)
-    writer = _create(path, params, system, e_wall, "stress-flow", FLOW_SERIES, overwrite, stress=stress,
+    writer = _create(path, params, system, e_wall, "stress-flow", FLOW_SERIES, overwrite, rs, stress=stress,
                      t_end=t_end, samples=samples, strain_max=strain_max, minimiser=rs.method, ramp_ftol=rs.ftol,
                      ramp_dt=rs.dt, **_relax_attrs(reports))
     pos = system.pos.copy()

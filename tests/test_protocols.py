@@ -92,6 +92,9 @@ def test_step_strain_and_stress_ramp_files(tmp_path):
         np.testing.assert_allclose(meas, sig, atol=1e-8)  # static: walls carry the applied stress
         attrs = f["parameters"].attrs
         assert attrs["yield_stress_positive_low"] < attrs["yield_stress_positive_high"]
+        # the relaxation is the file's integrator; the time loop's settings, which a ramp does not use, are absent
+        assert (attrs["integrator"], attrs["dt"], attrs["minimiser"]) == ("euler", 0.1, "overdamped")
+        assert not {"tolerance", "dt_max", "skin", "sweeps", "kernel", "stability"} & set(attrs)
 
 
 def _cli(*args):
