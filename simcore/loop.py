@@ -1,27 +1,33 @@
 """The time loop: refresh the list when due, evaluate, record, step; one compilation per stepper.
 
-:func:`run_loop` is written once.  What a scheme does is reached through
-three functions of :mod:`simcore.steppers` (``refresh``, ``evaluate``,
-``advance``) that numba resolves by the type of the ``scheme`` argument, so
-each stepper gets its own compiled (and cached) loop and a run compiles only
-the stepper it uses.
+The loop is written once, as the Python functions :func:`run_loop`, :func:`loop`,
+:func:`_steps` and :func:`_refresh_list`.  They call a scheme's functions by the
+names of :mod:`simcore.steppers` (``build_list``, ``refresh``, ``evaluate``,
+``advance``); :func:`loop_for` copies them with those names bound to the
+functions of one stepper class (its module's ``IMPL`` and ``BUILD_PAIRS``) and
+compiles the copies: each stepper class has its own compiled loop, cached on its
+own (``run_loop_<class>``), and a run compiles only the stepper it uses.  The
+stepper's glue is inlined into its loop once, at numba's untyped IR level.
 """
 from __future__ import annotations
 
+import types
+
+import numba
 import numpy as np
 
-from .cells import copy_into, rebuild_due, wrap
-from .config import jit, jit_glue, jit_inner
+from .cells import build_pairs, copy_into, rebuild_due, wrap
+from . import config
+from .config import NJIT, NJIT_INNER, jit_glue
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
 from .stability import unstable
-from .steppers import advance, build_list, evaluate, refresh
+from .steppers import advance, build_list, evaluate, functions, refresh
 
 # status codes of run_loop
 RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED, UNSTABLE = 0, 1, 2, 3, 4, 5
 
 
-@jit_glue
 def _refresh_list(scheme, pos, image, ref, radius, group, prm, st):
     """Wrap the periodic axes, rebuild the Verlet list and take ``pos`` as its reference."""
     s = st[0]
@@ -43,13 +49,11 @@ def _landing(grid, g, t, h):
     return -1.0
 
 
-@jit
 def run_loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme):
-    """:func:`loop` for the scalar steppers (cached here; the vector ones: ``accel.steppers.run_loop_vector``)."""
+    """The compiled entry point of a stepper's loop (:func:`loop_for`): :func:`loop`."""
     return loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme)
 
 
-@jit_glue
 def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme):
     """Advance the system until ``prm.step_end``, ``prm.t_end`` or a full buffer.
 
@@ -90,7 +94,6 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
     return status, pi, pj, scheme
 
 
-@jit_inner
 def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, ycut, due):
     """The steps of one Verlet list: until a rebuild is due (``RUNNING, 1``), or another status.
 
@@ -144,3 +147,48 @@ def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, yc
         s.strain = strain + prm.rate * h
         s.step = step + 1
     return status, due, flips
+
+
+_LOOPS = {}
+
+
+def _build_list(scheme, pos, radius, L, skin, group):
+    """``build_list`` of a loop: the stepper class's list builder (``build_pairs``, bound by :func:`loop_for`)."""
+    return build_pairs(pos, radius, L, skin, group)
+
+
+def _copy(fn, name, **names):
+    """A copy of the Python function ``fn`` called ``name``, with the globals ``names`` bound anew."""
+    g = dict(fn.__globals__)
+    g.update(names)
+    f = types.FunctionType(fn.__code__.replace(co_name=name, co_qualname=name), g, name, fn.__defaults__,
+                           fn.__closure__)
+    f.__qualname__, f.__module__, f.__doc__ = name, fn.__module__, fn.__doc__
+    return f
+
+
+def loop_for(cls):
+    """The compiled time loop of the stepper class ``cls`` (made once per process).
+
+    :func:`run_loop` (cached, ``run_loop_<class>``) inlining :func:`loop`, which
+    inlines :func:`_refresh_list` and calls :func:`_steps` (compiled into it, not
+    cached apart), with ``build_list``, ``refresh``, ``evaluate`` and ``advance``
+    bound to the class's functions (:func:`simcore.steppers.functions`).
+    """
+    key = (cls.__module__, cls.__name__)
+    if key not in _LOOPS:
+        pairs, ref_fn, eval_fn, adv_fn = functions(cls)
+        name = cls.__name__
+        bl = jit_glue(_copy(_build_list, f"_build_list_{name}", build_pairs=pairs))
+        steps = numba.njit(**NJIT_INNER)(_copy(_steps, f"_steps_{name}", evaluate=eval_fn, advance=adv_fn))
+        rl = jit_glue(_copy(_refresh_list, f"_refresh_list_{name}", build_list=bl))
+        lp = jit_glue(_copy(loop, f"loop_{name}", refresh=ref_fn, _steps=steps, _refresh_list=rl))
+        numba.config.CACHE_DIR = config.CACHE_DIR
+        _LOOPS[key] = numba.njit(**NJIT)(_copy(run_loop, f"run_loop_{name}", loop=lp))
+    return _LOOPS[key]
+
+
+def loops():
+    """The loops :func:`loop_for` has made in this process, by stepper class name (their ``stats`` say whether
+    numba compiled them or loaded them from its cache)."""
+    return {name: fn for (_, name), fn in _LOOPS.items()}

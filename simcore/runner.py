@@ -11,7 +11,7 @@ import numpy as np
 from . import config
 from .cells import build_pairs
 from .forces import MAX_RELATIVE_OVERLAP
-from .loop import BLOWUP, BUFFER_FULL, SOLVER_FAILED, UNSTABLE, run_loop
+from .loop import BLOWUP, BUFFER_FULL, SOLVER_FAILED, UNSTABLE, loop_for
 from .recorder import new_buffers
 from .settings import IntegratorSettings, check_positive, loop_params
 from .stability import Guard, check_every
@@ -207,19 +207,15 @@ class Runner:
         n, d = self.pos.shape
         if self.vector:
             try:
-                from .accel.steppers import run_loop_vector
-
                 with config.compiling("the vector stepper's tables"):
                     self.scheme = vector_scheme(self.settings, self.geometry, self.radius)
                 self.posb = np.empty((n, d))
-                self._loop = run_loop_vector
                 return
             except Exception as exc:  # the vector backend failing on an llvmlite it was not written for
                 self._fall_back(exc)
         self.scheme = scalar_scheme(self.settings, n, d, self.geometry.n_bulk, self.pi.size, self.vel, self.drprev,
                                     self.radius)
         self.posb = np.empty((0, d))
-        self._loop = run_loop
 
     def _fall_back(self, exc):
         """Leave the vector backend after ``exc``, a failure to import or compile it (else re-raise)."""
@@ -356,7 +352,7 @@ class Runner:
         """One call of the time loop (the first one in a process may compile it; see :func:`config.compiling`)."""
         try:
             with config.compiling(f"the {self.stepper} time loop"):
-                status, self.pi, self.pj, self.scheme = self._loop(
+                status, self.pi, self.pj, self.scheme = loop_for(type(self.scheme))(
                     self.pos, self.posb, self.image, self.ref, self.radius, self.group, self.pi, self.pj, prm,
                     self.state, self.grid, self.buffers, self.scheme)
             _RAN.add(self.stepper)

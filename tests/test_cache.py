@@ -2,7 +2,7 @@
 
 A kernel that numba cannot cache (a global array it refers to, for one) is compiled anew in every process:
 30 s per worker and per CLI call, silently.  A fresh process runs one step of each vector integrator with the
-project's cache; a second one must find every ``run_loop_vector`` specialisation (one per stepper) there and compile none.
+project's cache; a second one must find every vector stepper's loop (``simcore.loop.loop_for``) there and compile none.
 """
 import json
 import os
@@ -16,13 +16,14 @@ ROOT = os.path.join(os.path.dirname(__file__), "..")
 CODE = """
 import json
 from simcore.integrate import IntegratorSettings, Runner
-from simcore.accel.steppers import run_loop_vector
+from simcore.loop import loops
 from simcore.system import SystemParams, build_system
 s = build_system(SystemParams(n=4, phi=1.0, seed=0))
 for integ in ("euler", "trapezoid-block", "trapezoid-jacobi"):
     Runner(s, IntegratorSettings(integrator=integ), rate=1e-3, stride=1).advance(steps=2)
-st = run_loop_vector.stats
-print(json.dumps([sum(st.cache_hits.values()), sum(st.cache_misses.values())]))
+st = [fn.stats for fn in loops().values()]
+print(json.dumps([sum(sum(s.cache_hits.values()) for s in st), sum(sum(s.cache_misses.values()) for s in st),
+                  sorted(loops())]))
 """
 
 
@@ -36,5 +37,6 @@ def _run():
 
 def test_time_loop_loads_from_the_cache():
     _run()  # fills the cache if this test runs first (then it compiles, once)
-    hits, misses = _run()
-    assert misses == 0 and hits >= 1, f"run_loop_vector compiled again in a fresh process: {hits} hits, {misses} misses"
+    hits, misses, names = _run()
+    assert names and all(n.startswith("Vector") for n in names)  # one loop per vector stepper class
+    assert misses == 0 and hits == len(names), f"a loop compiled again in a fresh process: {hits} hits, {misses} misses"

@@ -22,13 +22,13 @@ ROOT = os.path.join(os.path.dirname(__file__), "..")
 RUN = """
 import json
 from simcore.integrate import IntegratorSettings, Runner
-from simcore.loop import run_loop
+from simcore.loop import loops
 from simcore.minimize import equilibrate
 from simcore.system import SystemParams, build_system
 s = build_system(SystemParams(n=4, phi=1.0, seed=3))
 equilibrate(s)
 Runner(s, IntegratorSettings(integrator="euler", kernel="scalar"), rate=1e-3, stride=10).advance(steps=20)
-st = run_loop.stats
+st = loops()["MFExplicit"].stats
 print(json.dumps([sum(st.cache_hits.values()), sum(st.cache_misses.values())]))
 """
 

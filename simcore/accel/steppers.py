@@ -16,8 +16,7 @@ import collections
 import numpy as np
 
 from ..cells import rebuild_threshold2
-from ..config import jit, jit_glue
-from ..loop import loop
+from ..config import jit_glue
 from ..steppers.common import BLOWUP, RUNNING, wall_observables
 from .cells8 import build_pairs_lanes
 from .bubblepass import bubble_step, group_lag, jacobi_step, jacobi_tables, neighbour_groups
@@ -49,12 +48,6 @@ def new(integrator, grouped, n, nb, ycut):
         return VectorGroup(*common, *groups)
     rows = pull_structure(e, e, np.zeros(0), 0)
     return VectorRows(*common, *rows, np.zeros((nb, 4)), np.zeros((n, 2)), np.zeros((n, 2)))
-
-
-@jit
-def run_loop_vector(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme):
-    """:func:`simcore.loop.loop` for the vector steppers, cached apart from the scalar ones."""
-    return loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, scheme)
 
 
 # The glue below reads the fields of a scheme it needs before any call (simcore.config.jit_glue says why).

@@ -18,9 +18,10 @@ A stepper module may also name ``BUILD_PAIRS``, the Verlet-list builder its
 loop uses (the vector steppers test the candidates in lanes); the others use
 :func:`simcore.cells.build_pairs`.  Every builder gives the same list.
 
-numba resolves the three by the scheme's class when it compiles the loop
-(:func:`simcore.loop.run_loop` for these steppers, ``accel.steppers.run_loop_vector`` for the
-vector ones, cached apart), importing the stepper's module only then; they are inlined into it.
+:func:`simcore.loop.loop_for` binds the loop's calls of ``build_list``,
+``refresh``, ``evaluate`` and ``advance`` to a class's functions
+(:func:`functions`, which imports the stepper's module only then) and compiles
+one loop per class, cached apart; the stepper's glue is inlined into it.
 
 Steppers: :mod:`.meanfield` (2-D mean-field scalar pass: explicit, block and
 Jacobi trapezoid), :mod:`.explicit`, :mod:`.block`, :mod:`.implicit` (full
@@ -32,59 +33,31 @@ from __future__ import annotations
 
 import importlib
 
-from numba.extending import overload
 
-from ..config import NJIT_INNER
+def functions(cls):
+    """``(build_pairs, refresh, evaluate, advance)`` of the stepper class ``cls``: its module's ``IMPL`` entry,
+    and its ``BUILD_PAIRS`` or :func:`simcore.cells.build_pairs`."""
+    from ..cells import build_pairs
 
-
-def _impl(scheme, k):
-    cls = scheme.instance_class
-    return importlib.import_module(cls.__module__).IMPL[cls.__name__][k]
+    mod = importlib.import_module(cls.__module__)
+    return (getattr(mod, "BUILD_PAIRS", build_pairs),) + tuple(mod.IMPL[cls.__name__])
 
 
 def build_list(scheme, pos, radius, L, skin, group):
-    """See the module docstring (numba only)."""
+    """The Verlet list of the scheme's loop (bound by :func:`simcore.loop.loop_for`)."""
     raise NotImplementedError
 
 
 def refresh(scheme, pos, radius, pi, pj, prm):
-    """See the module docstring (numba only)."""
+    """See the module docstring (bound by :func:`simcore.loop.loop_for`)."""
     raise NotImplementedError
 
 
 def evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h):
-    """See the module docstring (numba only)."""
+    """See the module docstring (bound by :func:`simcore.loop.loop_for`)."""
     raise NotImplementedError
 
 
 def advance(scheme, pos, posb, ref, pi, pj, prm, st, h, clipped):
-    """See the module docstring (numba only)."""
+    """See the module docstring (bound by :func:`simcore.loop.loop_for`)."""
     raise NotImplementedError
-
-
-@overload(build_list, jit_options=NJIT_INNER, inline="always")
-def _build_list(scheme, pos, radius, L, skin, group):
-    from ..cells import build_pairs
-
-    fn = getattr(importlib.import_module(scheme.instance_class.__module__), "BUILD_PAIRS", build_pairs)
-    return lambda scheme, pos, radius, L, skin, group: fn(pos, radius, L, skin, group)
-
-
-@overload(refresh, jit_options=NJIT_INNER, inline="always")
-def _refresh(scheme, pos, radius, pi, pj, prm):
-    fn = _impl(scheme, 0)
-    return lambda scheme, pos, radius, pi, pj, prm: fn(scheme, pos, radius, pi, pj, prm)
-
-
-@overload(evaluate, jit_options=NJIT_INNER, inline="always")
-def _evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h):
-    fn = _impl(scheme, 1)
-    return lambda scheme, pos, posb, ref, radius, pi, pj, prm, st, h: fn(scheme, pos, posb, ref, radius, pi, pj, prm,
-                                                                          st, h)
-
-
-@overload(advance, jit_options=NJIT_INNER, inline="always")
-def _advance(scheme, pos, posb, ref, pi, pj, prm, st, h, clipped):
-    fn = _impl(scheme, 2)
-    return lambda scheme, pos, posb, ref, pi, pj, prm, st, h, clipped: fn(scheme, pos, posb, ref, pi, pj, prm, st, h,
-                                                                          clipped)
