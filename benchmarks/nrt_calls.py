@@ -43,11 +43,17 @@ probe(np.zeros(1))
 lib = next(iter(probe.overloads.values())).library  # the two functions are the runtime's, one for every module
 open(out, "w").write(" ".join(hex(lib.get_pointer_to_function(n)) for n in ("NRT_incref", "NRT_decref")))
 def loops():
-    for mod, name in LOOPS:  # a checkout has some of them
+    try:  # one loop per stepper class (simcore.loop.loop_for)
+        yield from importlib.import_module("simcore.loop").loops().values()
+    except AttributeError:
+        pass
+    for mod, name in LOOPS:  # an older checkout has some of these
         try:
-            yield getattr(importlib.import_module(mod), name)
+            fn = getattr(importlib.import_module(mod), name)
         except (ImportError, AttributeError):
-            pass
+            continue
+        if hasattr(fn, "overloads"):  # a compiled loop, not the Python function it is copied from
+            yield fn
 with open(out + ".functions", "w") as fh:  # start address and name of every function the loop's library defines
     for d in loops():
         for cres in d.overloads.values():
