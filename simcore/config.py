@@ -18,6 +18,7 @@ import os
 import pathlib
 import sys
 import tempfile
+import types
 
 import numba
 
@@ -97,6 +98,21 @@ def jit_inner(fn):
     every specialisation it holds, and reading it imports their modules; kept apart, the scalar entry
     points' indexes never name (so never import) the vector backend's types."""
     return numba.njit(**NJIT_INNER)(fn)
+
+
+def rebind(fn, name, **names):
+    """A copy of the Python function ``fn`` called ``name``, with the globals ``names`` bound anew.
+
+    For code written once and compiled per stepper class (:func:`simcore.loop.loop_for`, the step
+    control of :mod:`simcore.steppers.rosenbrock`): each copy calls its class's functions directly,
+    so numba inlines their glue at its untyped IR level, once.
+    """
+    g = dict(fn.__globals__)
+    g.update(names)
+    f = types.FunctionType(fn.__code__.replace(co_name=name, co_qualname=name), g, name, fn.__defaults__,
+                           fn.__closure__)
+    f.__qualname__, f.__module__, f.__doc__ = name, fn.__module__, fn.__doc__
+    return f
 
 
 def _stamp_key(root) -> str:

@@ -11,14 +11,12 @@ stepper's glue is inlined into its loop once, at numba's untyped IR level.
 """
 from __future__ import annotations
 
-import types
-
 import numba
 import numpy as np
 
 from .cells import build_pairs, copy_into, rebuild_due, wrap
 from . import config
-from .config import NJIT, NJIT_INNER, jit_glue
+from .config import NJIT, NJIT_INNER, jit_glue, rebind
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
 from .stability import unstable
@@ -157,16 +155,6 @@ def _build_list(scheme, pos, radius, L, skin, group):
     return build_pairs(pos, radius, L, skin, group)
 
 
-def _copy(fn, name, **names):
-    """A copy of the Python function ``fn`` called ``name``, with the globals ``names`` bound anew."""
-    g = dict(fn.__globals__)
-    g.update(names)
-    f = types.FunctionType(fn.__code__.replace(co_name=name, co_qualname=name), g, name, fn.__defaults__,
-                           fn.__closure__)
-    f.__qualname__, f.__module__, f.__doc__ = name, fn.__module__, fn.__doc__
-    return f
-
-
 def loop_for(cls):
     """The compiled time loop of the stepper class ``cls`` (made once per process).
 
@@ -179,12 +167,12 @@ def loop_for(cls):
     if key not in _LOOPS:
         pairs, ref_fn, eval_fn, adv_fn = functions(cls)
         name = cls.__name__
-        bl = jit_glue(_copy(_build_list, f"_build_list_{name}", build_pairs=pairs))
-        steps = numba.njit(**NJIT_INNER)(_copy(_steps, f"_steps_{name}", evaluate=eval_fn, advance=adv_fn))
-        rl = jit_glue(_copy(_refresh_list, f"_refresh_list_{name}", build_list=bl))
-        lp = jit_glue(_copy(loop, f"loop_{name}", refresh=ref_fn, _steps=steps, _refresh_list=rl))
+        bl = jit_glue(rebind(_build_list, f"_build_list_{name}", build_pairs=pairs))
+        steps = numba.njit(**NJIT_INNER)(rebind(_steps, f"_steps_{name}", evaluate=eval_fn, advance=adv_fn))
+        rl = jit_glue(rebind(_refresh_list, f"_refresh_list_{name}", build_list=bl))
+        lp = jit_glue(rebind(loop, f"loop_{name}", refresh=ref_fn, _steps=steps, _refresh_list=rl))
         numba.config.CACHE_DIR = config.CACHE_DIR
-        _LOOPS[key] = numba.njit(**NJIT)(_copy(run_loop, f"run_loop_{name}", loop=lp))
+        _LOOPS[key] = numba.njit(**NJIT)(rebind(run_loop, f"run_loop_{name}", loop=lp))
     return _LOOPS[key]
 
 

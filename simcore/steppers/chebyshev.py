@@ -41,7 +41,7 @@ from ..cells import copy_into
 from ..config import jit, jit_glue
 from .common import RUNNING, inverse_contact_distance, wall_observables
 from .meanfield import mf_pass_2d
-from .rosenbrock import control
+from .rosenbrock import control_with
 
 #: the damping of the Chebyshev polynomial (the published code's)
 EPS = 2.0 / 13.0
@@ -85,7 +85,8 @@ def rkc_refresh(s, pos, radius, pi, pj, prm):
 def rkc_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     """The forces at ``pos``: the accepted step's last pass when it is kept, else a new pass.  The spectral
     radius of a new list is estimated here, before the loop may end its chunk on this step."""
-    current_rho(s, ref, pi, pj, prm, st[0].rebuilds)
+    if s.rho[1] == 0.0:
+        current_rho(s, ref, pi, pj, prm, st[0].rebuilds)
     c = s.cache
     if c[0] == 1.0:
         return c[1], c[2], c[3], c[4]
@@ -206,7 +207,8 @@ def _first_contact(sinv, pi, pj, nb):
 
 @jit
 def current_rho(s, ref, pi, pj, prm, rebuilds):
-    """The spectral radius of the current list, estimated when stale.
+    """The spectral radius of the current list, estimated when stale (``s.rho[1] == 0``; the glue tests that
+    before it calls, so a step with a current estimate makes no call).
 
     The estimate starts from ``s.vel``, which changes only when a new list is estimated (it then takes
     the last estimate's vector ``s.pvec``), so a re-estimate at a chunk's start, or after a resume from
@@ -233,12 +235,12 @@ def _velocity(f, pos, i, prm):
 
 
 @jit
-def _positions(pos, d, out):
-    """``out = pos + d`` (every row)."""
+def _positions(pos, w, k, out):
+    """``out = pos + w[k]`` (every row)."""
     n = pos.shape[0]
     for i in range(n):
-        out[i, 0] = pos[i, 0] + d[i, 0]
-        out[i, 1] = pos[i, 1] + d[i, 1]
+        out[i, 0] = pos[i, 0] + w[k, i, 0]
+        out[i, 1] = pos[i, 1] + w[k, i, 1]
 
 
 @jit
@@ -269,15 +271,19 @@ def stage_coefficients(m, out):
 
 @jit
 def rkc_attempt(s, pos, pi, pj, prm, h):
-    """One try of a step of size ``h``: ``(stages, error, largest move)``; ``s.dr`` the step, ``s.f2`` its forces."""
+    """One try of a step of size ``h``: ``(stages, error, largest move)``; ``s.dr`` the step, ``s.f2`` its forces.
+
+    The stepper's arrays are read once, before the stages (glue: each field read from the named tuple is a
+    reference counted where it is read)."""
     n = pos.shape[0]
     nb = prm.nb
+    f, f2, pos2, radius, sinv, bxx, kp = s.f, s.f2, s.pos2, s.radius, s.sinv, s.bxx, s.kp
     m = min(MAX_STAGES, _stages_for(h * s.rho[0]))
     cf = s.coef
     stage_coefficients(m, cf)
     g0, w = s.g0, s.work
     for i in range(n):
-        g0[i, 0], g0[i, 1] = _velocity(s.f, pos, i, prm)
+        g0[i, 0], g0[i, 1] = _velocity(f, pos, i, prm)
     # the rotating displacements D_{j-2}, D_{j-1}, D_j
     a, b, c = 0, 1, 2
     for i in range(n):
@@ -285,54 +291,56 @@ def rkc_attempt(s, pos, pi, pj, prm, h):
         w[a, i, 1] = 0.0
         w[b, i, 0] = h * cf[2, 1] * g0[i, 0]
         w[b, i, 1] = h * cf[2, 1] * g0[i, 1]
-    big = _largest_move(w[b], nb)
+    big = _largest_move(w, b, nb)
     for j in range(2, m + 1):
         mu, nu, hm, ajm1 = cf[0, j], cf[1, j], h * cf[2, j], cf[3, j]
-        _positions(pos, w[b], s.pos2)
-        mf_pass_2d(s.pos2, s.radius, s.sinv, pi, pj, prm.L, prm.alpha, nb, prm.nw, False, 0.0, s.f2, s.bxx, s.bxx,
-                   s.bxx, s.bxx, s.bxx, False, s.kp)
+        _positions(pos, w, b, pos2)
+        mf_pass_2d(pos2, radius, sinv, pi, pj, prm.L, prm.alpha, nb, prm.nw, False, 0.0, f2, bxx, bxx, bxx, bxx, bxx,
+                   False, kp)
         for i in range(n):
-            v0, v1 = _velocity(s.f2, s.pos2, i, prm)
+            v0, v1 = _velocity(f2, pos2, i, prm)
             w[c, i, 0] = mu * w[b, i, 0] + nu * w[a, i, 0] + hm * (v0 - ajm1 * g0[i, 0])
             w[c, i, 1] = mu * w[b, i, 1] + nu * w[a, i, 1] + hm * (v1 - ajm1 * g0[i, 1])
-        big = max(big, _largest_move(w[c], nb))
+        big = max(big, _largest_move(w, c, nb))
         a, b, c = b, c, a
-    return m, _finish(s, pos, w[b], pi, pj, prm, h), big
+    return m, _finish(pos, w, b, s.dr, pos2, f2, g0, s.cache, radius, sinv, bxx, kp, pi, pj, prm, h), big
 
 
 @jit
-def _largest_move(d, nb):
+def _largest_move(w, k, nb):
+    """The largest bulk move of the displacements ``w[k]``."""
     big = 0.0
     for i in range(nb):
-        big = max(big, d[i, 0] * d[i, 0] + d[i, 1] * d[i, 1])
+        big = max(big, w[k, i, 0] * w[k, i, 0] + w[k, i, 1] * w[k, i, 1])
     return np.sqrt(big)
 
 
-@jit
-def _finish(s, pos, dm, pi, pj, prm, h):
-    """The step ``s.dr = D_m`` (the walls exactly as :func:`.common.move` moves them), the forces at its end
-    into ``s.f2`` with the energy and overlap in ``s.cache[1:3]``, and the error estimate."""
+@jit_glue
+def _finish(pos, w, k, dr, pos2, f2, g0, cache, radius, sinv, bxx, kp, pi, pj, prm, h):
+    """The step ``dr = D_m = w[k]`` (the walls exactly as :func:`.common.move` moves them), the forces at its end
+    into ``f2`` (at ``pos2``) with the energy and overlap in ``cache[1:3]``, and the error estimate (the
+    stepper's arrays handed one by one: glue copies no named tuple)."""
     n = pos.shape[0]
     nb, nw = prm.nb, prm.nw
     dw = 0.5 * prm.rate * prm.H * h
     for i in range(n):
         if i < nb:
-            s.dr[i, 0] = dm[i, 0]
-            s.dr[i, 1] = dm[i, 1]
-            s.pos2[i, 0] = pos[i, 0] + dm[i, 0]
-            s.pos2[i, 1] = pos[i, 1] + dm[i, 1]
+            dr[i, 0] = w[k, i, 0]
+            dr[i, 1] = w[k, i, 1]
+            pos2[i, 0] = pos[i, 0] + w[k, i, 0]
+            pos2[i, 1] = pos[i, 1] + w[k, i, 1]
         else:
-            s.pos2[i, 0] = pos[i, 0] - dw if i < nb + nw else pos[i, 0] + dw
-            s.pos2[i, 1] = pos[i, 1]
-    e, worst = mf_pass_2d(s.pos2, s.radius, s.sinv, pi, pj, prm.L, prm.alpha, nb, nw, False, 0.0, s.f2, s.bxx,
-                          s.bxx, s.bxx, s.bxx, s.bxx, False, s.kp)
-    s.cache[1] = e
-    s.cache[2] = worst
+            pos2[i, 0] = pos[i, 0] - dw if i < nb + nw else pos[i, 0] + dw
+            pos2[i, 1] = pos[i, 1]
+    e, worst = mf_pass_2d(pos2, radius, sinv, pi, pj, prm.L, prm.alpha, nb, nw, False, 0.0, f2, bxx,
+                          bxx, bxx, bxx, bxx, False, kp)
+    cache[1] = e
+    cache[2] = worst
     err = 0.0
     for i in range(nb):
-        v0, v1 = _velocity(s.f2, s.pos2, i, prm)
-        e0 = -0.8 * dm[i, 0] + 0.4 * h * (s.g0[i, 0] + v0)
-        e1 = -0.8 * dm[i, 1] + 0.4 * h * (s.g0[i, 1] + v1)
+        v0, v1 = _velocity(f2, pos2, i, prm)
+        e0 = -0.8 * w[k, i, 0] + 0.4 * h * (g0[i, 0] + v0)
+        e1 = -0.8 * w[k, i, 1] + 0.4 * h * (g0[i, 1] + v1)
         err = max(err, e0 * e0 + e1 * e1)
     return np.sqrt(err)
 
@@ -341,12 +349,13 @@ def _finish(s, pos, dm, pi, pj, prm, h):
 def rkc_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     """The spectral radius when stale, the step by :func:`.rosenbrock.control`, the accepted step's forces kept."""
     rec = st[0]
-    rho = current_rho(s, ref, pi, pj, prm, rec.rebuilds)
+    r = s.rho
+    rho = r[0] if r[1] == 1.0 else current_rho(s, ref, pi, pj, prm, rec.rebuilds)
     hcap = ((MAX_STAGES - 1.0) ** 2 - 1.0) / (1.54 * rho) if rho > 0.0 else np.inf
     if h > hcap:
         h = hcap
         clipped = False
-    status, h, due, swapped = control(s, pos, ref, pi, pj, prm, st, h, clipped, 3.0)
+    status, h, due, swapped = _control(s, pos, ref, pi, pj, prm, st, h, clipped, 3.0)
     if status == RUNNING:
         copy_into(s.f, s.f2)
         sig, P = wall_observables(s.f, prm.nb, prm.nw)
@@ -357,6 +366,6 @@ def rkc_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     return status, h, due, swapped
 
 
-ATTEMPT = {"MFRKC": rkc_attempt}
+_control = control_with(rkc_attempt, "MFRKC")
 
 IMPL = {"MFRKC": (rkc_refresh, rkc_evaluate, rkc_advance)}

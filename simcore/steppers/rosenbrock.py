@@ -34,15 +34,12 @@ checkpoint holds it).
 from __future__ import annotations
 
 import collections
-import importlib
 import math
 
 import numpy as np
 
-from numba.extending import overload
-
 from ..cells import copy_into, list_margin
-from ..config import NJIT_INNER, jit, jit_glue
+from ..config import jit, jit_glue, rebind
 from ..forces import forces
 from ..solvers import bulk_contacts_2d, diagonal_blocks_2d, pcg, pcg_blocks_2d, precondition_one_2d, preconditioner
 from .common import BLOWUP, RUNNING, SOLVER_FAILED, inverse_contact_distance, move, wall_observables
@@ -406,27 +403,26 @@ def _combine(pos, u, a, i, dt, prm, out):
 
 def attempt(s, pos, pi, pj, prm, h):
     """One try of a step of size ``h``: ``(its work, CG iterations or rkc's force passes, or -1; its error;
-    largest move)`` (numba only)."""
+    largest move)``; bound to a stepper's own try in each copy of :func:`control` (:func:`control_with`)."""
     raise NotImplementedError
-
-
-@overload(attempt, jit_options=NJIT_INNER, inline="always")
-def _attempt(s, pos, pi, pj, prm, h):
-    cls = s.instance_class
-    fn = importlib.import_module(cls.__module__).ATTEMPT[cls.__name__]
-    return lambda s, pos, pi, pj, prm, h: fn(s, pos, pi, pj, prm, h)
 
 
 @jit
 def ros2_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
-    """The step of the two-stage methods (error estimate of order h^2)."""
-    return control(s, pos, ref, pi, pj, prm, st, h, clipped, 2.0)
+    """The step of ROS2 in the general sparse form (error estimate of order h^2)."""
+    return _control_sparse(s, pos, ref, pi, pj, prm, st, h, clipped, 2.0)
+
+
+@jit
+def mf2_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
+    """The step of ROS2 in the 2-D mean-field form (error estimate of order h^2)."""
+    return _control_mf2(s, pos, ref, pi, pj, prm, st, h, clipped, 2.0)
 
 
 @jit
 def ros3_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     """The step of ROS34PW2 (error estimate of order h^3)."""
-    return control(s, pos, ref, pi, pj, prm, st, h, clipped, 3.0)
+    return _control_mf3(s, pos, ref, pi, pj, prm, st, h, clipped, 3.0)
 
 
 @jit
@@ -460,7 +456,6 @@ def _fitting_step(h, v, margin, quarter, prm, ycut):
     return min(h, _quarter_step(v, quarter), _margin_step(v, margin, prm, ycut))
 
 
-@jit_glue
 def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
     """Shrink ``h`` until the estimate meets ``prm.tol`` and no stage leaves the list's margin
     (:func:`_move_limit`), take the step, propose the next ``h`` (PI control for an estimate of order
@@ -507,9 +502,16 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
     return RUNNING, h, due, False
 
 
-#: the try of a step of each stepper that :func:`control` drives (looked up by its class's module)
-ATTEMPT = {"MFROS2": mf_attempt, "MFROS34": mf3_attempt, "ROS2": sparse_attempt}
+def control_with(try_fn, name):
+    """:func:`control` with its ``attempt`` bound to the stepper's try ``try_fn``, as glue (one copy per
+    stepper class, so the try is inlined or called directly, never resolved by type)."""
+    return jit_glue(rebind(control, f"control_{name}", attempt=try_fn))
+
+
+_control_sparse = control_with(sparse_attempt, "ROS2")
+_control_mf2 = control_with(mf_attempt, "MFROS2")
+_control_mf3 = control_with(mf3_attempt, "MFROS34")
 
 IMPL = {"ROS2": (ros2_refresh, sparse_evaluate, ros2_advance),
-       "MFROS2": (mf_refresh, mf_evaluate, ros2_advance),
-       "MFROS34": (mf3_refresh, mf_evaluate, ros3_advance)}
+        "MFROS2": (mf_refresh, mf_evaluate, mf2_advance),
+        "MFROS34": (mf3_refresh, mf_evaluate, ros3_advance)}
