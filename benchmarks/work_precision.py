@@ -121,7 +121,8 @@ def scheme_plan(kind, quick):
     plan += [(m, rt) for m in ("scipy-BDF", "scipy-Radau", "scipy-LSODA") for rt in rtols]
     ros = [1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 1e-6, 1e-7] if not quick else [1e-4, 1e-6]
     plan += [("rosenbrock", tol) for tol in ros]
-    plan += [("rosenbrock3", tol) for tol in ros]
+    ros3 = ros + ([3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10] if kind == "step" and not quick else [])
+    plan += [("rosenbrock3", tol) for tol in ros3]
     if kind != "step":
         plan += [("rkc", tol) for tol in ros]
     return tuple(plan)
@@ -614,6 +615,45 @@ def run_scene(scene, quick, schemes=None):
     return rows
 
 
+#: the final-stress errors at which ``--frontier`` compares the fastest runs
+FRONTIER_ERRORS = (1e-4, 3e-5, 1e-5, 3e-6, 1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9)
+
+
+def _fastest(rows, err):
+    """The fastest of ``rows`` (scheme, parameter, wall, error) whose final-stress error is at most ``err``."""
+    ok = [r for r in rows if r[3] <= err]
+    return min(ok, key=lambda r: r[2]) if ok else None
+
+
+def frontier(paths, out):
+    """From step-strain CSVs: at each error of :data:`FRONTIER_ERRORS`, the fastest run of this package and
+    the fastest of SciPy's solvers that reach it (final stress), their ratio, and whether the references
+    resolve that error (it is at least the reference check's own error); written to ``out``."""
+    lines = []
+    for path in paths:
+        with open(path) as fh:
+            head = [fh.readline(), fh.readline()]
+            cols = fh.readline().strip().split(",")
+            data = [dict(zip(cols, line.rstrip("\n").split(","))) for line in fh]
+        phi = float(head[1].split("phi=")[1].split(";")[0])
+        check = next(float(r["err_sigma_final"]) for r in data if r["scheme"].startswith("reference-check"))
+        runs = [(r["scheme"], float(r["parameter"]), float(r["wall_s"]), float(r["err_sigma_final"]))
+                for r in data if not r["scheme"].startswith("reference") and r.get("err_sigma_final")]
+        ours = [r for r in runs if not r[0].startswith("scipy-")]
+        scipy = [r for r in runs if r[0].startswith("scipy-")]
+        for err in FRONTIER_ERRORS:
+            a, b = _fastest(ours, err), _fastest(scipy, err)
+            ratio = b[2] / a[2] if a and b else math.nan
+            cell = lambda r: f"{r[0]},{r[1]:g},{r[2]:.4g}" if r else ",,"  # noqa: E731
+            lines.append(f"{phi:g},{err:g},{cell(a)},{cell(b)},{ratio:.3g},{int(err >= check)},{check:.3g}")
+    with open(out, "w") as fh:
+        fh.write(f"# CPU: {cpu_model()} (the CSVs': {', '.join(os.path.basename(p) for p in paths)})\n")
+        fh.write("phi,err_sigma_final,ours,ours_parameter,ours_wall_s,scipy,scipy_parameter,scipy_wall_s,"
+                 "scipy_over_ours,resolved,reference_check_err\n")
+        fh.write("\n".join(lines) + "\n")
+    print(open(out).read())
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", choices=("step", "slow", "fast", "all"), default="all")
@@ -622,7 +662,13 @@ def main(argv=None):
     ap.add_argument("--schemes", nargs="+", default=None, metavar="NAME",
                     help="run only these schemes of each plan (the references always), into "
                          "work_precision_<scene>_<names>.csv")
+    ap.add_argument("--frontier", nargs="+", metavar="CSV", default=None,
+                    help="no runs: from these step-strain CSVs, the fastest of ours and of SciPy at each final-stress "
+                         "error, into results/work_precision_frontier.csv")
     args = ap.parse_args(argv)
+    if args.frontier:
+        frontier(args.frontier, os.path.join(HERE, "results", "work_precision_frontier.csv"))
+        return
     for scene in make_scenes(args.quick, args.phi):
         if args.scene in ("all", scene.kind):
             if args.schemes:
