@@ -35,6 +35,8 @@ CASES = [
     ("rosenbrock-n12", dict(n=12, seed=3), dict(integrator="rosenbrock", tol=1e-5), 1e-4, 0.05),
     ("rosenbrock3-n12", dict(n=12, seed=3), dict(integrator="rosenbrock3", tol=1e-6), 1e-4, 0.05),
     ("rosenbrock-contact-n8", dict(n=8, seed=3), dict(integrator="rosenbrock", drag="contact", tol=1e-5), 1e-3, 0.02),
+    ("rkc-n12", dict(n=12, seed=3), dict(integrator="rkc", tol=1e-4, skin=0.6), 1e-4, 0.05),
+    ("rkc-n30", dict(n=30, seed=3), dict(integrator="rkc", tol=1e-4, skin=0.6), 1e-4, 0.01),
 ]
 
 

@@ -77,16 +77,18 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
     flips = 0
     due = -1  # rebuild verdict for this step: -1 unknown (test it), 0 no, 1 yes
     while True:
-        if due == 1:  # before the buffer test: a stepper's verdict must not be lost when the buffers fill
-            pi, pj = _refresh_list(scheme, pos, image, ref, radius, group, prm, st)
-            scheme = refresh(scheme, pos, radius, pi, pj, prm)
-            due = 0
         status, due, swaps = _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, ycut, due)
         if swaps % 2 == 1:
             pos, posb = posb, pos
         flips += swaps
         if status != RUNNING or due != 1:
             break
+        # the rebuild a step asked for, before the next steps test the buffers (a stepper's verdict must not
+        # be lost when they fill); after the steps in the source, so numba compiles the list build (which the
+        # equilibration also compiles, in the first run's other process) last
+        pi, pj = _refresh_list(scheme, pos, image, ref, radius, group, prm, st)
+        scheme = refresh(scheme, pos, radius, pi, pj, prm)
+        due = 0
     if flips % 2 == 1:
         copy_into(caller, pos)  # the caller's array holds the state
     return status, pi, pj, scheme

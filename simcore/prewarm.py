@@ -26,6 +26,8 @@ import os
 import subprocess
 import sys
 
+import numpy as np
+
 from . import config
 
 #: seconds :meth:`Prewarm.wait` waits for the second process before going on without it
@@ -94,6 +96,20 @@ def beside(params, settings):
         pre.wait()
 
 
+def _pairs(system, skin):
+    """All pairs within ``R_i + R_j + skin`` (minimum image along the periodic axes), ``i < j``, without the
+    wall-wall pairs: a list of ``simcore.cells.build_pairs``' form, by NumPy (the prewarm's system is small)."""
+    pos, r, L = system.pos, system.radius, system.L
+    d = pos[None, :, :] - pos[:, None, :]
+    periodic = np.arange(pos.shape[1]) != 1
+    d[..., periodic] -= L * np.round(d[..., periodic] / L)
+    near = (d * d).sum(-1) < (r[:, None] + r[None, :] + skin) ** 2
+    wall = system.role != 0
+    near &= ~(wall[:, None] & wall[None, :])
+    pi, pj = np.nonzero(np.triu(near, 1))
+    return pi.astype(np.int64), pj.astype(np.int64)
+
+
 def compile_loop(job: dict) -> None:
     """The second process: build the system, make its Runner and take one step (which compiles the loop)."""
     from .runner import BlowUpError, Runner
@@ -102,8 +118,11 @@ def compile_loop(job: dict) -> None:
 
     params = SystemParams(**job["params"])
     settings = IntegratorSettings(**job["settings"])
-    # the rate is a value, not a type: one loop serves every rate
-    runner = Runner(build_system(params), settings, rate=1e-3, stride=1000, frame_every=10**18, guard=False)
+    system = build_system(params)
+    # the rate is a value, not a type: one loop serves every rate.  The first list comes from NumPy: the list
+    # build is compiled last, inside the loop, by when the equilibration has put it in the cache
+    runner = Runner(system, settings, rate=1e-3, stride=1000, frame_every=10**18, guard=False,
+                    pairs=_pairs(system, settings.skin))
     try:
         runner.advance(steps=1)
     except BlowUpError:  # the unequilibrated packing may blow up: the loop is compiled all the same

@@ -161,12 +161,15 @@ class Runner:
         a ``dt`` above it raises :class:`simcore.stability.UnstableStepError`
         before any step.  A resumed run passes False (its checkpoint holds the
         step it was checked with).
+    pairs : (pi, pj), optional
+        The first Verlet list (int64, of ``build_pairs``' form), when the caller
+        has it; else the run's list builder makes it.
     """
 
     def __init__(self, system, settings: IntegratorSettings, rate: float = 0.0, e_wall: float = 0.0,
                  strain0: float = 0.0, stride: int = 0, frame_every: int = 0, grid=None,
                  buffer: int = 65536, frame_buffer: int = 64, geometry: Geometry | None = None,
-                 extrema: bool = True, guard: bool = True):
+                 extrema: bool = True, guard: bool = True, pairs=None):
         self.rate = check_positive("rate", rate, allow_zero=True)
         self.geometry = p = geometry or Geometry.of(system)
         self.system, self.settings = system, settings
@@ -178,7 +181,7 @@ class Runner:
         self.image = np.zeros((n, d), np.int64)
         self.ref = self.pos.copy()
         self.vector = settings.uses_vector_kernel(d, p.alpha) and not _VECTOR_FAILED
-        self.pi, self.pj = self._first_list()
+        self.pi, self.pj = self._first_list() if pairs is None else pairs
         self.vel = np.zeros((n, d))
         self.drprev = np.zeros((n, d))
         self.e_wall, self.stride, self.frame_every, self.extrema = float(e_wall), int(stride), int(frame_every), extrema

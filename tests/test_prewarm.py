@@ -67,3 +67,19 @@ def test_a_cancelled_prewarm_stops(monkeypatch):
     assert pre is not None
     pre.cancel()
     assert pre.proc.returncode is not None
+
+
+@pytest.mark.parametrize("n, phi", [(6, 1.0), (12, 0.9)])
+def test_the_prewarms_first_list_is_the_list_builds(n, phi):
+    """The second process's first Verlet list (NumPy, so that it compiles no list build before the loop)
+    holds the pairs of ``simcore.cells.build_pairs``."""
+    import numpy as np
+
+    from simcore.cells import build_pairs
+    from simcore.system import build_system
+
+    s = build_system(SystemParams(n=n, phi=phi, seed=2))
+    pi, pj = prewarm._pairs(s, 0.6)
+    qi, qj = build_pairs(s.pos, s.radius, s.L, 0.6, s.role.astype(np.int8))
+    assert pi.dtype == qi.dtype == np.int64
+    assert set(zip(pi.tolist(), pj.tolist())) == {(min(a, b), max(a, b)) for a, b in zip(qi.tolist(), qj.tolist())}
