@@ -635,8 +635,12 @@ def frontier(paths, out):
             head = [fh.readline(), fh.readline()]
             cols = fh.readline().strip().split(",")
             data = [dict(zip(cols, line.rstrip("\n").split(","))) for line in fh]
-        phi = float(head[1].split("phi=")[1].split(";")[0])
-        check = next(float(r["err_sigma_final"]) for r in data if r["scheme"].startswith("reference-check"))
+        checks = [float(r["err_sigma_final"]) for r in data
+                  if r["scheme"].startswith("reference-check") and r.get("err_sigma_final")]
+        if "phi=" not in head[1] or "err_sigma_final" not in cols or not checks:
+            raise SystemExit(f"{path}: not a step-strain CSV of this script (no phi, final-stress errors or "
+                             "reference check)")
+        phi, check = float(head[1].split("phi=")[1].split(";")[0]), checks[0]
         runs = [(r["scheme"], float(r["parameter"]), float(r["wall_s"]), float(r["err_sigma_final"]))
                 for r in data if not r["scheme"].startswith("reference") and r.get("err_sigma_final")]
         ours = [r for r in runs if not r[0].startswith("scipy-")]

@@ -93,10 +93,10 @@ def jit_glue(fn):
 
 
 def jit_inner(fn):
-    """Like :func:`jit`, without an on-disk cache of its own: for a generic kernel (the time loop, the list
-    build) whose callers are cached, one per backend.  numba's cache index of a function names the types of
-    every specialisation it holds, and reading it imports their modules; kept apart, the scalar entry
-    points' indexes never name (so never import) the vector backend's types."""
+    """Like :func:`jit`, without an on-disk cache of its own: for a kernel that is compiled only into cached
+    callers (a loop's steps, the generic list build), so the cache holds it once, inside them.  numba's cache
+    index of a function names the types of every specialisation it holds, and reading it imports their
+    modules; a kernel cached apart would name the scalar and the vector types in one index."""
     return numba.njit(**NJIT_INNER)(fn)
 
 
@@ -109,9 +109,9 @@ def rebind(fn, name, **names):
     """
     g = dict(fn.__globals__)
     g.update(names)
-    f = types.FunctionType(fn.__code__.replace(co_name=name, co_qualname=name), g, name, fn.__defaults__,
-                           fn.__closure__)
-    f.__qualname__, f.__module__, f.__doc__ = name, fn.__module__, fn.__doc__
+    code = fn.__code__.replace(co_name=name, **({"co_qualname": name} if sys.version_info >= (3, 11) else {}))
+    f = types.FunctionType(code, g, name, fn.__defaults__, fn.__closure__)
+    f.__qualname__, f.__module__, f.__doc__ = name, fn.__module__, fn.__doc__  # numba names and caches by these
     return f
 
 

@@ -6,17 +6,15 @@ names of :mod:`simcore.steppers` (``build_list``, ``refresh``, ``evaluate``,
 ``advance``); :func:`loop_for` copies them with those names bound to the
 functions of one stepper class (its module's ``IMPL`` and ``BUILD_PAIRS``) and
 compiles the copies: each stepper class has its own compiled loop, cached on its
-own (``run_loop_<class>``), and a run compiles only the stepper it uses.  The
+own (``run_loop_<module>_<class>``), and a run compiles only the stepper it uses.  The
 stepper's glue is inlined into its loop once, at numba's untyped IR level.
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from .cells import build_pairs, copy_into, rebuild_due, wrap
-from . import config
-from .config import NJIT, NJIT_INNER, jit_glue, rebind
+from .config import jit, jit_glue, jit_inner, rebind
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
 from .stability import unstable
@@ -160,21 +158,24 @@ def _build_list(scheme, pos, radius, L, skin, group):
 def loop_for(cls):
     """The compiled time loop of the stepper class ``cls`` (made once per process).
 
-    :func:`run_loop` (cached, ``run_loop_<class>``) inlining :func:`loop`, which
+    :func:`run_loop` (cached, ``run_loop_<module>_<class>``) inlining :func:`loop`, which
     inlines :func:`_refresh_list` and calls :func:`_steps` (compiled into it, not
     cached apart), with ``build_list``, ``refresh``, ``evaluate`` and ``advance``
     bound to the class's functions (:func:`simcore.steppers.functions`).
     """
     key = (cls.__module__, cls.__name__)
     if key not in _LOOPS:
+        if any(n == cls.__name__ for _, n in _LOOPS):
+            raise RuntimeError(f"two stepper classes named {cls.__name__}: loops() and the compile notices "
+                               "name a loop by its class")
         pairs, ref_fn, eval_fn, adv_fn = functions(cls)
-        name = cls.__name__
+        # numba files a cached function under its name: the module's last part keeps the names apart
+        name = f"{cls.__module__.rsplit('.', 1)[-1]}_{cls.__name__}"
         bl = jit_glue(rebind(_build_list, f"_build_list_{name}", build_pairs=pairs))
-        steps = numba.njit(**NJIT_INNER)(rebind(_steps, f"_steps_{name}", evaluate=eval_fn, advance=adv_fn))
+        steps = jit_inner(rebind(_steps, f"_steps_{name}", evaluate=eval_fn, advance=adv_fn))
         rl = jit_glue(rebind(_refresh_list, f"_refresh_list_{name}", build_list=bl))
         lp = jit_glue(rebind(loop, f"loop_{name}", refresh=ref_fn, _steps=steps, _refresh_list=rl))
-        numba.config.CACHE_DIR = config.CACHE_DIR
-        _LOOPS[key] = numba.njit(**NJIT)(rebind(run_loop, f"run_loop_{name}", loop=lp))
+        _LOOPS[key] = jit(rebind(run_loop, f"run_loop_{name}", loop=lp))
     return _LOOPS[key]
 
 

@@ -96,10 +96,17 @@ def beside(params, settings):
         pre.wait()
 
 
+#: the largest system whose first list :func:`_pairs` builds (its NumPy arrays grow as the square of the size)
+NUMPY_PAIRS_MAX = 2000
+
+
 def _pairs(system, skin):
     """All pairs within ``R_i + R_j + skin`` (minimum image along the periodic axes), ``i < j``, without the
-    wall-wall pairs: a list of ``simcore.cells.build_pairs``' form, by NumPy (the prewarm's system is small)."""
+    wall-wall pairs: a list of ``simcore.cells.build_pairs``' form, by NumPy; None above
+    :data:`NUMPY_PAIRS_MAX` bubbles (the run's list builder makes the first list)."""
     pos, r, L = system.pos, system.radius, system.L
+    if pos.shape[0] > NUMPY_PAIRS_MAX:
+        return None
     d = pos[None, :, :] - pos[:, None, :]
     periodic = np.arange(pos.shape[1]) != 1
     d[..., periodic] -= L * np.round(d[..., periodic] / L)
@@ -120,7 +127,8 @@ def compile_loop(job: dict) -> None:
     settings = IntegratorSettings(**job["settings"])
     system = build_system(params)
     # the rate is a value, not a type: one loop serves every rate.  The first list comes from NumPy: the list
-    # build is compiled last, inside the loop, by when the equilibration has put it in the cache
+    # build is compiled last, inside the loop, by when the equilibration has put it in the cache (a system
+    # too large for _pairs compiles it first, as a run does)
     runner = Runner(system, settings, rate=1e-3, stride=1000, frame_every=10**18, guard=False,
                     pairs=_pairs(system, settings.skin))
     try:

@@ -135,6 +135,17 @@ def _compile_failure(exc) -> bool:
     return False
 
 
+def _checked_pairs(pairs, n):
+    """``pairs = (pi, pj)`` as contiguous int64 arrays, or a ValueError: equal lengths, ``0 <= pi, pj < n``,
+    no pair of a bubble with itself."""
+    pi, pj = (np.ascontiguousarray(a, dtype=np.int64) for a in pairs)
+    if pi.ndim != 1 or pj.shape != pi.shape:
+        raise ValueError(f"pairs must be two 1-D arrays of one length, got shapes {pi.shape} and {pj.shape}")
+    if pi.size and (min(pi.min(), pj.min()) < 0 or max(pi.max(), pj.max()) >= n or np.any(pi == pj)):
+        raise ValueError(f"pairs must hold distinct bubbles in [0, {n})")
+    return pi, pj
+
+
 class Runner:
     """Owns the dynamical state of one system and advances it chunk by chunk.
 
@@ -181,7 +192,7 @@ class Runner:
         self.image = np.zeros((n, d), np.int64)
         self.ref = self.pos.copy()
         self.vector = settings.uses_vector_kernel(d, p.alpha) and not _VECTOR_FAILED
-        self.pi, self.pj = self._first_list() if pairs is None else pairs
+        self.pi, self.pj = self._first_list() if pairs is None else _checked_pairs(pairs, n)
         self.vel = np.zeros((n, d))
         self.drprev = np.zeros((n, d))
         self.e_wall, self.stride, self.frame_every, self.extrema = float(e_wall), int(stride), int(frame_every), extrema

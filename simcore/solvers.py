@@ -218,8 +218,9 @@ def _blocks_matvec_pairs_2d(x, y, ci, cj, ck, mc, hh):
 
     ``y_i`` is summed in registers over each run of pairs with the same ``ci``
     (the lists hold them together) and stored once per run: no other pair of
-    the run touches ``y_i``, so the sums are those of one update per pair in
-    list order, to the bit, without a chain of stores and loads through ``y_i``.
+    the run touches ``y_i`` (``cj != ci`` for every pair, and ``x`` is not
+    ``y``), so the sums are those of one update per pair in list order, to the
+    bit, without a chain of stores and loads through ``y_i``.
     """
     k = 0
     while k < mc:

@@ -83,3 +83,23 @@ def test_the_prewarms_first_list_is_the_list_builds(n, phi):
     qi, qj = build_pairs(s.pos, s.radius, s.L, 0.6, s.role.astype(np.int8))
     assert pi.dtype == qi.dtype == np.int64
     assert set(zip(pi.tolist(), pj.tolist())) == {(min(a, b), max(a, b)) for a, b in zip(qi.tolist(), qj.tolist())}
+
+
+def test_a_run_refuses_a_malformed_first_list(monkeypatch):
+    """``Runner(pairs=...)`` takes a list of ``build_pairs``' form and refuses anything else before any step."""
+    import numpy as np
+
+    from simcore.runner import Runner
+    from simcore.system import build_system
+
+    s = build_system(SystemParams(n=4, seed=1))
+    good = prewarm._pairs(s, 0.3)
+    r = Runner(s, IntegratorSettings(integrator="euler", kernel="scalar"), rate=1e-3,
+               pairs=(good[0].astype(np.int32), good[1].tolist()))
+    assert r.pi.dtype == r.pj.dtype == np.int64 and np.array_equal(r.pi, good[0])
+    n = s.pos.shape[0]
+    for bad in [(good[0], good[1][:-1]), (good[0], good[1] + n), (good[0], good[0]), (-good[0] - 1, good[1])]:
+        with pytest.raises(ValueError, match="pairs"):
+            Runner(s, IntegratorSettings(integrator="euler", kernel="scalar"), rate=1e-3, pairs=bad)
+    monkeypatch.setattr(prewarm, "NUMPY_PAIRS_MAX", n - 1)  # a larger system: the run's builder makes the list
+    assert prewarm._pairs(s, 0.3) is None

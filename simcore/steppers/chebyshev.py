@@ -273,8 +273,8 @@ def stage_coefficients(m, out):
 def rkc_attempt(s, pos, pi, pj, prm, h):
     """One try of a step of size ``h``: ``(stages, error, largest move)``; ``s.dr`` the step, ``s.f2`` its forces.
 
-    The stepper's arrays are read once, before the stages (glue: each field read from the named tuple is a
-    reference counted where it is read)."""
+    The stepper's arrays are read from its named tuple once, before the stages (numba counts a reference
+    for each read), and handed to the glue of :func:`_finish` one by one."""
     n = pos.shape[0]
     nb = prm.nb
     f, f2, pos2, radius, sinv, bxx, kp = s.f, s.f2, s.pos2, s.radius, s.sinv, s.bxx, s.kp

@@ -503,8 +503,8 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
 
 
 def control_with(try_fn, name):
-    """:func:`control` with its ``attempt`` bound to the stepper's try ``try_fn``, as glue (one copy per
-    stepper class, so the try is inlined or called directly, never resolved by type)."""
+    """:func:`control` with its ``attempt`` bound to the stepper's try ``try_fn``, as glue: one copy per
+    stepper class, which calls its try directly."""
     return jit_glue(rebind(control, f"control_{name}", attempt=try_fn))
 
 
