@@ -105,6 +105,24 @@ def test_the_kept_forces_are_the_forces_at_the_positions(foam):
         np.testing.assert_allclose(r.scheme.f, f, rtol=0, atol=1e-14)
 
 
+def test_the_kept_margin_is_the_margin_at_the_positions(foam):
+    """The list margin an accepted step keeps for the next one (``cache[5]``, valid while ``cache[0] == 1``) is
+    the margin at the step's end, to the bit."""
+    from simcore.cells import list_margin
+
+    r = Runner(foam, IntegratorSettings(integrator="rkc", tol=1e-5), rate=1e-3)
+    kept = 0
+    for _ in range(40):
+        r.advance(steps=7)
+        c, st = r.scheme.cache, r.state
+        if c[0] == 1.0:
+            kept += 1
+            fresh = list_margin(r.pos, r.ref, st["strain"][0] - st["strain_ref"][0], r.geometry.H, r.settings.skin,
+                                r.scheme.ycut)
+            assert c[5] == fresh
+    assert kept > 20
+
+
 def test_bits_do_not_depend_on_the_chunking(foam):
     """The spectral radius is estimated again at each chunk's start: from the same inputs, to the same bits."""
     def run(chunks):

@@ -21,7 +21,8 @@ largest bubble's length and held to ``tol`` by the step control of
 :func:`simcore.steppers.rosenbrock.control` (rejections, PI control, the limit on every stage's
 move that keeps it on a valid list, the rebuild when the list is used up).  ``g(r_{n+1})`` is
 the next step's ``g(r_n)``: the forces of an accepted step are kept and the next evaluation
-reuses them, so a step costs ``m`` force passes.
+reuses them, so a step costs ``m`` force passes; so is the list margin after its move the next
+step's starting margin (``cache``: the kept flag, energy, overlap, stress, pressure, margin).
 
 ``rho`` is estimated once per Verlet list (after each build, and at each chunk's start) at the
 positions of the build (``ref``, which a checkpoint holds), so a run's bits do not depend on how
@@ -62,7 +63,7 @@ def new(n, nb, vel, drprev, radius):
     z = lambda: np.zeros((n, 2))  # noqa: E731
     b = lambda: np.zeros(nb)  # noqa: E731
     return MFRKC(z(), z(), z(), z(), drprev, vel, z(), np.zeros((3, n, 2)), z(), np.zeros(0), b(), b(), b(), b(),
-                 b(), np.zeros((3, 0)), radius, 0.0, np.zeros(5), np.array([0.0, 0.0, -1.0]),
+                 b(), np.zeros((3, 0)), radius, 0.0, np.zeros(6), np.array([0.0, 0.0, -1.0]),
                  np.zeros((4, MAX_STAGES + 1)), z())
 
 
@@ -78,7 +79,7 @@ def rkc_refresh(s, pos, radius, pi, pj, prm):
     s.rho[1] = 0.0
     return MFRKC(s.f, s.f2, s.g0, s.dr, s.drprev, s.vel, s.k0, s.work, s.pos2,
                  inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)),
-                 radius, 2.0 * radius.max() + prm.skin, np.zeros(5), s.rho, s.coef, s.pvec)
+                 radius, 2.0 * radius.max() + prm.skin, np.zeros(6), s.rho, s.coef, s.pvec)
 
 
 @jit_glue
@@ -366,6 +367,6 @@ def rkc_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     return status, h, due, swapped
 
 
-_control = control_with(rkc_attempt, "MFRKC")
+_control = control_with(rkc_attempt, "MFRKC", keeps_margin=True)
 
 IMPL = {"MFRKC": (rkc_refresh, rkc_evaluate, rkc_advance)}

@@ -463,7 +463,12 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
     next step back."""
     rec = st[0]
     quarter = 0.25 * prm.skin
-    margin = list_margin(pos, ref, rec.strain - rec.strain_ref, prm.H, prm.skin, s.ycut)
+    margin = -1.0
+    if KEEPS_MARGIN:  # the last step's margin after its move, while its list and forces are kept
+        if s.cache[0] == 1.0:
+            margin = s.cache[5]
+    if margin < 0.0:
+        margin = list_margin(pos, ref, rec.strain - rec.strain_ref, prm.H, prm.skin, s.ycut)
     copy_into(s.k0, s.vel)
     rejected = False
     while True:
@@ -496,16 +501,25 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
         return status, h, -1, False
     v = big / h
     margin = list_margin(pos, ref, rec.strain + prm.rate * h - rec.strain_ref, prm.H, prm.skin, s.ycut)
+    if KEEPS_MARGIN:  # the next step's starting margin, to the bit (the loop adds the same rate h to the strain)
+        s.cache[5] = margin
     due = 1 if _margin_step(v, margin, prm, s.ycut) < min(hn, _quarter_step(v, quarter)) else 0
     if not clipped:  # the next step too fits the list it will run on
         rec.h = _fitting_step(hn, v, 0.5 * prm.skin if due == 1 else margin, quarter, prm, s.ycut)
     return RUNNING, h, due, False
 
 
-def control_with(try_fn, name):
+#: whether a stepper keeps the margin of its last step (:func:`control_with`; rebound per stepper class)
+KEEPS_MARGIN = False
+
+
+def control_with(try_fn, name, keeps_margin=False):
     """:func:`control` with its ``attempt`` bound to the stepper's try ``try_fn``, as glue: one copy per
-    stepper class, which calls its try directly."""
-    return jit_glue(rebind(control, f"control_{name}", attempt=try_fn))
+    stepper class, which calls its try directly.  ``keeps_margin``: the stepper's ``cache`` holds in
+    ``[5]`` the list margin after each accepted step, valid while ``cache[0] == 1`` (the stepper sets that
+    flag after a step that keeps its list, and its ``refresh`` clears it), so the next step starts from it
+    instead of computing it again."""
+    return jit_glue(rebind(control, f"control_{name}", attempt=try_fn, KEEPS_MARGIN=bool(keeps_margin)))
 
 
 _control_sparse = control_with(sparse_attempt, "ROS2")
