@@ -2,9 +2,9 @@
 
 The loop is written once, as the Python functions :func:`run_loop`, :func:`loop`,
 :func:`_steps` and :func:`_refresh_list`.  They call a scheme's functions by the
-names of :mod:`simcore.steppers` (``build_list``, ``refresh``, ``evaluate``,
-``advance``); :func:`loop_for` copies them with those names bound to the
-functions of one stepper class (its module's ``IMPL`` and ``BUILD_PAIRS``) and
+names of :mod:`simcore.steppers` (``refresh``, ``evaluate``, ``advance``) and
+the list build by ``build_pairs``; :func:`loop_for` copies them with those names
+bound to the functions of one stepper class (its module's ``IMPL`` and ``BUILD_PAIRS``) and
 compiles the copies: each stepper class has its own compiled loop, cached on its
 own (``run_loop_<module>_<class>``), and a run compiles only the stepper it uses.  The
 stepper's glue is inlined into its loop once, at numba's untyped IR level.
@@ -18,18 +18,19 @@ from .config import jit, jit_glue, jit_inner, rebind
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
 from .stability import unstable
-from .steppers import advance, build_list, evaluate, functions, refresh
+from .steppers import advance, evaluate, functions, refresh
 
 # status codes of run_loop
 RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED, UNSTABLE = 0, 1, 2, 3, 4, 5
 
 
-def _refresh_list(scheme, pos, image, ref, radius, group, prm, st):
-    """Wrap the periodic axes, rebuild the Verlet list and take ``pos`` as its reference."""
+def _refresh_list(pos, image, ref, radius, group, prm, st):
+    """Wrap the periodic axes, rebuild the Verlet list (by ``build_pairs``, the stepper class's builder in each
+    loop's copy) and take ``pos`` as its reference."""
     s = st[0]
     s.strain_ref = s.strain
     wrap(pos, image, prm.L)
-    pi, pj = build_list(scheme, pos, radius, prm.L, prm.skin, group)
+    pi, pj = build_pairs(pos, radius, prm.L, prm.skin, group)
     copy_into(ref, pos)
     s.rebuilds += 1
     return pi, pj
@@ -84,7 +85,7 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
         # the rebuild a step asked for, before the next steps test the buffers (a stepper's verdict must not
         # be lost when they fill); after the steps in the source, so numba compiles the list build (which the
         # equilibration also compiles, in the first run's other process) last
-        pi, pj = _refresh_list(scheme, pos, image, ref, radius, group, prm, st)
+        pi, pj = _refresh_list(pos, image, ref, radius, group, prm, st)
         scheme = refresh(scheme, pos, radius, pi, pj, prm)
         due = 0
     if flips % 2 == 1:
@@ -150,17 +151,12 @@ def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, yc
 _LOOPS = {}
 
 
-def _build_list(scheme, pos, radius, L, skin, group):
-    """``build_list`` of a loop: the stepper class's list builder (``build_pairs``, bound by :func:`loop_for`)."""
-    return build_pairs(pos, radius, L, skin, group)
-
-
 def loop_for(cls):
     """The compiled time loop of the stepper class ``cls`` (made once per process).
 
     :func:`run_loop` (cached, ``run_loop_<module>_<class>``) inlining :func:`loop`, which
     inlines :func:`_refresh_list` and calls :func:`_steps` (compiled into it, not
-    cached apart), with ``build_list``, ``refresh``, ``evaluate`` and ``advance``
+    cached apart), with ``build_pairs``, ``refresh``, ``evaluate`` and ``advance``
     bound to the class's functions (:func:`simcore.steppers.functions`).
     """
     key = (cls.__module__, cls.__name__)
@@ -171,9 +167,8 @@ def loop_for(cls):
         pairs, ref_fn, eval_fn, adv_fn = functions(cls)
         # numba files a cached function under its name: the module's last part keeps the names apart
         name = f"{cls.__module__.rsplit('.', 1)[-1]}_{cls.__name__}"
-        bl = jit_glue(rebind(_build_list, f"_build_list_{name}", build_pairs=pairs))
         steps = jit_inner(rebind(_steps, f"_steps_{name}", evaluate=eval_fn, advance=adv_fn))
-        rl = jit_glue(rebind(_refresh_list, f"_refresh_list_{name}", build_list=bl))
+        rl = jit_glue(rebind(_refresh_list, f"_refresh_list_{name}", build_pairs=pairs))
         lp = jit_glue(rebind(loop, f"loop_{name}", refresh=ref_fn, _steps=steps, _refresh_list=rl))
         _LOOPS[key] = jit(rebind(run_loop, f"run_loop_{name}", loop=lp))
     return _LOOPS[key]

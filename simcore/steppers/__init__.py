@@ -18,7 +18,7 @@ A stepper module may also name ``BUILD_PAIRS``, the Verlet-list builder its
 loop uses (the vector steppers test the candidates in lanes); the others use
 :func:`simcore.cells.build_pairs`.  Every builder gives the same list.
 
-:func:`simcore.loop.loop_for` binds the loop's calls of ``build_list``,
+:func:`simcore.loop.loop_for` binds the loop's calls of its list builder,
 ``refresh``, ``evaluate`` and ``advance`` to a class's functions
 (:func:`functions`, which imports the stepper's module only then) and compiles
 one loop per class, cached apart; the stepper's glue is inlined into it.
@@ -41,11 +41,6 @@ def functions(cls):
 
     mod = importlib.import_module(cls.__module__)
     return (getattr(mod, "BUILD_PAIRS", build_pairs),) + tuple(mod.IMPL[cls.__name__])
-
-
-def build_list(scheme, pos, radius, L, skin, group):
-    """The Verlet list of the scheme's loop (bound by :func:`simcore.loop.loop_for`)."""
-    raise NotImplementedError
 
 
 def refresh(scheme, pos, radius, pi, pj, prm):
