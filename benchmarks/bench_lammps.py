@@ -88,54 +88,96 @@ def _ns_per_particle_step(lmp, steps, n, dt):
     return wall / steps / n * 1e9
 
 
-def lammps_scene(lammps, system, steps, dt, rate, types=8):
-    """LAMMPS ns per particle-step on one of this project's equilibrated systems.
-
-    The same positions in the same box (x periodic, y bounded), the radii in ``types`` classes of
-    equal count (each pair's cutoff ``R_a + R_b`` of its classes' mean radii, ``harmonic/cut`` with
-    ``k = 1 / (2 (R_a + R_b))``: the force ``xi / (R_a + R_b)`` of Eq. 1), the bulk stepped by
-    ``fix brownian ... rng none`` (``r += dt F``), the walls moved by ``fix move`` at ``-+ rate H / 2``.
-    LAMMPS has no mean-field drag against the affine flow, so the bulk follows the walls only
-    through the contacts: the cost of a step is the same, the trajectory is not.
-    """
+def _lammps_system(lammps, system, cls, rc):
+    """A LAMMPS instance holding ``system``: the same positions in the same box (x periodic, y bounded), atom
+    ``k`` of type ``cls[k] + 1``, each pair of types with cutoff ``rc[a] + rc[b]`` and ``harmonic/cut``
+    ``k = 1 / (2 (rc_a + rc_b))`` (the force ``xi / (R_a + R_b)`` of Eq. 1); the groups ``bulk``, ``bottom``,
+    ``top`` and ``walls``, the wall-wall pairs excluded (the model has none)."""
     pos, R, nb, nw = system.pos, system.radius, system.n_bulk, system.n_wall
-    order = np.argsort(R, kind="stable")
-    cls = np.empty(R.size, np.int64)
-    cls[order] = np.arange(R.size) * types // R.size
-    rc = np.array([R[cls == a].mean() for a in range(types)])
     L, H = system.L, system.H
     lmp = lammps.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
     lmp.commands_string(f"""
 units lj
 dimension 2
 atom_style atomic
+atom_modify map array
 boundary p f p
 region box block 0 {L} {-3.0} {H + 3.0} -0.5 0.5
-create_box {types} box
+create_box {rc.size} box
 mass * 1.0
 pair_style harmonic/cut
 """)
-    for a in range(types):
-        for b in range(a, types):
-            cut = rc[a] + rc[b]
-            lmp.command(f"pair_coeff {a + 1} {b + 1} {0.5 / cut} {cut}")
+    lmp.commands_list([f"pair_coeff {a + 1} {b + 1} {0.5 / (rc[a] + rc[b])} {rc[a] + rc[b]}"
+                       for a in range(rc.size) for b in range(a, rc.size)])
     x = np.zeros((R.size, 3))
     x[:, 0] = np.mod(pos[:, 0], L)
     x[:, 1] = pos[:, 1]
     lmp.create_atoms(R.size, list(range(1, R.size + 1)), [int(c) + 1 for c in cls], x.ravel().tolist())
-    v = 0.5 * rate * H
     lmp.commands_string(f"""
 neighbor 0.3 bin
 neigh_modify every 1 delay 0 check yes
 group bulk id 1:{nb}
 group bottom id {nb + 1}:{nb + nw}
 group top id {nb + nw + 1}:{nb + 2 * nw}
+group walls union bottom top
+neigh_modify exclude group walls walls
 fix 1 bulk brownian 1.0 1234 gamma_t 1.0 rng none
+""")
+    return lmp
+
+
+def lammps_scene(lammps, system, steps, dt, rate, types=8):
+    """LAMMPS ns per particle-step on one of this project's equilibrated systems.
+
+    :func:`_lammps_system` with the radii in ``types`` classes of equal count (each class's mean radius),
+    the bulk stepped by ``fix brownian ... rng none`` (``r += dt F``), the walls moved by ``fix move`` at
+    ``-+ rate H / 2``.  LAMMPS has no mean-field drag against the affine flow, so the bulk follows the
+    walls only through the contacts: the cost of a step is the same, the trajectory is not.
+    """
+    R = system.radius
+    order = np.argsort(R, kind="stable")
+    cls = np.empty(R.size, np.int64)
+    cls[order] = np.arange(R.size) * types // R.size
+    rc = np.array([R[cls == a].mean() for a in range(types)])
+    lmp = _lammps_system(lammps, system, cls, rc)
+    v = 0.5 * rate * system.H
+    lmp.commands_string(f"""
 fix 2 bottom move linear {-v} 0 0
 fix 3 top move linear {v} 0 0
 fix 4 all enforce2d
 """)
     return _ns_per_particle_step(lmp, steps, R.size, dt)
+
+
+def lammps_relaxation(lammps, system, dt, times):
+    """LAMMPS' explicit Euler on a relaxation with the walls held: the bulk positions at each of ``times``.
+
+    At rate 0 the mean-field drag has no affine flow to drag against, so ``fix brownian ... rng none``
+    on the bulk (``r += dt F``) is this project's 'euler' step: one atom type per bubble
+    (:func:`_lammps_system` with the exact radii), the walls not integrated.  Each output time is reached
+    exactly, by steps of ``dt`` and one shorter last step, as ``simcore.runner.Runner.advance(until=t)``
+    does.  Returns (wall seconds of LAMMPS' ``run`` commands, steps, the bulk positions (nb, 2) at each
+    time, wrapped into the box).
+    """
+    nb = system.n_bulk
+    lmp = _lammps_system(lammps, system, np.arange(system.radius.size), system.radius)
+    lmp.commands_string(f"fix 4 all enforce2d\nthermo 0\ntimestep {dt}\n")
+    wall, steps, t, out = 0.0, 0, 0.0, []
+    for target in times:
+        full = int(math.floor((target - t) / dt * (1.0 + 1e-12)))
+        rest = target - (t + full * dt)
+        cmds = ([f"run {full} post no"] if full > 0 else [])
+        cmds += [f"timestep {rest}", "run 1 post no", f"timestep {dt}"] if rest > 1e-12 * target else []
+        t0 = time.perf_counter()
+        for c in cmds:
+            lmp.command(c)
+        wall += time.perf_counter() - t0
+        steps += full + (1 if rest > 1e-12 * target else 0)
+        t = float(target)
+        x = np.ctypeslib.as_array(lmp.gather_atoms("x", 1, 3)).reshape(-1, 3)
+        out.append(x[:nb, :2].copy())
+    lmp.close()
+    return wall, steps, out
 
 
 def table1(args, lammps):

@@ -25,9 +25,16 @@ bound for the starting packing, ``simcore.runner.stable_step``), and
 of ``simcore.forces.jacobian_sparse`` (the same matrix assembled with array
 operations, :func:`bulk_jacobian`, checked against it) and LSODA given its
 dense form, rtol from 1e-3 down, ``atol = ATOL_FACTOR * rtol`` (length
-units); the BLAS runs on one thread.  The runner is
+units); the BLAS runs on one thread.  On the step scenes, where the walls are held
+and the mean-field drag has no affine flow to drag against, LAMMPS' explicit Euler
+(``lammps-euler``, ``fix brownian ... rng none`` with one atom type per bubble,
+``bench_lammps.lammps_relaxation``; the ``bench`` extra, left out when it is not
+installed) runs the same physics; each of its rows notes its largest position
+difference from this project's ``euler`` at the same step.  The sheared scenes
+have no LAMMPS rows: LAMMPS has no drag against the affine flow.  The runner is
 timed over its ``advance`` calls after a warm-up run of the same scheme; the
-solvers over their ``solve_ivp`` calls.  Runs under ``REPEAT_BELOW`` seconds
+solvers over their ``solve_ivp`` calls, LAMMPS over its ``run`` commands (each one's setup, about
+a millisecond, included).  Runs under ``REPEAT_BELOW`` seconds
 are timed three times (median).  All values of a run are taken at its
 output times: the runner stops there (``advance(until=t)``), ``solve_ivp``
 interpolates there (dense output) or restarts there (slow shear's t_pos).
@@ -111,6 +118,7 @@ def scheme_plan(kind, quick):
         plan = [("euler", dt) for dt in [0.5, 0.25, 0.1, 0.05][: 2 if quick else 4]]
         plan += [(s, dt) for s in ("trapezoid-block", "trapezoid-jacobi") for dt in fixed]
         plan += [("trapezoid", dt) for dt in ([1.0, 0.3, 0.1] if not quick else [1.0])]
+        plan += [("lammps-euler", dt) for dt in ([0.4, 0.25, 0.1] if not quick else [0.25])]
     else:
         fixed = [0.4, 0.2, 0.1, 0.05, 0.025] if not quick else [0.2, 0.1]
         plan = [(s, dt) for s in ("euler", "trapezoid-block", "trapezoid-jacobi") for dt in fixed]
@@ -381,16 +389,46 @@ def run_scipy(scene, system, e_wall, method, rtol, times):
                scipy_outputs(scene, sols, field, e_wall, times))
 
 
+def lammps_module():
+    """LAMMPS' Python module (the ``bench`` extra), or None when it is not installed."""
+    try:
+        from bench_lammps import load_lammps
+
+        return load_lammps()
+    except ImportError:
+        return None
+
+
+def run_lammps(system, e_wall, dt, times):
+    """LAMMPS' explicit Euler at ``dt`` on the step-strain relaxation (``bench_lammps.lammps_relaxation``):
+    timed over its ``run`` commands (median of three when short), the observables at the output times
+    evaluated by :meth:`Field.observe` outside the timing."""
+    from bench_lammps import lammps_relaxation
+
+    lammps, walls = lammps_module(), []
+    while True:
+        wall, steps, snaps = lammps_relaxation(lammps, system, dt, times)
+        walls.append(wall)
+        if len(walls) == 3 or walls[0] >= REPEAT_BELOW:
+            break
+    field = Field(system, 0.0)
+    obs = np.array([field.observe(t, y.ravel()) for t, y in zip(times, snaps)])
+    at = {"time": np.asarray(times, float), "energy": obs[:, 0] + e_wall, "stress": obs[:, 1]}
+    return Run("lammps-euler", dt, statistics.median(walls), steps, "", {"series": at, "at": at, "positions": snaps})
+
+
 def run_scheme(scene, system, e_wall, scheme, param, times):
     """Run ``scheme`` (a runner integrator or ``scipy-<method>``) at ``param``."""
     if scheme.startswith("scipy-"):
         return run_scipy(scene, system, e_wall, scheme[len("scipy-"):], param, times)
+    if scheme == "lammps-euler":
+        return run_lammps(system, e_wall, param, times)
     return run_runner(scene, system, e_wall, scheme, param, times)
 
 
 def warm_up(scene, system, e_wall, plan):
     """Compile every runner scheme of ``plan`` on a short run (the time loops are cached per stepper)."""
-    for scheme in dict.fromkeys(s for s, _ in plan if not s.startswith("scipy-")):
+    for scheme in dict.fromkeys(s for s, _ in plan if not s.startswith(("scipy-", "lammps-"))):
         r = Runner(system, settings_for(scheme, 0.05 if scheme not in ADAPTIVE_INTEGRATORS else 1e-5),
                    rate=scene.rate, e_wall=e_wall, strain0=scene.gamma, stride=1, guard=False)
         r.advance(until=2.0)
@@ -505,7 +543,10 @@ def context(scene):
 def runs_of(scene, ctx, log):
     """Run the references and the plan of ``scene``; returns (references, runs)."""
     system, e_wall, times = ctx["system"], ctx["e_wall"], ctx["times"]
-    plan = [(s, p) for s, p in scene.plan if p < ctx["bounds"].get(s, math.inf)]
+    plan = [(s, p) for s, p in scene.plan if p < ctx["bounds"].get("euler" if s == "lammps-euler" else s, math.inf)]
+    if any(s == "lammps-euler" for s, _ in plan) and lammps_module() is None:
+        print("  lammps-euler: LAMMPS is not installed (the bench extra), left out", flush=True)
+        plan = [(s, p) for s, p in plan if s != "lammps-euler"]
     warm_up(scene, system, e_wall, plan + list(scene.references))
     refs = []
     for scheme, p in scene.references:
@@ -515,7 +556,24 @@ def runs_of(scene, ctx, log):
     for scheme, p in plan:
         runs.append(run_scheme(scene, system, e_wall, scheme, p, times))
         log(runs[-1], refs[0])
+    check_lammps(runs, system.L)
     return refs, runs
+
+
+def check_lammps(runs, L):
+    """Note in each LAMMPS run's ``extra`` the largest bulk position difference, over its output times, from
+    this project's 'euler' at the same step (the same step, so rounding apart the same trajectory)."""
+    euler = {r.param: r for r in runs if r.scheme == "euler" and not r.failed}
+    for r in runs:
+        ours = euler.get(r.param)
+        if r.scheme != "lammps-euler" or r.failed or ours is None:
+            continue
+        diff = 0.0
+        for a, b in zip(r.out["positions"], ours.out["positions"]):
+            d = a - b
+            d[:, 0] -= L * np.round(d[:, 0] / L)
+            diff = max(diff, float(np.abs(d).max()))
+        r.extra = f"vs_euler_positions={diff:.2g};euler_steps={ours.steps}"
 
 
 def rows_of(scene, ctx, refs, runs):
@@ -627,8 +685,9 @@ def _fastest(rows, err):
 
 def frontier(paths, out):
     """From step-strain CSVs: at each error of :data:`FRONTIER_ERRORS`, the fastest run of this package and
-    the fastest of SciPy's solvers that reach it (final stress), their ratio, and whether the references
-    resolve that error (it is at least the reference check's own error); written to ``out``."""
+    the fastest of SciPy's solvers that reach it (final stress), their ratio, whether the references
+    resolve that error (it is at least the reference check's own error), and the fastest LAMMPS run that
+    reaches it; written to ``out``."""
     lines = []
     for path in paths:
         with open(path) as fh:
@@ -643,17 +702,19 @@ def frontier(paths, out):
         phi, check = float(head[1].split("phi=")[1].split(";")[0]), checks[0]
         runs = [(r["scheme"], float(r["parameter"]), float(r["wall_s"]), float(r["err_sigma_final"]))
                 for r in data if not r["scheme"].startswith("reference") and r.get("err_sigma_final")]
-        ours = [r for r in runs if not r[0].startswith("scipy-")]
+        ours = [r for r in runs if not r[0].startswith(("scipy-", "lammps-"))]
         scipy = [r for r in runs if r[0].startswith("scipy-")]
+        lammps = [r for r in runs if r[0].startswith("lammps-")]
         for err in FRONTIER_ERRORS:
-            a, b = _fastest(ours, err), _fastest(scipy, err)
+            a, b, c = _fastest(ours, err), _fastest(scipy, err), _fastest(lammps, err)
             ratio = b[2] / a[2] if a and b else math.nan
             cell = lambda r: f"{r[0]},{r[1]:g},{r[2]:.4g}" if r else ",,"  # noqa: E731
-            lines.append(f"{phi:g},{err:g},{cell(a)},{cell(b)},{ratio:.3g},{int(err >= check)},{check:.3g}")
+            lines.append(f"{phi:g},{err:g},{cell(a)},{cell(b)},{ratio:.3g},{int(err >= check)},{check:.3g},"
+                         f"{cell(c)}")
     with open(out, "w") as fh:
         fh.write(f"# CPU: {cpu_model()} (the CSVs': {', '.join(os.path.basename(p) for p in paths)})\n")
         fh.write("phi,err_sigma_final,ours,ours_parameter,ours_wall_s,scipy,scipy_parameter,scipy_wall_s,"
-                 "scipy_over_ours,resolved,reference_check_err\n")
+                 "scipy_over_ours,resolved,reference_check_err,lammps,lammps_parameter,lammps_wall_s\n")
         fh.write("\n".join(lines) + "\n")
     print(open(out).read())
 
