@@ -635,8 +635,8 @@ def plot(path, scene, rows):
         for k, s in enumerate(schemes):
             pts = [(r["wall_s"], r[col]) for r in rows if r["scheme"] == s and r.get(col, 0) > 0]
             if pts:
-                ax.plot(*zip(*pts), marker="os^vD<>ph*"[k % 10], ls="--" if s.startswith("scipy") else "-",
-                        label=s)
+                ax.plot(*zip(*pts), marker="os^vD<>ph*XP"[k % 12], color=plt.get_cmap("tab20")(k % 20),
+                        ls="--" if s.startswith(("scipy", "lammps")) else "-", label=s)
         ax.set(xscale="log", yscale="log", xlabel="wall time (s)", ylabel=col, title=f"{scene.name}: {col}")
         ax.grid(True, which="major", alpha=0.3)
     axes[0][0].legend(fontsize=7)
@@ -719,6 +719,25 @@ def frontier(paths, out):
     print(open(out).read())
 
 
+def replot(paths):
+    """Draw the figure of each of this script's CSVs again (no runs), beside the figures it writes."""
+    for path in paths:
+        with open(path) as fh:
+            facts = [fh.readline(), fh.readline()][1]
+            cols = fh.readline().strip().split(",")
+            rows = [dict(zip(cols, line.rstrip("\n").split(","))) for line in fh]
+        name = facts.split("scene=")[1].split(";")[0]
+        for r in rows:
+            for k, v in r.items():
+                if k not in ("scheme", "extra") and v:
+                    r[k] = float(v)
+        scene = Scene(name, name.split("_")[0], 0, 0.0, 0.0, 0.0)
+        stem = os.path.splitext(os.path.basename(path))[0]
+        png = os.path.join(ROOT, "docs", "figures", stem + ".png")
+        plot(png, scene, rows)
+        print(f"wrote {png}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", choices=("step", "slow", "fast", "all"), default="all")
@@ -730,7 +749,12 @@ def main(argv=None):
     ap.add_argument("--frontier", nargs="+", metavar="CSV", default=None,
                     help="no runs: from these step-strain CSVs, the fastest of ours and of SciPy at each final-stress "
                          "error, into results/work_precision_frontier.csv")
+    ap.add_argument("--replot", nargs="+", metavar="CSV", default=None,
+                    help="no runs: draw the figures of these CSVs again, into docs/figures/<CSV name>.png")
     args = ap.parse_args(argv)
+    if args.replot:
+        replot(args.replot)
+        return
     if args.frontier:
         frontier(args.frontier, os.path.join(HERE, "results", "work_precision_frontier.csv"))
         return
