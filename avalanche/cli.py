@@ -45,6 +45,20 @@ def check_output_dir(path, what="output directory"):
         raise UsageError(f"cannot write {what} {path}: {here} is not a writable directory")
 
 
+def add_overwrite_argument(p) -> None:
+    """``--overwrite``: a reproduction replaces the tables and figures it finds in ``--out-dir`` only when given it."""
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the tables and figures of an earlier run in --out-dir (default: refuse)")
+
+
+def check_outputs(out_dir, names, overwrite):
+    """Refuse, before any work, to replace any of the files ``names`` in ``out_dir`` without ``--overwrite``."""
+    there = [os.path.join(out_dir, n) for n in names if os.path.exists(os.path.join(out_dir, n))]
+    if there and not overwrite:
+        more = f" (and {len(there) - 1} more of this command's outputs)" if len(there) > 1 else ""
+        raise UsageError(f"{there[0]} exists{more}; pass --overwrite to replace them, or choose another --out-dir")
+
+
 def check_scheduler(address, timeout=5.0):
     """Refuse, before any work, a Dask scheduler address where nothing listens (None and 'serial' pass)."""
     if address in (None, "serial"):
@@ -72,6 +86,7 @@ def add_sweep_arguments(p, figure: str) -> None:
     p.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default: one per core)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--no-figures", action="store_true", help=f"skip {figure}")
+    add_overwrite_argument(p)
 
 
 def check_sweep(args):
@@ -95,12 +110,19 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {message} (see '{self.prog} --help')\n")
 
 
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="avalanche",
         description="Durian's bubble model: simulate sheared foams, detect and fit avalanches.",
     )
-    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors (before the command)")
+    parser.add_argument("--version", action="version", version=f"avalanche {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name in COMMANDS:

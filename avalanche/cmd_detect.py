@@ -34,7 +34,8 @@ def register(subparsers) -> None:
     p.add_argument("run", help="run file (.h5)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument("-o", "--output", metavar="EVENTS",
-                   help="write the per-event table (.csv, or .parquet if pyarrow is installed)")
+                   help="write the per-event table (.csv, or .parquet if pyarrow is installed; its columns: "
+                        "docs/avalanches.md, \"The events table\")")
     p.add_argument("--overwrite", action="store_true", help="replace an existing EVENTS file")
     p.add_argument("--threshold-factor", type=float, default=DEFAULT_THRESHOLD_FACTOR,
                    metavar="F", help="noise floor factor c in c*eps*max|E|*sqrt(n_terms) "
@@ -53,8 +54,8 @@ def register(subparsers) -> None:
 
 def skip_strain(series: pd.DataFrame, strain: float) -> pd.DataFrame:
     """The rows with ``strain >= strain[0] + S`` (the steady-state window)."""
-    if strain < 0:
-        raise UsageError(f"--skip-strain must be >= 0, got {strain}")
+    if not (math.isfinite(strain) and strain >= 0):
+        raise UsageError(f"--skip-strain must be a finite number >= 0, got {strain}")
     if strain == 0:
         return series
     g = series["strain"].to_numpy(np.float64)
@@ -98,7 +99,10 @@ def _warn_if_not_table1(path, params) -> None:
     if protocol not in (None, "steady-shear"):
         print(f"warning: {name} is a {protocol} run; its energy drops are not the steady-shear events of "
               "Table I", file=sys.stderr)
-    if not params.get("complete", True):
+    if params.get("stopped"):
+        print(f"warning: {name} stopped at a failed step ({params['stopped']}); the numbers cover what it "
+              "recorded before it", file=sys.stderr)
+    elif not params.get("complete", True):
         print(f"warning: {name} is incomplete (interrupted or still running; continue it with avalanche "
               f"simulate --resume {name}); the numbers cover what it has recorded so far", file=sys.stderr)
 
@@ -129,8 +133,8 @@ def _pm(v, e, fmt):
 def run(args: argparse.Namespace) -> int:
     if args.bootstrap < 0:
         raise UsageError("--bootstrap must be >= 0")
-    if args.threshold_factor < 0:
-        raise UsageError("--threshold-factor must be >= 0")
+    if not (math.isfinite(args.threshold_factor) and args.threshold_factor >= 0):
+        raise UsageError(f"--threshold-factor must be a finite number >= 0, got {args.threshold_factor:g}")
     if args.output:
         check_output(args.output, "events table")
         if os.path.exists(args.output) and not args.overwrite:

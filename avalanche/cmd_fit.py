@@ -57,7 +57,22 @@ def register(subparsers) -> None:
     p.add_argument("--bins-per-decade", type=float, default=5.0, help="for the figure")
     p.add_argument("--json", action="store_true", help="print a JSON list instead of text")
     p.add_argument("--seed", type=int, default=12345, help="seed of the bootstraps (fixed by default: the same input prints the same intervals)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --figure file")
     p.set_defaults(func=run)
+
+
+def check_figure(path, overwrite):
+    """Refuse, before any work, a figure path that cannot be written, whose suffix matplotlib cannot draw,
+    or that exists without ``--overwrite``."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    check_output(path, "figure")
+    ext = os.path.splitext(path)[1][1:].lower()
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    if ext and ext not in kinds:
+        raise UsageError(f"figure {path}: matplotlib cannot write '.{ext}' files (it writes {', '.join(sorted(kinds))})")
+    if os.path.exists(path) and not overwrite:
+        raise UsageError(f"{path} exists; pass --overwrite to replace it")
 
 
 def _read_input(path: str, args) -> list[tuple[str, np.ndarray]]:
@@ -228,10 +243,18 @@ def run(args: argparse.Namespace) -> int:
             xmin = float(xmin)
         except ValueError:
             raise UsageError(f"--xmin must be a number or 'ks', got {args.xmin!r}") from None
+    if isinstance(xmin, float) and not (math.isfinite(xmin) and xmin > 0):
+        raise UsageError(f"--xmin must be a finite number > 0 or 'ks', got {args.xmin}")
     if not 0 < args.level < 1:
         raise UsageError("--level must lie in (0, 1)")
+    if args.bootstrap < 0 or args.gof < 0:
+        raise UsageError("--bootstrap and --gof must be >= 0")
+    if not (math.isfinite(args.threshold_factor) and args.threshold_factor >= 0):
+        raise UsageError(f"--threshold-factor must be a finite number >= 0, got {args.threshold_factor:g}")
+    if not (math.isfinite(args.bins_per_decade) and args.bins_per_decade > 0):
+        raise UsageError(f"--bins-per-decade must be a finite number > 0, got {args.bins_per_decade:g}")
     if args.figure:
-        check_output(args.figure, "figure")
+        check_figure(args.figure, args.overwrite)
     seen = {}
     for path in args.inputs:
         key = os.path.realpath(path)

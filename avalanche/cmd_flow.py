@@ -26,7 +26,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError, add_sweep_arguments, check_sweep
+from .cli import UsageError, add_sweep_arguments, check_outputs, check_sweep
 
 __all__ = ["register", "run", "flow_tasks", "rate_settings", "DEFAULT_RATES"]
 
@@ -75,8 +75,24 @@ def _check(args):
         raise UsageError("--stresses and --stress-time must be positive")
     if any(a < 1 for a in args.aspect) or (args.dim == 3 and set(args.aspect) != {1}):
         raise UsageError("--aspect values must be integers >= 1 (1 in 3-D)")
+    fitted = sum(r <= args.fit_max_rate for r in set(rates))
+    if not fitted >= FIT_MIN_RATES:
+        raise UsageError(f"--fit-max-rate {args.fit_max_rate:g} leaves {fitted} of the {len(set(rates))} rates to fit; "
+                         f"the fits need at least {FIT_MIN_RATES}")
     check_sweep(args)
+    check_outputs(args.out_dir, outputs(args), args.overwrite)
     return sorted(set(rates))
+
+
+#: the fewest rates the command fits: the Bingham fit's two parameters and one degree of freedom
+FIT_MIN_RATES = 3
+
+
+def outputs(args) -> list[str]:
+    """The files the command writes into ``--out-dir``."""
+    sfx = _suffix(args.dim, args.drag)
+    names = [f"flow{sfx}.csv", f"flow_fits{sfx}.csv"] + ([f"flow_stress{sfx}.csv"] if args.stresses else [])
+    return names + ([] if args.no_figures else [f"fig7{sfx}.png"])
 
 
 def rate_settings(rate: float, dim: int, drag: str):

@@ -25,7 +25,7 @@ import pandas as pd
 
 from simcore.settings import StepDrive
 
-from .cli import UsageError, check_output_dir, check_scheduler
+from .cli import UsageError, add_overwrite_argument, check_output_dir, check_outputs, check_scheduler
 from .numfmt import fmt_pm
 from .progress import note
 
@@ -63,7 +63,14 @@ def register(subparsers) -> None:
                    help="also equilibrate N x N packings near phi_c and analyse their rigid "
                         "clusters (default 0: off)")
     p.add_argument("--no-figures", action="store_true", help="skip fig1/fig4/fig5.png")
+    add_overwrite_argument(p)
     p.set_defaults(func=run)
+
+
+def outputs(args) -> list[str]:
+    """The files the command writes into ``--out-dir``."""
+    names = ["melt.csv", "melt_fits.csv"] + ([] if args.no_figures else ["fig1.png", "fig4.png", "fig5.png"])
+    return names + (["melt_fractal.csv"] if args.fractal_n else [])
 
 
 def _check(args):
@@ -88,6 +95,7 @@ def _check(args):
     if args.fractal_n < 0:
         raise UsageError("--fractal-n must be >= 0")
     check_output_dir(args.out_dir)
+    check_outputs(args.out_dir, outputs(args), args.overwrite)
     check_output_dir(args.runs_dir, "runs directory")
     check_scheduler(args.scheduler)
 

@@ -24,7 +24,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError, add_sweep_arguments, check_sweep
+from .cli import UsageError, add_sweep_arguments, check_outputs, check_sweep
 
 __all__ = ["register", "run", "ramp_tasks", "analyse_ramp"]
 
@@ -54,6 +54,12 @@ def _check(args):
     if not (args.stress_step > 0 and args.strain_limit > 0):
         raise UsageError("--stress-step and --strain-limit must be positive")
     check_sweep(args)
+    check_outputs(args.out_dir, outputs(args), args.overwrite)
+
+
+def outputs(args) -> list[str]:
+    """The files the command writes into ``--out-dir``."""
+    return ["ramp.csv", "ramp_points.csv"] + ([] if args.no_figures else ["fig6.png"])
 
 
 def ramp_tasks(runs_dir, *, n, phi, w, seeds, seed0, stress_step, strain_limit, method, release=True):

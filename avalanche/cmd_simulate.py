@@ -8,6 +8,7 @@ import time
 
 from simcore.settings import (DEFAULT_DT, DEFAULT_TOL, INTEGRATORS, SLOW_RATE, IntegratorSettings as _I, RampDrive,
                               ShearDrive, StepDrive)
+from simcore.stability import SAFETY
 
 from .cli import UsageError, check_output
 from .progress import Progress
@@ -19,7 +20,8 @@ DEFAULTS = {"n": 12, "phi": 1.0, "w": 0.75, "dim": 2, "alpha": 2.0, "seed": 0, "
             "beta": _I.beta, "rate": ShearDrive.rate, "strain": ShearDrive.strain, "gamma": StepDrive.gamma,
             "t_end": StepDrive.t_end, "stress_step": RampDrive.stress_step, "strain_limit": RampDrive.strain_limit}
 SYSTEM = ("n", "phi", "w", "dim", "alpha", "seed")
-#: the options of the time-loop protocols (the stress ramp relaxes with FIRE and stores every static point)
+#: the options of the time-loop protocols (the stress ramp relaxes each stress level by its own overdamped
+#: steps, simcore.stress.RampSettings, and stores every static point)
 TIME_LOOP = ("drag", "integrator", "dt", "tol", "beta", "stride", "frame_every")
 #: protocol -> the options that only it takes
 OWN = {"steady-shear": ("rate", "strain"), "step-strain": ("gamma", "t_end"),
@@ -49,7 +51,7 @@ def register(sub):
                         f"rkc (error-controlled) at --rate <= {SLOW_RATE:g} and trapezoid-jacobi above in 2-D "
                         "mean-field, trapezoid otherwise (docs/numerics.md)")
     d.add_argument("--dt", type=_dt, default=None,
-                   help="step (tau_d), or 'auto': the default step lowered to 0.8 of the scheme's stability bound "
+                   help=f"step (tau_d), or 'auto': the default step lowered to {SAFETY:g} of the scheme's stability bound "
                         "where that is smaller; default " + ", ".join(f"{v} for {k}" for k, v in DEFAULT_DT.items())
                         + "; a step above the bound is refused (docs/numerics.md)")
     d.add_argument("--tol", type=float, default=None,
@@ -100,7 +102,8 @@ def _check_applicable(args):
         loop = [k for k in given if k in TIME_LOOP]
         if loop:
             raise UsageError(f"{_flags(loop)} {'does' if len(loop) == 1 else 'do'} not apply to stress-ramp "
-                             "(only to steady-shear and step-strain: the ramp relaxes with FIRE)")
+                             "(only to steady-shear and step-strain: the ramp relaxes each stress level by its own overdamped "
+                             "steps, not the time loop)")
     for k, v in DEFAULTS.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
@@ -158,6 +161,7 @@ def _inputs(args):
             RampDrive(args.stress_step, args.strain_limit)
             return params, None, None
         step = args.protocol == "step-strain"
+        StepDrive(args.gamma, args.t_end) if step else ShearDrive(args.rate, args.strain)  # before the settings use them
         auto = args.dt == "auto"
         settings = default_settings(args.dim, args.drag, protocol=args.protocol, gamma=args.gamma if step else None,
                                     rate=None if step else (ShearDrive.rate if args.rate is None else args.rate),
@@ -165,7 +169,6 @@ def _inputs(args):
                                     stability="auto" if auto else "check",
                                     **({"integrator": args.integrator} if args.integrator else {}))
         settings.check_dim(args.dim)
-        StepDrive(args.gamma, args.t_end) if step else ShearDrive(args.rate, args.strain)
         stride = args.stride if args.stride is not None else (0 if step else 1000)
         return params, settings, Recording(stride=stride, frame_every=args.frame_every)
     except (TypeError, ValueError) as exc:

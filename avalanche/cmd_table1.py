@@ -24,7 +24,7 @@ import numpy as np
 
 from simcore.settings import DEFAULT_DT, INTEGRATORS, SLOW_RATE, ShearDrive
 
-from .cli import UsageError, check_output_dir, check_scheduler
+from .cli import UsageError, add_overwrite_argument, check_output_dir, check_outputs, check_scheduler
 from .progress import note
 
 __all__ = ["register", "run", "TABLE1_TOL"]
@@ -75,7 +75,13 @@ def register(subparsers) -> None:
                    help="parametric-bootstrap replicates of the tau, x_c intervals (default 200)")
     p.add_argument("--seed", type=int, default=12345, help="seed of the bootstraps")
     p.add_argument("--no-figure", action="store_true", help="skip fig9.png")
+    add_overwrite_argument(p)
     p.set_defaults(func=run)
+
+
+def outputs(args) -> list[str]:
+    """The files the command writes into ``--out-dir``."""
+    return ["table1.csv", "table1_fits.csv"] + ([] if args.no_figure else ["fig9.png"])
 
 
 def _check(args):
@@ -99,6 +105,7 @@ def _check(args):
         raise UsageError("--skip-strain must be >= 0")
     settings = _settings(args)
     check_output_dir(args.out_dir)
+    check_outputs(args.out_dir, outputs(args), args.overwrite)
     check_output_dir(args.runs_dir, "runs directory")
     check_scheduler(args.scheduler)
     return settings

@@ -162,8 +162,8 @@ def compiling(what: str):
     first = not compiled(what)
     if first and not _HEADED:
         _HEADED.append(what)
-        print("simcore: compiling the numba kernels (first run of this checkout only, about a minute; "
-              f"cached in {CACHE_DIR})", file=sys.stderr, flush=True)
+        print("simcore: compiling numba kernels (once for each scheme and kernel a run first uses, up to a "
+              f"minute; cached in {CACHE_DIR})", file=sys.stderr, flush=True)
     _ANNOUNCED.add(what)
     if first:
         print(f"simcore: compiling {what}", file=sys.stderr, flush=True)

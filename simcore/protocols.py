@@ -139,6 +139,8 @@ class _Driver:
             except BlowUpError as err:
                 if err.partial is not None:
                     self._write(err.partial)  # keep everything recorded before the failing step
+                    # its checkpoint holds the failed step's state: the file says so, and a resume refuses it
+                    runfile.annotate(self.writer.path, {"stopped": f"{err}; its series are valid before step {err.valid_until}"})
                 raise
             self._write(out)
             dt = _time.perf_counter() - t0
@@ -248,6 +250,8 @@ def resume(path, progress=None):
         raise runfile.RunFileError(f"{path}: protocol {protocol!r} cannot be resumed")
     if params_attrs.get("complete"):
         raise runfile.RunFileError(f"{path} is already complete")
+    if params_attrs.get("stopped"):
+        raise runfile.RunFileError(f"{path} stopped at a failed step and cannot be resumed ({params_attrs['stopped']})")
     hol = params_attrs["h_over_l"]
     params = SystemParams(n=int(params_attrs["n"]), phi=float(params_attrs["phi"]), w=float(params_attrs["w"]),
                           dim=int(params_attrs["dim"]), alpha=float(params_attrs["alpha"]),

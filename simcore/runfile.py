@@ -20,7 +20,9 @@ contract that ``avalanche`` and ``analysis`` rely on)::
                                            pressure, strain (and protocol extras); all share
                                            one step/time pair (hard links, as H5MD allows)
     parameters/                attrs: every input, the package version, the protocol,
-                               schema = "bubblemodel-run/1", complete
+                               schema = "bubblemodel-run/1", complete; stopped (a run
+                               that ended at a failed step: why, and up to which step
+                               its series are valid)
     checkpoint/
         current                (1,) int64  the complete slot (0 or 1), -1 before the first
         slot0/, slot1/         attrs checkpoint_schema (int); one dataset per state array,

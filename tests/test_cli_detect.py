@@ -253,6 +253,18 @@ def test_detect_and_fit_print_the_same_errors_twice(tmp_path, capsys):
     ["table1", "--sizes", "6", "--out-dir", "AFILE/x"],
     ["table1", "--sizes", "6", "--scheduler", "tcp://127.0.0.1:1"],
     ["melt", "--scheduler", "127.0.0.1:1"],
+    ["table1", "--sizes", "6", "--out-dir", "DONE"],  # holds a table1.csv: --overwrite replaces it
+    ["melt", "--out-dir", "DONE"],
+    ["flow", "--fit-max-rate", "0"],
+    ["fit", "RUN", "--figure", "f.txt"],
+    ["fit", "RUN", "--figure", "AFILE"],  # exists: --overwrite replaces it
+    ["fit", "RUN", "--bins-per-decade", "0"],
+    ["fit", "RUN", "--bootstrap", "-1"],
+    ["fit", "RUN", "--gof", "-3"],
+    ["fit", "RUN", "--xmin", "-1"],
+    ["fit", "RUN", "--xmin", "nan"],
+    ["fit", "RUN", "--threshold-factor", "nan"],
+    ["detect", "RUN", "--threshold-factor", "nan"],
 ])
 def test_outputs_and_scheduler_are_checked_before_any_work(tmp_path, capsys, monkeypatch, argv):
     """One error line and exit 2, before the run file is read or any run starts (issue 14, item 3)."""
@@ -260,6 +272,9 @@ def test_outputs_and_scheduler_are_checked_before_any_work(tmp_path, capsys, mon
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "AFILE").write_text("a file, not a directory")
+    (tmp_path / "DONE").mkdir()
+    for name in ("table1.csv", "melt.csv"):
+        (tmp_path / "DONE" / name).write_text("an earlier result")
     argv = [a.replace("RUN", str(tmp_path / "absent.h5")) for a in argv]
     rc = main(argv + (["--runs-dir", str(tmp_path / "runs")] if argv[0] in ("table1", "melt") else []))
     err = capsys.readouterr().err.strip().splitlines()

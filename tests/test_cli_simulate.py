@@ -116,6 +116,13 @@ def test_options_of_another_protocol_are_refused(tmp_path, argv, named, owner):
     assert os.listdir(tmp_path) == []
 
 
+@pytest.mark.parametrize("gamma", ["0", "nan"])
+def test_a_bad_step_strain_is_named_as_such(tmp_path, gamma):
+    line = one_error_line(cli("simulate", "step-strain", "--n", 5, "--gamma", gamma, "-o", tmp_path / "s.h5"))
+    assert "gamma" in line and "tol" not in line
+    assert os.listdir(tmp_path) == []
+
+
 def test_resume_refuses_run_defining_options(tmp_path):
     out = tmp_path / "run.h5"
     assert cli("simulate", "steady-shear", *TINY, "-o", out).returncode == 0

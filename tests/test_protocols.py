@@ -14,7 +14,7 @@ import pytest
 from avalanche.cli import main
 from avalanche.events import detect_events
 from avalanche.runio import read_series
-from simcore import protocols
+from simcore import protocols, runfile
 from simcore.protocols import Recording
 from simcore.settings import IntegratorSettings
 from simcore.system import SystemParams
@@ -241,6 +241,11 @@ def test_unstable_step_is_refused_and_a_blowup_keeps_the_record(tmp_path, capsys
         steps = f["observables/elastic_energy/step"][...]
         assert steps.size >= 2 and steps[0] == 0  # the steps before the failure are kept
         assert not f["parameters"].attrs["complete"]
+        assert f"valid before step {info.value.valid_until}" in f["parameters"].attrs["stopped"]
+    # its checkpoint holds the failed step: a resume refuses it (it once ran on and called the run complete)
+    with pytest.raises(runfile.RunFileError, match="stopped at a failed step"):
+        protocols.resume(out)
+    assert main(["detect", str(out)]) == 0 and "stopped at a failed step" in capsys.readouterr().err
 
 
 def test_interrupted_step_strain_resumes_on_its_own_grid(tmp_path):

@@ -12,7 +12,8 @@ import pandas as pd
 import pytest
 
 from avalanche import reproduce as rp
-from avalanche.cli import main
+from avalanche import cmd_melt, cmd_table1
+from avalanche.cli import build_parser, main
 from avalanche.sweep import Task, run_status, run_sweep, run_task
 from simcore.system import SystemParams
 
@@ -58,7 +59,12 @@ def test_table1_end_to_end_and_skip_on_rerun(tmp_path, capsys):
     assert (tmp_path / "out" / "table1_fits.csv").exists()
     run = tmp_path / "runs" / "table1" / "N06_seed0_strain1.16.h5"
     mtime = run.stat().st_mtime_ns
-    assert main(argv) == 0
+    written = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "out").iterdir()}
+    assert set(written) == set(cmd_table1.outputs(build_parser().parse_args(argv)))
+    assert main(argv) == 2  # the tables are there: refused before any work
+    assert "pass --overwrite" in capsys.readouterr().err
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "out").iterdir()} == written
+    assert main(argv + ["--overwrite"]) == 0
     out2 = capsys.readouterr().out
     assert "N6-seed0: skipped" in out2
     assert run.stat().st_mtime_ns == mtime
@@ -118,6 +124,7 @@ def test_melt_end_to_end_tiny(tmp_path, capsys):
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "Melting transition" in out
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(cmd_melt.outputs(build_parser().parse_args(argv)))
     df = pd.read_csv(tmp_path / "out" / "melt.csv")
     assert MELT_COLUMNS <= set(df.columns)
     assert len(df) == 3 and len(set(df["seed"])) == 3  # a new realisation per point

@@ -10,7 +10,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from avalanche import rheology as rh
-from avalanche.cli import main
+from avalanche import cmd_flow, cmd_ramp
+from avalanche.cli import build_parser, main
 from simcore import protocols, runfile, stress
 from simcore.protocols import Recording
 from simcore.settings import default_settings
@@ -205,7 +206,9 @@ def test_ramp_command_end_to_end(tmp_path, capsys):
         assert b["yield_stress_low"] < b["yield_stress_high"] and b["G"] > 0
         assert b["G"] == pytest.approx(b["G_step_strain"], rel=2e-3)  # the linear probe
     assert (tmp_path / "out" / "fig6.png").stat().st_size > 1000
-    assert main(args) == 0  # a rerun skips every run
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(cmd_ramp.outputs(build_parser().parse_args(args)))
+    assert main(args) == 2 and "pass --overwrite" in capsys.readouterr().err  # its tables are there
+    assert main(args + ["--overwrite"]) == 0  # a rerun skips every run
     assert capsys.readouterr().err.count(": skipped") == 3
 
 
@@ -221,7 +224,7 @@ def test_flow_command_end_to_end(tmp_path, capsys):
     sc = out["stress_controlled"]
     assert [r["aspect"] for r in sc] == [1, 2] and all(r["rate"] > 0 and r["rate_cv"] >= 0 for r in sc)
     assert (tmp_path / "out" / "fig7.png").stat().st_size > 1000
-    assert (tmp_path / "out" / "flow_fits.csv").exists()
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(cmd_flow.outputs(build_parser().parse_args(args)))
 
 
 def test_rheology_commands_refuse_bad_input_before_any_work(tmp_path, tmp_path_factory, capsys):
@@ -231,6 +234,8 @@ def test_rheology_commands_refuse_bad_input_before_any_work(tmp_path, tmp_path_f
     assert main(["flow", "--strain", "0.2", "--skip-strain", "0.5", "--runs-dir", str(tmp_path)]) == 2
     assert main(["ramp", "--stress-step", "0", "--runs-dir", str(tmp_path)]) == 2
     assert main(["ramp", "--out-dir", str(blocker / "out"), "--runs-dir", str(tmp_path)]) == 2
+    assert main(["flow", "--fit-max-rate", "0", "--runs-dir", str(tmp_path)]) == 2  # nothing left to fit
+    assert "leaves 0 of the 13 rates" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
 
 
