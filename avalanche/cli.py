@@ -121,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="avalanche",
         description="Durian's bubble model: simulate sheared foams, detect and fit avalanches.",
     )
-    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors (before the command)")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     parser.add_argument("--version", action="version", version=f"avalanche {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
@@ -133,6 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue
         module.register(sub)
+    for p in sub.choices.values():  # --debug after the command too (SUPPRESS: it keeps the value given before)
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors")
     return parser
 
 

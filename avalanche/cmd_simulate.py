@@ -104,6 +104,7 @@ def _check_applicable(args):
             raise UsageError(f"{_flags(loop)} {'does' if len(loop) == 1 else 'do'} not apply to stress-ramp "
                              "(only to steady-shear and step-strain: the ramp relaxes each stress level by its own overdamped "
                              "steps, not the time loop)")
+    args.given = given  # what the user set, before the defaults fill in the rest
     for k, v in DEFAULTS.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
@@ -152,7 +153,7 @@ def run(args):
 def _inputs(args):
     """The run's parameters, settings and recording rule, each checked by the object that owns it."""
     from simcore.protocols import Recording
-    from simcore.settings import default_settings
+    from simcore.settings import ADAPTIVE_INTEGRATORS, default_settings, unused
     from simcore.system import SystemParams
 
     try:
@@ -169,6 +170,12 @@ def _inputs(args):
                                     stability="auto" if auto else "check",
                                     **({"integrator": args.integrator} if args.integrator else {}))
         settings.check_dim(args.dim)
+        idle = unused(settings, args.given)
+        if idle:
+            why = {"tol": f"--tol does not apply to integrator {settings.integrator!r} (only to the error-controlled "
+                          f"schemes: {', '.join(ADAPTIVE_INTEGRATORS)})",
+                   "beta": f"--beta does not apply to drag {settings.drag!r} (only to --drag contact)"}
+            raise ValueError("; ".join(why[k] for k in idle))
         stride = args.stride if args.stride is not None else (0 if step else 1000)
         return params, settings, Recording(stride=stride, frame_every=args.frame_every)
     except (TypeError, ValueError) as exc:
@@ -254,12 +261,14 @@ def _failed(exc, out, published):
 def _resume(args):
     from simcore import protocols
     from simcore.interrupt import is_interrupt
-    from simcore.runfile import RunFileError, read_parameters
+    from simcore.runfile import RunFileError, is_hdf5, read_parameters
 
     if args.protocol or args.output:
         raise UsageError("--resume takes the run file alone (its parameters are read from it)")
     if not os.path.isfile(args.resume):
         raise UsageError(f"{args.resume} does not exist")
+    if not is_hdf5(args.resume):
+        raise UsageError(f"cannot resume {args.resume}: not an HDF5 file; expected a bubble-model run file (.h5)")
     try:
         attrs = read_parameters(args.resume)
     except (OSError, RunFileError) as exc:

@@ -116,13 +116,15 @@ def _settings(args):
     error-controlled schemes at :data:`TABLE1_TOL` unless ``--tol`` is given."""
     import dataclasses
 
-    from simcore.settings import TOLERANCE_INTEGRATORS, default_settings
+    from simcore.settings import TOLERANCE_INTEGRATORS, default_settings, unused
 
     try:
         st = default_settings(2, protocol="steady-shear", rate=args.rate, integrator=args.integrator, tol=args.tol,
                               dt=args.dt)
         if args.tol is None and st.integrator in TOLERANCE_INTEGRATORS:
             st = dataclasses.replace(st, tol=TABLE1_TOL)
+        if args.tol is not None and unused(st, ["tol"]):
+            raise UsageError(f"--tol does not apply to integrator {st.integrator!r}, a fixed step (--dt)")
         return st
     except ValueError as exc:
         raise UsageError(str(exc)) from None

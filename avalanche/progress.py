@@ -36,14 +36,25 @@ class Progress:
         self.t0 = time.perf_counter()
         self.done = 0  # a counter for callers that step the bar themselves
         self._drawn = False
+        self._first = None  # (time, fraction) of the first update: the rate is measured from there
+
+    def _left(self, now, frac):
+        """The time left at the rate since the first update (which may include a first compilation)."""
+        t1, f1 = self._first
+        if frac <= f1 or now <= t1:
+            return "left      ? s"
+        return f"left {(now - t1) / (frac - f1) * (1 - frac):6.0f} s"
 
     def __call__(self, done, extra=""):
         if not self.enabled:
             return
-        el = time.perf_counter() - self.t0
+        now = time.perf_counter()
+        el = now - self.t0
         if self.total:
             frac = min(1.0, done / self.total)
-            left = f"left {el / frac * (1 - frac):6.0f} s" if frac > 0 else "left      ? s"
+            if self._first is None:
+                self._first = (now, frac)
+            left = self._left(now, frac)
             line = f"{self.label} [{'#' * int(30 * frac):<30}] {100 * frac:5.1f}% {extra} {left}"
         else:
             line = f"{self.label}: {extra} ({el:.0f} s)"

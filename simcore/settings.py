@@ -179,6 +179,13 @@ def default_integrator(dim: int, drag: str, protocol: str, rate: float | None = 
     return "rkc" if rate is not None and rate <= SLOW_RATE else "trapezoid-jacobi"
 
 
+def unused(settings: IntegratorSettings, given) -> list[str]:
+    """Which of the settings named in ``given`` (those a user set) ``settings`` does not use: ``tol`` outside
+    the error-controlled schemes, ``beta`` outside the contact drag."""
+    idle = {"tol": settings.integrator not in ADAPTIVE_INTEGRATORS, "beta": settings.drag != "contact"}
+    return [k for k in given if idle.get(k, False)]
+
+
 def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "steady-shear", gamma: float | None = None,
                      rate: float | None = None, **kw) -> IntegratorSettings:
     """The recommended settings for a scene: :func:`default_integrator` (for a shear at ``rate``) unless

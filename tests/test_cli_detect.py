@@ -311,3 +311,12 @@ def test_detect_warns_on_an_incomplete_run(tmp_path, capsys):
     rc = main(["detect", str(path), "--bootstrap", "10"])
     err = capsys.readouterr().err
     assert rc == 0 and "warning:" in err and "incomplete" in err and "--resume" in err
+
+
+def test_debug_may_follow_the_command(tmp_path):
+    from avalanche.cli import main
+
+    for argv in (["--debug", "detect", str(tmp_path / "no.h5")], ["detect", str(tmp_path / "no.h5"), "--debug"]):
+        with pytest.raises(FileNotFoundError):
+            main(argv)
+    assert main(["detect", str(tmp_path / "no.h5")]) == 2

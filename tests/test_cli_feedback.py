@@ -112,3 +112,19 @@ def test_compile_notice_follows_where_and_when_the_sources_are(tmp_path):
     assert a != b  # same sources, another checkout: numba compiles again, so the notice shows
     os.utime(tmp_path / "a" / "simcore" / "k.py", ns=(0, 0))
     assert _stamp_key(tmp_path / "a") != a
+
+
+def test_the_time_left_is_measured_from_the_first_update(monkeypatch):
+    """A first chunk that compiles kernels must not set the estimate (a 4 s run once showed 2981 s left)."""
+    from avalanche import progress
+
+    clock = iter([0.0, 30.0, 31.0])  # made at 0; the first update after 30 s of compiling; then 1 s of steps
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: next(clock))
+    monkeypatch.setattr(progress, "enabled", lambda quiet=False: True)
+    lines = []
+    monkeypatch.setattr(progress.sys.stderr, "write", lines.append)
+    bar = progress.Progress(1.0, "run")
+    bar(0.01)
+    bar(0.11)
+    assert "left      ? s" in lines[0]
+    assert "left      9 s" in lines[1]  # 0.1 of the run per second, 0.89 to go

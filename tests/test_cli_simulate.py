@@ -116,6 +116,16 @@ def test_options_of_another_protocol_are_refused(tmp_path, argv, named, owner):
     assert os.listdir(tmp_path) == []
 
 
+@pytest.mark.parametrize("argv, named", [
+    (["--integrator", "euler", "--tol", 1e-5], "--tol does not apply to integrator 'euler'"),
+    (["--beta", 0.1], "--beta does not apply to drag 'mean-field'"),
+])
+def test_settings_the_run_would_ignore_are_refused(tmp_path, argv, named):
+    line = one_error_line(cli("simulate", "steady-shear", "--n", 5, *argv, "-o", tmp_path / "r.h5"))
+    assert named in line
+    assert os.listdir(tmp_path) == []
+
+
 @pytest.mark.parametrize("gamma", ["0", "nan"])
 def test_a_bad_step_strain_is_named_as_such(tmp_path, gamma):
     line = one_error_line(cli("simulate", "step-strain", "--n", 5, "--gamma", gamma, "-o", tmp_path / "s.h5"))
