@@ -16,7 +16,7 @@ import sys
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError, check_output
+from .cli import UsageError, check_output, check_skip_strain
 from .events import DEFAULT_THRESHOLD_FACTOR, detect_events
 from .numfmt import fmt_pm
 from .runio import read_parameters, read_series
@@ -54,8 +54,7 @@ def register(subparsers) -> None:
 
 def skip_strain(series: pd.DataFrame, strain: float) -> pd.DataFrame:
     """The rows with ``strain >= strain[0] + S`` (the steady-state window)."""
-    if not (math.isfinite(strain) and strain >= 0):
-        raise UsageError(f"--skip-strain must be a finite number >= 0, got {strain}")
+    check_skip_strain(strain)
     if strain == 0:
         return series
     g = series["strain"].to_numpy(np.float64)
@@ -135,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--bootstrap must be >= 0")
     if not (math.isfinite(args.threshold_factor) and args.threshold_factor >= 0):
         raise UsageError(f"--threshold-factor must be a finite number >= 0, got {args.threshold_factor:g}")
+    check_skip_strain(args.skip_strain)
     if args.output:
         check_output(args.output, "events table")
         if os.path.exists(args.output) and not args.overwrite:

@@ -22,7 +22,7 @@ import os
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError, check_output
+from .cli import UsageError, check_output, check_skip_strain
 from .events import DEFAULT_THRESHOLD_FACTOR
 from .fits import Fit
 from .numfmt import fmt_pm
@@ -62,15 +62,16 @@ def register(subparsers) -> None:
 
 
 def check_figure(path, overwrite):
-    """Refuse, before any work, a figure path that cannot be written, whose suffix matplotlib cannot draw,
-    or that exists without ``--overwrite``."""
+    """Refuse, before any work, a figure path that cannot be written, without a suffix matplotlib draws
+    (it would append one to a bare name), or that exists without ``--overwrite``."""
     from matplotlib.backend_bases import FigureCanvasBase
 
     check_output(path, "figure")
     ext = os.path.splitext(path)[1][1:].lower()
     kinds = FigureCanvasBase.get_supported_filetypes()
-    if ext and ext not in kinds:
-        raise UsageError(f"figure {path}: matplotlib cannot write '.{ext}' files (it writes {', '.join(sorted(kinds))})")
+    if ext not in kinds:
+        what = f"matplotlib cannot write '.{ext}' files" if ext else "the name has no suffix"
+        raise UsageError(f"figure {path}: {what} (give one of {', '.join(sorted(kinds))})")
     if os.path.exists(path) and not overwrite:
         raise UsageError(f"{path} exists; pass --overwrite to replace it")
 
@@ -251,6 +252,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--bootstrap and --gof must be >= 0")
     if not (math.isfinite(args.threshold_factor) and args.threshold_factor >= 0):
         raise UsageError(f"--threshold-factor must be a finite number >= 0, got {args.threshold_factor:g}")
+    check_skip_strain(args.skip_strain)
     if not (math.isfinite(args.bins_per_decade) and args.bins_per_decade > 0):
         raise UsageError(f"--bins-per-decade must be a finite number > 0, got {args.bins_per_decade:g}")
     if args.figure:

@@ -24,7 +24,7 @@ import numpy as np
 
 from simcore.settings import DEFAULT_DT, INTEGRATORS, SLOW_RATE, ShearDrive
 
-from .cli import UsageError, add_overwrite_argument, check_output_dir, check_outputs, check_scheduler
+from .cli import UsageError, add_overwrite_argument, check_output_dir, check_outputs, check_scheduler, check_skip_strain
 from .progress import note
 
 __all__ = ["register", "run", "TABLE1_TOL"]
@@ -101,8 +101,7 @@ def _check(args):
         raise UsageError("--workers must be >= 1")
     if args.bootstrap < 0 or args.fit_bootstrap < 0:
         raise UsageError("bootstrap replicates must be >= 0")
-    if args.skip_strain < 0:
-        raise UsageError("--skip-strain must be >= 0")
+    check_skip_strain(args.skip_strain)
     settings = _settings(args)
     check_output_dir(args.out_dir)
     check_outputs(args.out_dir, outputs(args), args.overwrite)

@@ -100,11 +100,14 @@ class TaskResult:
 
 
 def run_status(path, expected: dict | None = None) -> str:
-    """State of a run file: ``"missing"``, ``"complete"``, ``"resumable"``, ``"stale"`` or ``"broken"``.
+    """State of a run file: ``"missing"``, ``"complete"``, ``"resumable"``, ``"stale"``, ``"broken"`` or
+    ``"stopped"``.
 
     ``"broken"`` covers a file that is not a readable run file and an incomplete file with
     no checkpoint yet; ``"stale"`` a file whose parameters differ from ``expected`` (e.g.
-    made with another integrator); all three are restarted by :func:`run_task`.
+    made with another integrator); all three are restarted by :func:`run_task`.  ``"stopped"``:
+    a run that ended at a failed step (its ``stopped`` attribute); with the same settings it would
+    fail again, so :func:`run_task` reports it as failed without running it.
     """
     from simcore import runfile
 
@@ -119,11 +122,20 @@ def run_status(path, expected: dict | None = None) -> str:
         return "stale"  # made with other dynamics (another integrator or step): rerun it
     if bool(attrs.get("complete", False)):
         return "complete"
+    if attrs.get("stopped"):
+        return "stopped"
     try:
         runfile.read_checkpoint(path)
     except (OSError, ValueError, KeyError):
         return "broken"
     return "resumable"
+
+
+def runfile_attr(path, name):
+    """One attribute of a run file's parameters."""
+    from simcore import runfile
+
+    return runfile.read_parameters(path).get(name)
 
 
 def run_task(task: Task) -> TaskResult:
@@ -136,6 +148,9 @@ def run_task(task: Task) -> TaskResult:
         state = run_status(task.path, _dynamics(task))
         if state == "complete":
             status, t0 = "skipped", None
+        elif state == "stopped":
+            raise RuntimeError(f"{task.path} stopped at a failed step, as it would again with these settings "
+                               f"({runfile_attr(task.path, 'stopped')}); remove it or change the settings")
         elif task.protocol in STRESS:
             _start(task, overwrite=state != "missing", resume=state != "stale")
             status = "run" if state == "missing" else "restarted"

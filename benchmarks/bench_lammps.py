@@ -92,7 +92,8 @@ def _lammps_system(lammps, system, cls, rc):
     """A LAMMPS instance holding ``system``: the same positions in the same box (x periodic, y bounded), atom
     ``k`` of type ``cls[k] + 1``, each pair of types with cutoff ``rc[a] + rc[b]`` and ``harmonic/cut``
     ``k = 1 / (2 (rc_a + rc_b))`` (the force ``xi / (R_a + R_b)`` of Eq. 1); the groups ``bulk``, ``bottom``,
-    ``top`` and ``walls``, the wall-wall pairs excluded (the model has none)."""
+    ``top`` and ``walls``, the wall-wall pairs excluded (the model's list has none: their springs move
+    with the walls, a constant energy)."""
     pos, R, nb, nw = system.pos, system.radius, system.n_bulk, system.n_wall
     L, H = system.L, system.H
     lmp = lammps.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
@@ -155,24 +156,28 @@ def lammps_relaxation(lammps, system, dt, times):
     At rate 0 the mean-field drag has no affine flow to drag against, so ``fix brownian ... rng none``
     on the bulk (``r += dt F``) is this project's 'euler' step: one atom type per bubble
     (:func:`_lammps_system` with the exact radii), the walls not integrated.  Each output time is reached
-    exactly, by steps of ``dt`` and one shorter last step, as ``simcore.runner.Runner.advance(until=t)``
-    does.  Returns (wall seconds of LAMMPS' ``run`` commands, steps, the bulk positions (nb, 2) at each
-    time, wrapped into the box).
+    by the steps ``simcore.runner.Runner.advance(until=t)`` takes: steps of ``dt`` while the sum of the
+    steps stays at or below it, then one step of what is left, if anything (the same floating-point
+    sums).  Returns (wall seconds of LAMMPS' ``run`` commands, each one's setup included, steps, the bulk
+    positions (nb, 2) at each time, wrapped into the box).
     """
     nb = system.n_bulk
     lmp = _lammps_system(lammps, system, np.arange(system.radius.size), system.radius)
     lmp.commands_string(f"fix 4 all enforce2d\nthermo 0\ntimestep {dt}\n")
     wall, steps, t, out = 0.0, 0, 0.0, []
     for target in times:
-        full = int(math.floor((target - t) / dt * (1.0 + 1e-12)))
-        rest = target - (t + full * dt)
+        full = 0
+        while t + dt <= target:  # the runner's clock: t + h, the last step clipped to land on the target
+            t += dt
+            full += 1
+        rest = target - t
         cmds = ([f"run {full} post no"] if full > 0 else [])
-        cmds += [f"timestep {rest}", "run 1 post no", f"timestep {dt}"] if rest > 1e-12 * target else []
+        cmds += [f"timestep {rest}", "run 1 post no", f"timestep {dt}"] if rest > 0.0 else []
         t0 = time.perf_counter()
         for c in cmds:
             lmp.command(c)
         wall += time.perf_counter() - t0
-        steps += full + (1 if rest > 1e-12 * target else 0)
+        steps += full + (1 if rest > 0.0 else 0)
         t = float(target)
         x = np.ctypeslib.as_array(lmp.gather_atoms("x", 1, 3)).reshape(-1, 3)
         out.append(x[:nb, :2].copy())

@@ -29,8 +29,8 @@ units); the BLAS runs on one thread.  On the step scenes, where the walls are he
 and the mean-field drag has no affine flow to drag against, LAMMPS' explicit Euler
 (``lammps-euler``, ``fix brownian ... rng none`` with one atom type per bubble,
 ``bench_lammps.lammps_relaxation``; the ``bench`` extra, left out when it is not
-installed) runs the same physics; each of its rows notes its largest position
-difference from this project's ``euler`` at the same step.  The sheared scenes
+installed) runs the same physics; each of its rows at a step where ``euler`` also ran
+notes its largest position difference from it.  The sheared scenes
 have no LAMMPS rows: LAMMPS has no drag against the affine flow.  The runner is
 timed over its ``advance`` calls after a warm-up run of the same scheme; the
 solvers over their ``solve_ivp`` calls, LAMMPS over its ``run`` commands (each one's setup, about
@@ -582,10 +582,10 @@ def rows_of(scene, ctx, refs, runs):
                  steps=refs[0].steps, extra=refs[0].extra)]
     chk = refs[1]
     rows.append(dict(scheme="reference-check:" + chk.scheme, parameter=chk.param, wall_s=chk.wall,
-                     steps=chk.steps, extra=chk.extra or chk.failed, **errors(scene, chk, refs[0], ctx)))
-    for run in runs:
+                     steps=chk.steps, extra=(chk.extra or chk.failed).replace(",", ";"), **errors(scene, chk, refs[0], ctx)))
+    for run in runs:  # a failure's message may hold commas: the CSV's cells have none
         rows.append(dict(scheme=run.scheme, parameter=run.param, wall_s=run.wall, steps=run.steps,
-                         extra=run.extra or run.failed, **errors(scene, run, refs[0], ctx)))
+                         extra=(run.extra or run.failed).replace(",", ";"), **errors(scene, run, refs[0], ctx)))
     if scene.kind == "slow":
         ev = drops(refs[0], scene.n)
         rows[0].update(n_drops=len(ev))
@@ -727,10 +727,7 @@ def replot(paths):
             cols = fh.readline().strip().split(",")
             rows = [dict(zip(cols, line.rstrip("\n").split(","))) for line in fh]
         name = facts.split("scene=")[1].split(";")[0]
-        for r in rows:
-            for k, v in r.items():
-                if k not in ("scheme", "extra") and v:
-                    r[k] = float(v)
+        rows = [{k: (v if k in ("scheme", "extra") else float(v)) for k, v in r.items() if v} for r in rows]
         scene = Scene(name, name.split("_")[0], 0, 0.0, 0.0, 0.0)
         stem = os.path.splitext(os.path.basename(path))[0]
         png = os.path.join(ROOT, "docs", "figures", stem + ".png")
@@ -747,8 +744,8 @@ def main(argv=None):
                     help="run only these schemes of each plan (the references always), into "
                          "work_precision_<scene>_<names>.csv")
     ap.add_argument("--frontier", nargs="+", metavar="CSV", default=None,
-                    help="no runs: from these step-strain CSVs, the fastest of ours and of SciPy at each final-stress "
-                         "error, into results/work_precision_frontier.csv")
+                    help="no runs: from these step-strain CSVs, the fastest of ours, of SciPy and of LAMMPS at each "
+                         "final-stress error, into results/work_precision_frontier.csv")
     ap.add_argument("--replot", nargs="+", metavar="CSV", default=None,
                     help="no runs: draw the figures of these CSVs again, into docs/figures/<CSV name>.png")
     args = ap.parse_args(argv)

@@ -257,7 +257,8 @@ def test_detect_and_fit_print_the_same_errors_twice(tmp_path, capsys):
     ["melt", "--out-dir", "DONE"],
     ["flow", "--fit-max-rate", "0"],
     ["fit", "RUN", "--figure", "f.txt"],
-    ["fit", "RUN", "--figure", "AFILE"],  # exists: --overwrite replaces it
+    ["fit", "RUN", "--figure", "AFILE"],  # no suffix
+    ["fit", "RUN", "--figure", "DONE/fig.png"],  # exists: --overwrite replaces it
     ["fit", "RUN", "--bins-per-decade", "0"],
     ["fit", "RUN", "--bootstrap", "-1"],
     ["fit", "RUN", "--gof", "-3"],
@@ -265,6 +266,8 @@ def test_detect_and_fit_print_the_same_errors_twice(tmp_path, capsys):
     ["fit", "RUN", "--xmin", "nan"],
     ["fit", "RUN", "--threshold-factor", "nan"],
     ["detect", "RUN", "--threshold-factor", "nan"],
+    ["detect", "RUN", "--skip-strain", "nan"],
+    ["fit", "RUN", "--skip-strain", "-1"],
 ])
 def test_outputs_and_scheduler_are_checked_before_any_work(tmp_path, capsys, monkeypatch, argv):
     """One error line and exit 2, before the run file is read or any run starts (issue 14, item 3)."""
@@ -273,7 +276,7 @@ def test_outputs_and_scheduler_are_checked_before_any_work(tmp_path, capsys, mon
     monkeypatch.chdir(tmp_path)
     (tmp_path / "AFILE").write_text("a file, not a directory")
     (tmp_path / "DONE").mkdir()
-    for name in ("table1.csv", "melt.csv"):
+    for name in ("table1.csv", "melt.csv", "fig.png"):
         (tmp_path / "DONE" / name).write_text("an earlier result")
     argv = [a.replace("RUN", str(tmp_path / "absent.h5")) for a in argv]
     rc = main(argv + (["--runs-dir", str(tmp_path / "runs")] if argv[0] in ("table1", "melt") else []))

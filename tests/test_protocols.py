@@ -227,8 +227,8 @@ def test_unstable_step_is_refused_and_a_blowup_keeps_the_record(tmp_path, capsys
     out = tmp_path / "bu.h5"
     code = main(["simulate", "steady-shear", "--n", "6", "--integrator", "euler", "--dt", "3", "--rate", "1e-2",
                  "--strain", "1", "--stride", "1", "-o", str(out)])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(err) == 1 and err[0].startswith("error:")
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if not ln.startswith("simcore: compiling")]
+    assert code == 2 and len(err) == 1 and err[0].startswith("error:")  # (a cold cache adds compile notices)
     assert "euler" in err[0] and "largest stable step" in err[0] and not out.exists()
     # with the guard off the run blows up, and the file keeps every step before the failure
     from simcore.runner import BlowUpError
@@ -242,7 +242,7 @@ def test_unstable_step_is_refused_and_a_blowup_keeps_the_record(tmp_path, capsys
         assert steps.size >= 2 and steps[0] == 0  # the steps before the failure are kept
         assert not f["parameters"].attrs["complete"]
         assert f"valid before step {info.value.valid_until}" in f["parameters"].attrs["stopped"]
-    # its checkpoint holds the failed step: a resume refuses it (it once ran on and called the run complete)
+    # its checkpoint holds the failed step: a resume refuses it
     with pytest.raises(runfile.RunFileError, match="stopped at a failed step"):
         protocols.resume(out)
     assert main(["detect", str(out)]) == 0 and "stopped at a failed step" in capsys.readouterr().err

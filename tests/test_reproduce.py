@@ -73,14 +73,34 @@ def test_table1_end_to_end_and_skip_on_rerun(tmp_path, capsys):
 
 
 def test_table1_usage_errors(tmp_path, capsys):
-    assert main(["table1", "--sizes", "2", "--runs-dir", str(tmp_path)]) == 2
+    out = ["--runs-dir", str(tmp_path / "runs"), "--out-dir", str(tmp_path / "out")]
+    assert main(["table1", "--sizes", "2", *out]) == 2
     assert "error: --sizes" in capsys.readouterr().err
-    assert main(["table1", "--strain-scale", "0", "--runs-dir", str(tmp_path)]) == 2
+    assert main(["table1", "--strain-scale", "0", *out]) == 2
+    assert "--strain-scale" in capsys.readouterr().err
+    assert main(["table1", "--skip-strain", "nan", *out]) == 2
+    assert "--skip-strain" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
 
 
 def _tiny_task(tmp_path, name="tiny"):
     return Task(name=name, path=str(tmp_path / f"{name}.h5"), protocol="steady-shear",
                 params=SystemParams(n=4, phi=1.0, w=0.75, seed=3), options=(("rate", 1e-4), ("strain", 0.01)))
+
+
+def test_a_run_stopped_at_a_failed_step_is_reported_not_rerun(tmp_path):
+    from simcore.settings import IntegratorSettings
+
+    t = Task(name="bu", path=str(tmp_path / "bu.h5"), protocol="steady-shear", params=SystemParams(n=6),
+             settings=IntegratorSettings(integrator="euler", dt=3.0, stability="off"),
+             options=(("rate", 1e-2), ("strain", 1.0)))
+    first = run_task(t)
+    assert first.status == "failed" and "BlowUpError" in first.error
+    assert run_status(t.path) == "stopped"
+    mtime = os.stat(t.path).st_mtime_ns
+    again = run_task(t)
+    assert again.status == "failed" and "stopped at a failed step" in again.error
+    assert os.stat(t.path).st_mtime_ns == mtime  # not run again
 
 
 def test_broken_file_is_restarted_and_complete_one_skipped(tmp_path):

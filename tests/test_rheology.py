@@ -230,13 +230,15 @@ def test_flow_command_end_to_end(tmp_path, capsys):
 def test_rheology_commands_refuse_bad_input_before_any_work(tmp_path, tmp_path_factory, capsys):
     blocker = tmp_path_factory.mktemp("blocker") / "file"
     blocker.write_text("")
-    assert main(["flow", "--rates", "-1", "--runs-dir", str(tmp_path)]) == 2
-    assert main(["flow", "--strain", "0.2", "--skip-strain", "0.5", "--runs-dir", str(tmp_path)]) == 2
-    assert main(["ramp", "--stress-step", "0", "--runs-dir", str(tmp_path)]) == 2
-    assert main(["ramp", "--out-dir", str(blocker / "out"), "--runs-dir", str(tmp_path)]) == 2
-    assert main(["flow", "--fit-max-rate", "0", "--runs-dir", str(tmp_path)]) == 2  # nothing left to fit
-    assert "leaves 0 of the 13 rates" in capsys.readouterr().err
-    assert not any(tmp_path.iterdir())
+    out = tmp_path_factory.mktemp("out")  # empty: no earlier outputs to refuse
+    for argv, named in ((["flow", "--rates", "-1"], "--rates"),
+                        (["flow", "--strain", "0.2", "--skip-strain", "0.5"], "--strain must exceed --skip-strain"),
+                        (["ramp", "--stress-step", "0"], "--stress-step"),
+                        (["flow", "--fit-max-rate", "0"], "leaves 0 of the 13 rates"),  # nothing left to fit
+                        (["ramp", "--out-dir", str(blocker / "out")], "not a writable directory")):
+        assert main(argv + ["--runs-dir", str(tmp_path)] + ([] if "--out-dir" in argv else ["--out-dir", str(out)])) == 2
+        assert named in capsys.readouterr().err, argv
+    assert not any(tmp_path.iterdir()) and not any(out.iterdir())
 
 
 # ---------------------------------------------------------------- against the paper (pytest -m validate)
