@@ -1,9 +1,9 @@
 """``avalanche fit``: maximum-likelihood fits of P(dE/E_b) and a Fig. 9 style figure.
 
 Inputs are run files (events are detected as in ``avalanche detect``) or per-event tables
-(``.csv``/``.parquet`` with a column ``x`` = dE/E_b, as written by ``detect -o``).  Each input
-is fitted on its own, grouped by N when the table says N, and all of them pooled when there are
-several.  Printed per data set:
+(``.csv``/``.parquet`` with a column ``x`` = dE/E_b, as written by ``detect -o``).  The inputs of
+one N are pooled into one data set (an input that does not say its N is one on its own), and
+all the sets pooled once more when there are several.  Printed per data set:
 
 * the power law with exponential cutoff on the whole range (tau, x_c with parametric-bootstrap
   intervals, KS distance and bootstrap p value);
@@ -96,6 +96,12 @@ def _read_input(path: str, args) -> list[tuple[str, np.ndarray]]:
                              "`avalanche detect RUN -o events.csv`")
         if "censored" in df:
             df = df[~df["censored"].astype(bool)]
+        x = pd.to_numeric(df["x"], errors="coerce").to_numpy(np.float64)
+        bad = ~(np.isfinite(x) & (x > 0))
+        if bad.any():
+            raise UsageError(f"{path}: {int(bad.sum())} of its {x.size} values of x (dE/E_b) are not finite numbers "
+                             f"> 0, the first in data row {int(np.argmax(bad)) + 1}")
+        df = df.assign(x=x)
         if "n" in df and df["n"].nunique() > 0:
             return [(f"N = {int(k)}", g["x"].to_numpy(np.float64))
                     for k, g in df.groupby("n", sort=True)]

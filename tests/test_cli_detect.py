@@ -229,6 +229,10 @@ def test_fit_bad_input(tmp_path, capsys):
     few.write_text("x\n1.0\n2.0\n")
     assert main(["fit", str(few)]) == 2
     assert "fewer than 10 events" in capsys.readouterr().err
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x\n1.0\nfoo\n-2\n3\n")  # a non-number and a negative size: refused, naming the file
+    assert main(["fit", str(bad)]) == 2
+    assert "bad.csv: 2 of its 4 values of x" in capsys.readouterr().err
 
 
 def test_detect_and_fit_print_the_same_errors_twice(tmp_path, capsys):
