@@ -24,6 +24,9 @@ from .stats import table_row
 
 __all__ = ["register", "load_events", "skip_strain", "write_table"]
 
+#: strain blocks of the block bootstrap when ``--blocks`` is not given
+DEFAULT_BLOCKS = 40
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -46,8 +49,8 @@ def register(subparsers) -> None:
                    help="bootstrap replicates for the error bars (default 1000; 0 = none)")
     p.add_argument("--method", choices=("block", "events"), default="block",
                    help="block bootstrap over strain (default) or plain bootstrap over events")
-    p.add_argument("--blocks", type=int, default=40, metavar="K",
-                   help="number of strain blocks for the block bootstrap (default 40)")
+    p.add_argument("--blocks", type=int, default=None, metavar="K",
+                   help=f"number of strain blocks for the block bootstrap (default {DEFAULT_BLOCKS})")
     p.add_argument("--seed", type=int, default=12345, help="seed of the bootstrap (fixed by default: the same input prints the same errors)")
     p.set_defaults(func=run)
 
@@ -135,6 +138,12 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.threshold_factor) and args.threshold_factor >= 0):
         raise UsageError(f"--threshold-factor must be a finite number >= 0, got {args.threshold_factor:g}")
     check_skip_strain(args.skip_strain)
+    if args.blocks is not None and args.method != "block":
+        raise UsageError("--blocks applies to the block bootstrap (--method block) only")
+    if args.blocks is None:
+        args.blocks = DEFAULT_BLOCKS
+    if args.blocks < 1:
+        raise UsageError(f"--blocks must be >= 1, got {args.blocks}")
     if args.output:
         check_output(args.output, "events table")
         if os.path.exists(args.output) and not args.overwrite:

@@ -50,10 +50,10 @@ def register(subparsers) -> None:
     p.add_argument("--gof", type=int, default=100, metavar="B",
                    help="bootstrap replicates for the KS p value (default 100; 0 = skip)")
     p.add_argument("--level", type=float, default=0.95, help="confidence level (default 0.95)")
-    p.add_argument("--threshold-factor", type=float, default=DEFAULT_THRESHOLD_FACTOR,
-                   metavar="F", help="noise floor factor for run-file inputs")
-    p.add_argument("--skip-strain", type=float, default=0.0, metavar="S",
-                   help="discard the first S of strain of run-file inputs")
+    p.add_argument("--threshold-factor", type=float, default=None, metavar="F",
+                   help=f"noise floor factor for run-file inputs (default {DEFAULT_THRESHOLD_FACTOR:g})")
+    p.add_argument("--skip-strain", type=float, default=None, metavar="S",
+                   help="discard the first S of strain of run-file inputs (default 0)")
     p.add_argument("--bins-per-decade", type=float, default=5.0, help="for the figure")
     p.add_argument("--json", action="store_true", help="print a JSON list instead of text")
     p.add_argument("--seed", type=int, default=12345, help="seed of the bootstraps (fixed by default: the same input prints the same intervals)")
@@ -76,9 +76,13 @@ def check_figure(path, overwrite):
         raise UsageError(f"{path} exists; pass --overwrite to replace it")
 
 
+#: the suffixes of the event tables ``fit`` reads (anything else is a run file)
+TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
+
+
 def _read_input(path: str, args) -> list[tuple[str, np.ndarray]]:
     suffix = os.path.splitext(path)[1].lower()
-    if suffix in (".csv", ".parquet", ".pq"):
+    if suffix in TABLE_SUFFIXES:
         if not os.path.exists(path):
             raise FileNotFoundError(f"no such event table: {path}")
         if suffix == ".csv":
@@ -256,6 +260,14 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--level must lie in (0, 1)")
     if args.bootstrap < 0 or args.gof < 0:
         raise UsageError("--bootstrap and --gof must be >= 0")
+    tables = all(os.path.splitext(p)[1].lower() in TABLE_SUFFIXES for p in args.inputs)
+    given = [f for f, v in (("--threshold-factor", args.threshold_factor), ("--skip-strain", args.skip_strain))
+             if v is not None]
+    if tables and given:
+        raise UsageError(f"{', '.join(given)} {'applies' if len(given) == 1 else 'apply'} to run-file inputs, "
+                         "and every input is an event table (detected already)")
+    args.threshold_factor = DEFAULT_THRESHOLD_FACTOR if args.threshold_factor is None else args.threshold_factor
+    args.skip_strain = 0.0 if args.skip_strain is None else args.skip_strain
     if not (math.isfinite(args.threshold_factor) and args.threshold_factor >= 0):
         raise UsageError(f"--threshold-factor must be a finite number >= 0, got {args.threshold_factor:g}")
     check_skip_strain(args.skip_strain)

@@ -75,6 +75,8 @@ def _check(args):
         raise UsageError("--stresses and --stress-time must be positive")
     if any(a < 1 for a in args.aspect) or (args.dim == 3 and set(args.aspect) != {1}):
         raise UsageError("--aspect values must be integers >= 1 (1 in 3-D)")
+    if set(args.aspect) != {1} and not args.stresses:
+        raise UsageError("--aspect applies to the constant-stress runs: give --stresses too")
     fitted = sum(r <= args.fit_max_rate for r in set(rates))
     if not fitted >= FIT_MIN_RATES:
         raise UsageError(f"--fit-max-rate {args.fit_max_rate:g} leaves {fitted} of the {len(set(rates))} rates to fit; "

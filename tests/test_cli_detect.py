@@ -272,6 +272,9 @@ def test_detect_and_fit_print_the_same_errors_twice(tmp_path, capsys):
     ["detect", "RUN", "--threshold-factor", "nan"],
     ["detect", "RUN", "--skip-strain", "nan"],
     ["fit", "RUN", "--skip-strain", "-1"],
+    ["fit", "EVENTS", "--threshold-factor", "8"],  # event tables only: the factor would do nothing
+    ["detect", "RUN", "--method", "events", "--blocks", "10"],
+    ["flow", "--aspect", "2"],  # without --stresses
 ])
 def test_outputs_and_scheduler_are_checked_before_any_work(tmp_path, capsys, monkeypatch, argv):
     """One error line and exit 2, before the run file is read or any run starts (issue 14, item 3)."""
@@ -282,11 +285,11 @@ def test_outputs_and_scheduler_are_checked_before_any_work(tmp_path, capsys, mon
     (tmp_path / "DONE").mkdir()
     for name in ("table1.csv", "melt.csv", "fig.png"):
         (tmp_path / "DONE" / name).write_text("an earlier result")
-    argv = [a.replace("RUN", str(tmp_path / "absent.h5")) for a in argv]
+    argv = [a.replace("RUN", str(tmp_path / "absent.h5")).replace("EVENTS", str(tmp_path / "absent.csv")) for a in argv]
     rc = main(argv + (["--runs-dir", str(tmp_path / "runs")] if argv[0] in ("table1", "melt") else []))
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and err[0].startswith("error:")
-    assert "absent.h5" not in err[0] and not (tmp_path / "runs").exists()
+    assert "absent." not in err[0] and not (tmp_path / "runs").exists()
 
 
 def test_fit_refuses_the_same_input_twice(tmp_path, capsys):
