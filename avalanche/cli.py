@@ -101,8 +101,10 @@ def check_sweep(args):
     --scheduler, before any work."""
     if args.n < 3:
         raise UsageError("--n must be >= 3")
-    if not 0 < args.phi <= 1.2 or not 0 <= args.w < 1:
-        raise UsageError("--phi must lie in (0, 1.2] and --w in [0, 1)")
+    from simcore.system import PHI_MAX
+
+    if not 0 < args.phi <= PHI_MAX or not 0 <= args.w < 1:
+        raise UsageError(f"--phi must lie in (0, {PHI_MAX:g}] and --w in [0, 1)")
     if args.workers is not None and args.workers < 1:
         raise UsageError("--workers must be >= 1")
     check_output_dir(args.out_dir)

@@ -84,8 +84,10 @@ def _check(args):
         StepDrive(gamma=args.gamma, t_end=args.t_end)
     except ValueError as exc:
         raise UsageError(f"--gamma/--t-end: {exc}") from None
-    if args.phi is not None and any(not 0 < p <= 1.2 for p in args.phi):
-        raise UsageError("--phi values must lie in (0, 1.2]")
+    from simcore.system import PHI_MAX
+
+    if args.phi is not None and any(not 0 < p <= PHI_MAX for p in args.phi):
+        raise UsageError(f"--phi values must lie in (0, {PHI_MAX:g}]")
     if args.phi is not None and len(args.phi) < 1:
         raise UsageError("--phi needs at least one value")
     if any(not 0 <= w < 1 for w in args.widths):

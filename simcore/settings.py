@@ -126,7 +126,8 @@ class IntegratorSettings:
                 raise ValueError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")
         if self.drag == "contact" and self.integrator in ("trapezoid-block", "trapezoid-jacobi", "rosenbrock3", "rkc"):
             raise ValueError(f"{self.integrator} is defined for the mean-field drag only; "
-                             "use integrator='trapezoid' (full sparse Jacobian) with drag='contact'")
+                             "with the contact drag use the integrator 'trapezoid' (full sparse Jacobian), 'euler', "
+                             "'adaptive' or 'rosenbrock'")
         for name in ("sweeps", "cg_maxit"):
             v = getattr(self, name)
             hi = 20 if name == "sweeps" else 10**7
