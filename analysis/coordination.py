@@ -17,7 +17,7 @@ from simcore.config import jit
 from simcore.cells import contact_pairs
 
 from . import _pebble, plotting
-from .network import _validate, configuration
+from .network import _validate, bond_arrays, configuration
 
 
 @jit
@@ -124,8 +124,7 @@ class Coordination:
         """
         role = np.ascontiguousarray(role, dtype=np.int8)
         n = role.size
-        pi = np.ascontiguousarray(pi, dtype=np.int64)
-        pj = np.ascontiguousarray(pj, dtype=np.int64)
+        pi, pj = bond_arrays(n, pi, pj)
         z_min = dim + 1 if self.z_min is None else int(self.z_min)
         bulk = role == 0
         z = np.bincount(pi, minlength=n) + np.bincount(pj, minlength=n)

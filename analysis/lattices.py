@@ -118,7 +118,7 @@ def lattice_packing(nx: int, ny: int, kind: str = "triangular", a: float = 1.0,
         Bubbles per row (``nx >= 3``), rows (``ny >= 3``).
     kind : {"triangular", "square"}
     a : float
-        Lattice spacing, in mean radii.
+        Lattice spacing (length units; the radii follow from it and ``overlap``).
     overlap : float
         Relative overlap of nearest neighbours.
     jitter : float

@@ -37,6 +37,10 @@ def _validate(pos, radius, role=None):
         raise ValueError(f"pos must have shape (n, 2) or (n, 3), got {pos.shape}")
     if radius.shape != (pos.shape[0],):
         raise ValueError(f"radius must have shape ({pos.shape[0]},), got {radius.shape}")
+    if not np.all(np.isfinite(pos)):
+        raise ValueError(f"pos holds {int(np.count_nonzero(~np.isfinite(pos)))} values that are not finite")
+    if not np.all(np.isfinite(radius) & (radius > 0)):
+        raise ValueError("radius must hold finite values > 0")
     if role is not None:
         role = np.asarray(role)
         if role.shape != (pos.shape[0],):
@@ -60,12 +64,35 @@ def configuration(config, radius=None, role=None, L=None, H=None):
     if all(hasattr(config, a) for a in _CONFIG_FIELDS):
         if any(x is not None for x in (radius, role, L)):
             raise ValueError("pass a configuration object alone, or the arrays pos, radius, role, L")
-        return config.pos, config.radius, config.role, float(config.L), getattr(config, "H", H)
+        if H is not None and getattr(config, "H", None) is not None:
+            raise ValueError("pass a configuration object alone: it carries its own H")
+        return config.pos, config.radius, config.role, _period(config.L), getattr(config, "H", H)
     missing = [name for name, x in (("radius", radius), ("role", role), ("L", L)) if x is None]
     if missing:
         raise TypeError(f"missing {', '.join(missing)}: pass arrays pos, radius, role, L, "
                         "or one object with those attributes (e.g. avalanche.Run(...).frame(k))")
-    return pos_array(config), radius, role, float(L), H
+    return pos_array(config), radius, role, _period(L), H
+
+
+def _period(L) -> float:
+    """``L`` as a float, refused unless finite and > 0."""
+    L = float(L)
+    if not (np.isfinite(L) and L > 0):
+        raise ValueError(f"L (the period) must be a finite number > 0, got {L}")
+    return L
+
+
+def bond_arrays(n, pi, pj):
+    """``pi, pj`` as int64 arrays, refused unless of equal length, in ``[0, n)`` and without self-bonds."""
+    pi = np.ascontiguousarray(pi, dtype=np.int64).ravel()
+    pj = np.ascontiguousarray(pj, dtype=np.int64).ravel()
+    if pi.shape != pj.shape:
+        raise ValueError(f"pi and pj must have the same length, got {pi.size} and {pj.size}")
+    if pi.size and (min(pi.min(), pj.min()) < 0 or max(pi.max(), pj.max()) >= n):
+        raise ValueError(f"bond ends must lie in [0, {n}), got range [{min(pi.min(), pj.min())}, {max(pi.max(), pj.max())}]")
+    if np.any(pi == pj):
+        raise ValueError("self-bonds (pi == pj) are not allowed")
+    return pi, pj
 
 
 def pos_array(x):
@@ -164,7 +191,7 @@ def contact_forces(pos: np.ndarray, radius: np.ndarray, L: float, alpha: float =
         its ``force_vector`` is zero and its ``stiffness`` NaN.
     """
     pos, radius, _ = _validate(pos, radius)
-    L, alpha = float(L), float(alpha)
+    L, alpha = _period(L), float(alpha)
     pw = pos.copy()
     wrap(pw, np.zeros(pw.shape, np.int64), L)
     pi, pj, _ = contact_pairs(pw, radius, L)
@@ -174,7 +201,7 @@ def contact_forces(pos: np.ndarray, radius: np.ndarray, L: float, alpha: float =
     _pair_terms(pw, radius, pi, pj, L, alpha, rij, fvec, terms)
     keep = np.isfinite(terms[:, 0])
     pi, pj, rij, fvec, terms = pi[keep], pj[keep], rij[keep], fvec[keep], terms[keep]
-    wrapped = np.any(np.abs(pos[pi] - pos[pj] - rij) > 0.5 * L, axis=1)
+    wrapped = np.any(np.abs(pw[pi] - pw[pj] - rij) > 0.5 * L, axis=1)  # in the box, the pair's image is across
     return dict(pi=pi, pj=pj, overlap=terms[:, 0], k=1.0 / (radius[pi] + radius[pj]), force=terms[:, 1],
                 stiffness=terms[:, 2], energy=terms[:, 3], rij=rij, force_vector=fvec, wrap=wrapped)
 

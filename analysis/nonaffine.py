@@ -15,8 +15,9 @@ strays more than ``L/2`` from its affine position; the raw displacement is then
 The paper's Fig. 3 draws ``(r_i - r_i^e) / (gamma y_i)`` with the map
 ``x -> x + gamma y`` (bottom wall at rest).  The two maps differ by the uniform
 translation ``gamma H / 2 x_hat``; :attr:`NonaffineField.segments` adds it
-back before dividing, so an affine region has segments exactly ``x_hat``
-whatever convention produced the data.  A bubble at ``y = 0`` (the bottom
+back before dividing, so for positions in this project's convention (the walls
+at ``-+ gamma H / 2``, as the run files store them) an affine region has
+segments exactly ``x_hat``.  A bubble at ``y = 0`` (the bottom
 wall line) is at rest in the paper's frame and gets the affine limit ``x_hat``.
 
 D2_min (Falk & Langer, Phys. Rev. E 57, 7192 (1998)): for bubble i with

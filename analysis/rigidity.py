@@ -64,7 +64,7 @@ from simcore.cells import contact_pairs
 
 from . import _pebble, plotting
 from .lattices import triangular_lattice
-from .network import configuration, periodic_separation
+from .network import _validate, bond_arrays, configuration, periodic_separation
 
 WALL_CHOICES = ("separate", "clamped", "none")
 PERIODIC_CHOICES = ("quotient", "cut")
@@ -73,18 +73,6 @@ PERIODIC_CHOICES = ("quotient", "cut")
 #: triangular lattice (Jacobs & Thorpe, PRL 75, 4051 (1995)).
 P_C_TRIANGULAR = 0.6602
 P_C_TRIANGULAR_ERR = 0.0003
-
-
-def _bond_arrays(n, pi, pj):
-    pi = np.ascontiguousarray(pi, dtype=np.int64).ravel()
-    pj = np.ascontiguousarray(pj, dtype=np.int64).ravel()
-    if pi.shape != pj.shape:
-        raise ValueError(f"pi and pj must have the same length, got {pi.size} and {pj.size}")
-    if pi.size and (min(pi.min(), pj.min()) < 0 or max(pi.max(), pj.max()) >= n):
-        raise ValueError(f"bond ends must lie in [0, {n}), got range [{min(pi.min(), pj.min())}, {max(pi.max(), pj.max())}]")
-    if np.any(pi == pj):
-        raise ValueError("self-bonds (pi == pj) are not allowed")
-    return pi, pj
 
 
 def rigid_body_bonds(members: np.ndarray) -> np.ndarray:
@@ -127,7 +115,7 @@ def pebble_game(n: int, pi: np.ndarray, pj: np.ndarray):
         Free pebbles ``= 2 n - rank``: all zero-frequency motions, the three
         rigid motions of the plane included (two per isolated vertex).
     """
-    pi, pj = _bond_arrays(n, pi, pj)
+    pi, pj = bond_arrays(n, pi, pj)
     independent, pebbles, _ = _pebble.pebble_game(int(n), pi, pj)
     return independent, int(pebbles.sum())
 
@@ -179,8 +167,8 @@ class RigidClusters:
         pos = np.asarray(pos, dtype=np.float64)
         if pos.ndim != 2 or pos.shape[1] != 2:
             raise ValueError(f"the pebble game here is 2-D: pos must have shape (n, 2), got {pos.shape}")
+        pos, radius, _ = _validate(pos, radius, role)
         pos = plotting.wrapped(pos, float(L))
-        radius = np.ascontiguousarray(radius, dtype=np.float64)
         pi, pj, _ = contact_pairs(pos, radius, float(L))
         dx = pos[pi, 0] - pos[pj, 0]
         wrap = np.abs(dx) > 0.5 * L
@@ -203,7 +191,7 @@ class RigidClusters:
         wrap : (m,) bool, optional
             Bonds crossing the periodic boundary (needed for ``periodic="cut"``).
         """
-        pi, pj = _bond_arrays(n, pi, pj)
+        pi, pj = bond_arrays(n, pi, pj)
         m = pi.size
         role = np.zeros(n, np.int8) if role is None else np.asarray(role)
         if role.shape != (n,):
@@ -249,7 +237,9 @@ class RigidClusters:
         self._n_clusters = ids.size
         self._bottom, self._top = bottom, top
         self._wall_cluster = {}
-        for name, members in (("bottom", bottom), ("top", top)):
+        both = np.concatenate([bottom, top])  # clamped: one body, whose cluster holds both walls
+        for name, members in (("bottom", both if self.walls == "clamped" else bottom),
+                              ("top", both if self.walls == "clamped" else top)):
             c = -1
             if self.walls != "none" and members.size >= 2:
                 idx = np.flatnonzero((aux[:, 0] == members[0]) & (aux[:, 1] == members[1]))
@@ -318,23 +308,26 @@ class RigidClusters:
 
         With ``walls="clamped"`` these are the bulk modes relative to the fixed walls;
         with ``"separate"`` they include the relative motion of the two walls when
-        these are not rigidly connected (three modes).  Rattlers contribute two each.
+        these are not rigidly connected (three modes).  Rattlers contribute two each.  A graph
+        with fewer than two vertices has none (its trivial motions are all its modes).
         """
         self._need()
-        return self._n_free - 3
+        return max(self._n_free - 3, 0)
 
     @property
     def wall_cluster(self) -> dict:
-        """Cluster index holding each wall body (``{"bottom": c, "top": c}``; -1 without walls)."""
+        """Cluster index holding each wall body (``{"bottom": c, "top": c}``; -1 without walls; with
+        ``walls="clamped"`` both walls are one body, in one cluster)."""
         self._need()
         return dict(self._wall_cluster)
 
     @property
     def spanning(self) -> bool:
-        """Whether one rigid cluster holds both walls (meaningful for ``walls="separate"``)."""
+        """Whether one rigid cluster holds both walls (``walls="separate"``; False otherwise, where the walls
+        are one body or none)."""
         self._need()
         b, t = self._wall_cluster["bottom"], self._wall_cluster["top"]
-        return self.walls != "none" and b != -1 and b == t
+        return self.walls == "separate" and b != -1 and b == t
 
     @property
     def spanning_cluster(self) -> int | None:

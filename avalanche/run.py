@@ -79,6 +79,9 @@ class Frame:
         periodic = [a for a in range(unwrapped.shape[1]) if a != 1]
         image[:, periodic] = np.floor(unwrapped[:, periodic] / L).astype(np.int64)
         pos = unwrapped - image * L
+        over = np.zeros(pos.shape, bool)
+        over[:, periodic] = pos[:, periodic] >= L  # x - floor(x / L) L of a tiny negative x rounds to L
+        pos[over], image[over] = 0.0, image[over] + 1
         arrays = [pos, image, np.array(radius, np.float64), np.array(role, np.int8)]
         for a in arrays:
             a.flags.writeable = False

@@ -74,3 +74,43 @@ def test_validation_errors():
         ContactNetwork().graph
     with pytest.raises(ValueError):
         contact_forces(np.zeros((3, 4)), np.ones(3), 10.0)
+
+
+def test_contacts_across_the_boundary_are_flagged_for_unwrapped_positions():
+    """Bubbles 0 and 1 touch inside the box once x = 10.5 is wrapped to 0.5: no boundary crossing."""
+
+
+    r = contact_forces(np.array([[10.5, 5.0], [0.8, 5.0], [5.0, 5.0]]), np.full(3, 0.5), 10.0)
+    assert r["wrap"].tolist() == [False]
+    r = contact_forces(np.array([[9.8, 5.0], [0.1, 5.0], [5.0, 5.0]]), np.full(3, 0.5), 10.0)
+    assert r["wrap"].tolist() == [True]
+
+
+@pytest.mark.parametrize("bad", [dict(L=-1.0), dict(L=0.0), dict(L=float("nan")), dict(pos=np.nan),
+                                 dict(radius=0.0)])
+def test_a_bad_configuration_is_refused(bad):
+    from analysis import Coordination, RigidClusters
+
+    rng = np.random.default_rng(0)
+    pos, radius, role = rng.uniform(0, 10, (20, 2)), np.full(20, 1.0), np.zeros(20, np.int8)
+    L = bad.get("L", 10.0)
+    if "pos" in bad:
+        pos[3, 0] = bad["pos"]
+    if "radius" in bad:
+        radius[2] = bad["radius"]
+    for cls in (Coordination, RigidClusters):
+        with pytest.raises(ValueError):
+            cls().compute(pos, radius, role, L)
+
+
+def test_bond_lists_are_checked():
+    from analysis import Coordination, RigidClusters
+
+    role = np.zeros(4, np.int8)
+    for pi, pj in (([0], [1, 2]), ([0], [7]), ([1], [1])):
+        with pytest.raises(ValueError):
+            Coordination().compute_bonds(pi, pj, role)
+        with pytest.raises(ValueError):
+            RigidClusters().compute_bonds(4, pi, pj)
+    with pytest.raises(ValueError, match="radius must have shape"):
+        RigidClusters().compute(np.zeros((4, 2)) + np.arange(4)[:, None], np.ones(2), role, 10.0)

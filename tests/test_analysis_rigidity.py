@@ -176,3 +176,12 @@ def test_rigidity_percolation_threshold_finite_size_scaling():
         pc, pc_err = coef[0], np.sqrt(cov[0, 0])
         print(f"periodic={periodic}: p_c = {pc:.4f} +- {pc_err:.4f}; p*(L) = {np.round(means, 4)}")
         assert abs(pc - P_C_TRIANGULAR) < max(0.004, 4 * pc_err)
+
+
+def test_clamped_walls_are_one_body_in_one_cluster_and_an_empty_graph_has_no_floppy_mode():
+    role = np.array([-1, -1, 1, 1, 0], np.int8)
+    pi, pj = np.array([0, 1, 0, 1]), np.array([4, 4, 2, 3])
+    rc = RigidClusters(walls="clamped").compute_bonds(5, pi, pj, role=role)
+    wc = rc.wall_cluster
+    assert wc["bottom"] == wc["top"] != -1 and not rc.spanning  # spanning is a question for separate walls
+    assert RigidClusters().compute_bonds(0, np.zeros(0, np.int64), np.zeros(0, np.int64)).n_floppy == 0
