@@ -21,6 +21,8 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_step import cpu_model  # noqa: E402
 
 from simcore.integrate import IntegratorSettings, Runner  # noqa: E402
 from simcore.protocols import prepare  # noqa: E402
@@ -77,8 +79,9 @@ def main(argv=None):
                 se = abs(s - ref_s) / abs(ref_s)
                 rows.append((kind, integ, v, steps, wall, pe, ee, se))
                 print(f"{integ:>16} {v:>9.2g} {steps:>7} {wall:>8.3f} {pe:>9.2e} {ee:>9.2e} {se:>11.2e}", flush=True)
-    os.makedirs(os.path.dirname(args.output), exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as fh:
+        fh.write(f"# cpu: {cpu_model()}\n")
         fh.write("scene,integrator,h_or_tol,steps,wall_s,position_error,energy_rel_error,stress_rel_error\n")
         for r in rows:
             fh.write(",".join(str(x) for x in r) + "\n")

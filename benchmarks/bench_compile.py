@@ -76,7 +76,7 @@ def main(argv=None):
             print(f"{name}: cold {cold:.1f} s, warm {warm:.1f} s, compile {cold - warm:.1f} s; "
                   f"{len(notice)} compile notice(s) on stderr", flush=True)
     cpu = cpu_model()
-    os.makedirs(os.path.dirname(args.output), exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as fh:
         fh.write(f"# cpu: {cpu}\n# README main job at strain {args.strain}, medians of {args.repeats}\n")
         fh.write("checkout,cold_s,warm_s,compile_s\n")

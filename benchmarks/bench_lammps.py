@@ -224,7 +224,7 @@ def table1(args, lammps):
     serial = sum(r[4] for r in rows)
     two = _makespan([r[4] for r in rows], 2)
     med_ours = statistics.median(ours)
-    os.makedirs(os.path.dirname(args.output), exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as fh:
         fh.write(f"# CPU: {cpu_model()}; Table I at strain scale {args.strain_scale:g}, rate {rate:g}: LAMMPS Euler "
                  f"at dt {args.dt:g} costed per particle-step (medians of {args.repeats}, {args.steps} steps) "
@@ -287,7 +287,7 @@ def main(argv=None):
         for integ, kern in ours:
             res[f"ours {integ} {kern} (30x30)"].append(ours_run(system, integ, args.steps, 0.1, kern))
     base = statistics.median(res["lammps brownian (N=900, periodic)"])
-    os.makedirs(os.path.dirname(args.output), exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as fh:
         from bench_step import cpu_model
 

@@ -15,6 +15,8 @@ import sys
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_step import cpu_model  # noqa: E402
 
 from simcore.minimize import FireSettings, equilibrate  # noqa: E402
 from simcore.system import SystemParams, build_system  # noqa: E402
@@ -48,8 +50,9 @@ def main(argv=None):
                 b = reps[-1]
                 rows.append((name, w, phi, b.iterations, b.residual, b.converged, wall))
                 print(f"{name:>20} {w:>5} {phi:>5} {b.iterations:>10} {b.residual:>9.1e} {wall:>7.2f}", flush=True)
-    os.makedirs(os.path.dirname(args.output), exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as fh:
+        fh.write(f"# cpu: {cpu_model()}\n")
         fh.write("variant,w,phi,bulk_iterations,residual,converged,wall_s\n")
         for r in rows:
             fh.write(",".join(str(x) for x in r) + "\n")

@@ -24,15 +24,17 @@ import time
 
 import numpy as np
 
-from avalanche.events import detect_events
-from simcore.minimize import equilibrate
-from simcore.protocols import wall_energy
-from simcore.runner import Runner
-from simcore.settings import IntegratorSettings
-from simcore.system import SystemParams, build_system
-
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))  # this checkout's packages, not an installed copy
 sys.path.insert(0, HERE)
+
+from avalanche.events import detect_events  # noqa: E402
+from simcore.minimize import equilibrate  # noqa: E402
+from simcore.protocols import wall_energy  # noqa: E402
+from simcore.runner import Runner  # noqa: E402
+from simcore.settings import IntegratorSettings  # noqa: E402
+from simcore.system import SystemParams, build_system  # noqa: E402
+
 from bench_step import cpu_model  # noqa: E402
 
 
@@ -135,7 +137,7 @@ def main(argv=None):
 
 
 def write(rows, args):
-    os.makedirs(os.path.dirname(args.output), exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as fh:
         fh.write(f"# CPU: {cpu_model()}; rate {args.rate:g}, strain {args.strain:g}, seeds {args.seed}.."
                  f"{args.seed + args.seeds - 1}, wall = sum over seeds of the fastest of {args.repeats}\n")

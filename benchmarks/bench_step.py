@@ -232,7 +232,7 @@ def main(argv=None):
                     ratio = f"  this/main {out[('this', kern)][0] / per:.3f}" if c == "main" else ""
                     print(f"{n:>4} {phi:>5} {integ:>16} {kern:>7} {c:>8} {per:>15.1f} {per_no:>11.1f} {reb:>9.0f} "
                           f"{tb:>10.1f} {call:>8.2f} {steps:>6}{ratio}", flush=True)
-    os.makedirs(os.path.dirname(args.output), exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as fh:
         fh.write(f"# cpu: {cpu}\n")
         fh.write("n,phi,integrator,kernel,checkout,ns_per_bubble_step,ns_per_bubble_step_no_rebuild,rebuilds,"

@@ -63,15 +63,24 @@ def fingerprint(out, only=None):
 
 
 def compare(a, b):
+    """Per case held by either file: identical, different, or held by one file only (counted as a mismatch)."""
     A, B = np.load(a), np.load(b)
+
+    def held(f, name):
+        return sorted(k for k in f.files if k.startswith(name + "/"))
+
     bad = 0
-    cases = [name for name, *_ in CASES if any(k.startswith(name + "/") for k in A.files)]
+    cases = [name for name, *_ in CASES if held(A, name) or held(B, name)]
     for name in cases:
-        keys = [k for k in A.files if k.startswith(name + "/")]
-        same = all(k in B.files and A[k].shape == B[k].shape and np.array_equal(A[k].view(np.uint8), B[k].view(np.uint8))
-                   for k in keys)
-        bad += not same
-        print(f"{name:28s} {'identical' if same else 'DIFFERENT'}")
+        ka, kb = held(A, name), held(B, name)
+        if not ka or not kb:
+            verdict = f"only in {a if ka else b}"
+        else:
+            same = ka == kb and all(A[k].shape == B[k].shape and np.array_equal(A[k].view(np.uint8), B[k].view(np.uint8))
+                                    for k in ka)
+            verdict = "identical" if same else "DIFFERENT"
+        bad += verdict != "identical"
+        print(f"{name:28s} {verdict}")
     print(f"{len(cases) - bad} of {len(cases)} cases identical to the last bit")
     return bad
 

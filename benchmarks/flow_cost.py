@@ -22,14 +22,16 @@ import time
 
 import pandas as pd
 
-from avalanche.rheology import flow_point
-from simcore import protocols
-from simcore.protocols import Recording
-from simcore.settings import default_settings
-from simcore.system import SystemParams
-
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))  # this checkout's packages, not an installed copy
 sys.path.insert(0, HERE)
+
+from avalanche.rheology import flow_point  # noqa: E402
+from simcore import protocols  # noqa: E402
+from simcore.protocols import Recording  # noqa: E402
+from simcore.settings import default_settings  # noqa: E402
+from simcore.system import SystemParams  # noqa: E402
+
 from bench_step import cpu_model  # noqa: E402
 
 SCENES = {"contact-2d": ("contact", 2, 12), "mean-field-3d": ("mean-field", 3, 6), "mean-field-2d": ("mean-field", 2, 12)}

@@ -230,7 +230,7 @@ COLUMNS = ("scheme,phi,w,alpha,rate,n,bound,measured,ratio,first_fail,first_fail
 
 
 def write_csv(rows, path):
-    os.makedirs(os.path.dirname(path), exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w") as fh:
         fh.write(f"# CPU: {cpu_model()}\n")
         fh.write(COLUMNS + "\n")
@@ -302,7 +302,7 @@ def plot(rows, sweeps, path):
                            f"first failing scan step (x)\nbase phi={BASE['phi']:g} w={BASE['w']:g} "
                            f"alpha={BASE['alpha']:g} rate={BASE['rate']:g}", fontsize=9)
     fig.tight_layout()
-    os.makedirs(os.path.dirname(path), exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 

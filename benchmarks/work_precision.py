@@ -45,7 +45,8 @@ references, i.e. how far the reference itself is converged.
 
 Writes ``benchmarks/results/work_precision_<scene>.csv`` (first line the CPU,
 second the scene's facts) and ``docs/figures/work_precision_<scene>.png``
-(``--quick``: ``..._quick.csv`` / ``.png``).
+(``--quick``: ``..._quick.csv`` / ``.png``; ``--results-dir`` and
+``--figures-dir`` put them elsewhere).
 
 Usage:  python benchmarks/work_precision.py [--scene step|slow|fast|all] [--quick] [--phi 0.88 0.84 1.0]
 """
@@ -654,7 +655,11 @@ def log_line(run, ref):
           flush=True)
 
 
-def run_scene(scene, quick, schemes=None):
+#: where the CSVs and the figures go unless --results-dir and --figures-dir say otherwise
+RESULTS_DIR, FIGURES_DIR = os.path.join(HERE, "results"), os.path.join(ROOT, "docs", "figures")
+
+
+def run_scene(scene, quick, schemes=None, results_dir=RESULTS_DIR, figures_dir=FIGURES_DIR):
     """Run one scene and write its CSV and figure (``schemes``: only these, beside the references, into files
     named after them)."""
     t0 = time.perf_counter()
@@ -663,10 +668,10 @@ def run_scene(scene, quick, schemes=None):
     refs, runs = runs_of(scene, ctx, log_line)
     rows = rows_of(scene, ctx, refs, runs)
     suffix = ("_quick" if quick else "") + ("_" + "-".join(schemes) if schemes else "")
-    csv = os.path.join(HERE, "results", f"work_precision_{scene.name}{suffix}.csv")
-    png = os.path.join(ROOT, "docs", "figures", f"work_precision_{scene.name}{suffix}.png")
-    os.makedirs(os.path.dirname(csv), exist_ok=True)
-    os.makedirs(os.path.dirname(png), exist_ok=True)
+    csv = os.path.join(results_dir, f"work_precision_{scene.name}{suffix}.csv")
+    png = os.path.join(figures_dir, f"work_precision_{scene.name}{suffix}.png")
+    os.makedirs(os.path.dirname(os.path.abspath(csv)), exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(png)), exist_ok=True)
     write_csv(csv, scene, ctx, rows)
     plot(png, scene, rows)
     print(f"[{scene.name}] wrote {csv} and {png} ({time.perf_counter() - t0:.0f} s)", flush=True)
@@ -688,8 +693,11 @@ def frontier(paths, out):
     the fastest of SciPy's solvers that reach it (final stress), their ratio, whether the references
     resolve that error (it is at least the reference check's own error), and the fastest LAMMPS run that
     reaches it; written to ``out``."""
-    lines = []
+    lines, cpus = [], []
     for path in paths:
+        with open(path) as fh:
+            head = [fh.readline(), fh.readline()]
+        cpus.append(head[0].split(":", 1)[1].strip() if head[0].lower().startswith("# cpu:") else "unknown")
         with open(path) as fh:
             head = [fh.readline(), fh.readline()]
             cols = fh.readline().strip().split(",")
@@ -712,14 +720,14 @@ def frontier(paths, out):
             lines.append(f"{phi:g},{err:g},{cell(a)},{cell(b)},{ratio:.3g},{int(err >= check)},{check:.3g},"
                          f"{cell(c)}")
     with open(out, "w") as fh:
-        fh.write(f"# CPU: {cpu_model()} (the CSVs': {', '.join(os.path.basename(p) for p in paths)})\n")
+        fh.write(f"# CPU: {'; '.join(sorted(set(cpus)))} (the CSVs': {', '.join(os.path.basename(p) for p in paths)})\n")
         fh.write("phi,err_sigma_final,ours,ours_parameter,ours_wall_s,scipy,scipy_parameter,scipy_wall_s,"
                  "scipy_over_ours,resolved,reference_check_err,lammps,lammps_parameter,lammps_wall_s\n")
         fh.write("\n".join(lines) + "\n")
     print(open(out).read())
 
 
-def replot(paths):
+def replot(paths, figures_dir=FIGURES_DIR):
     """Draw the figure of each of this script's CSVs again (no runs), beside the figures it writes."""
     for path in paths:
         with open(path) as fh:
@@ -730,7 +738,7 @@ def replot(paths):
         rows = [{k: (v if k in ("scheme", "extra") else float(v)) for k, v in r.items() if v} for r in rows]
         scene = Scene(name, name.split("_")[0], 0, 0.0, 0.0, 0.0)
         stem = os.path.splitext(os.path.basename(path))[0]
-        png = os.path.join(ROOT, "docs", "figures", stem + ".png")
+        png = os.path.join(figures_dir, stem + ".png")
         plot(png, scene, rows)
         print(f"wrote {png}")
 
@@ -746,20 +754,22 @@ def main(argv=None):
     ap.add_argument("--frontier", nargs="+", metavar="CSV", default=None,
                     help="no runs: from these step-strain CSVs, the fastest of ours, of SciPy and of LAMMPS at each "
                          "final-stress error, into results/work_precision_frontier.csv")
+    ap.add_argument("--results-dir", default=RESULTS_DIR, help="where the CSVs go (default benchmarks/results)")
+    ap.add_argument("--figures-dir", default=FIGURES_DIR, help="where the figures go (default docs/figures)")
     ap.add_argument("--replot", nargs="+", metavar="CSV", default=None,
                     help="no runs: draw the figures of these CSVs again, into docs/figures/<CSV name>.png")
     args = ap.parse_args(argv)
     if args.replot:
-        replot(args.replot)
+        replot(args.replot, args.figures_dir)
         return
     if args.frontier:
-        frontier(args.frontier, os.path.join(HERE, "results", "work_precision_frontier.csv"))
+        frontier(args.frontier, os.path.join(args.results_dir, "work_precision_frontier.csv"))
         return
     for scene in make_scenes(args.quick, args.phi):
         if args.scene in ("all", scene.kind):
             if args.schemes:
                 scene = dataclasses.replace(scene, plan=tuple(x for x in scene.plan if x[0] in args.schemes))
-            run_scene(scene, args.quick, args.schemes)
+            run_scene(scene, args.quick, args.schemes, args.results_dir, args.figures_dir)
 
 
 if __name__ == "__main__":

@@ -20,9 +20,12 @@ Methods
     (w = 0.75 and 0.10, phi = 1.0, 0.9, 0.85; ``benchmarks/bench_minimize.py``,
     results in docs/performance.md): ``dt0 = 0.1``, ``dt_max = 0.5`` (MD time,
     unit masses), ``N_delay = 5``, ``f_inc = 1.1``, ``f_dec = 0.5``,
-    ``alpha0 = 0.1``, ``f_alpha = 0.99``: the fastest of the settings compared
-    in ``benchmarks/results/minimize.csv``, where the paper's dynamics is
-    timed too.
+    ``alpha0 = 0.1``, ``f_alpha = 0.99``.  Of the settings compared in
+    ``benchmarks/results/minimize.csv`` (where the paper's dynamics is timed
+    too), ``alpha0 = 0.25`` and ``N_delay = 20`` take fewer iterations near
+    jamming; the default stays, because every recorded packing of the
+    reproductions was equilibrated with it (another minimiser path gives other
+    bits).
 ``overdamped``
     The paper's procedure: explicit Euler steps of Eq. 3 with ``<v_j> = 0``,
     ``r += dt F`` at ``dt = dt0``.  Slow near the jamming point, where the
