@@ -13,7 +13,9 @@ and a two-sample Kolmogorov-Smirnov test of the sizes.
     python benchmarks/bench_slow_shear.py --sizes 12 --seeds 5 --tols3 --fixed euler:0.25 trapezoid-block:0.5
     python benchmarks/bench_slow_shear.py --sizes 30 --tols --tols3 --rkc 1e-4:0.3 1e-4:0.6 1e-4:0.8
 
-Writes ``benchmarks/results/slow_shear.csv`` (the CPU model on its first line).
+Writes ``benchmarks/results/slow_shear.csv`` (the CPU model on its first line).  Its
+``cg_iterations`` column is the stepper's counter of that name: the CG iterations of the
+Rosenbrock steppers, the stages (force passes) of ``rkc``.
 """
 from __future__ import annotations
 

@@ -51,11 +51,14 @@ class Listener:
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     cmd = argv[argv.index("--") + 1:] if "--" in argv else DEFAULT
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 epilog="-- COMMAND ...: profile that avalanche command instead of the default "
+                                        f"({' '.join(DEFAULT)})")
     ap.add_argument("--top", type=int, default=30)
     ap.add_argument("--prewarm", action="store_true", help="keep simcore.prewarm's second process on")
     args = ap.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
-    os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp()
+    scratch = tempfile.TemporaryDirectory()  # the empty numba cache and the command's files, removed at the end
+    os.environ["NUMBA_CACHE_DIR"] = os.path.join(scratch.name, "cache")
     if not args.prewarm:
         os.environ["SIMCORE_PREWARM"] = "0"
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -68,15 +71,20 @@ def main(argv=None):
                                             "on_end": lambda s, ev: lst.on_end(ev)})()
     event.register("numba:compile", lst_obj)
     event.register("numba:llvm_lock", lst_obj)
-    os.chdir(tempfile.mkdtemp())
+    here = os.getcwd()
+    os.chdir(scratch.name)
     t0 = time.perf_counter()
-    cli(cmd)
-    wall = time.perf_counter() - t0
+    try:
+        cli(cmd)
+    finally:
+        wall = time.perf_counter() - t0
+        os.chdir(here)
     print(f"{' '.join(cmd)}: {wall:.1f} s wall, {sum(lst.self_s.values()):.1f} s compiling, "
           f"{sum(lst.llvm_s.values()):.1f} s of it in LLVM")
     print(f"{'self_s':>7} {'total_s':>8} {'llvm_s':>7}  function")
     for name, v in sorted(lst.self_s.items(), key=lambda kv: -kv[1])[:args.top]:
         print(f"{v:7.2f} {lst.total_s[name]:8.2f} {lst.llvm_s.get(name, 0.0):7.2f}  {name}")
+    scratch.cleanup()
 
 
 if __name__ == "__main__":
