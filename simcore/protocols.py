@@ -63,8 +63,9 @@ class Recording:
 
     def __post_init__(self):
         for k in ("stride", "frame_every", "points_per_decade"):
-            if getattr(self, k) < 0:
-                raise ValueError(f"{k} must be >= 0")
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (1 if k == "points_per_decade" else 0):
+                raise ValueError(f"{k} must be an integer >= {1 if k == 'points_per_decade' else 0}, got {v!r}")
 
 
 def wall_energy(system) -> float:
@@ -219,8 +220,8 @@ def step_strain(path, params: SystemParams, settings: IntegratorSettings | None 
     round-off), the equilibrium positions before the step and the positions
     right after it and at the end.
     """
+    StepDrive(gamma, t_end)  # first: the default settings' tolerance scales with gamma
     settings = settings or default_settings(params.dim, protocol="step-strain", gamma=gamma)
-    StepDrive(gamma, t_end)
     record = record or Recording(stride=0)
     grid = log_grid(t_end, record.points_per_decade)
 

@@ -288,7 +288,8 @@ def check_target(path, overwrite):
     FileExistsError
     """
     if os.path.exists(os.fspath(path)) and not overwrite:
-        raise FileExistsError(f"{os.fspath(path)} exists; pass --overwrite to replace it or --resume to continue it")
+        raise FileExistsError(f"{os.fspath(path)} exists; replace it with overwrite=True (--overwrite) or continue it "
+                              "with a resume (--resume)")
 
 
 def staging_path(path) -> str:

@@ -187,6 +187,13 @@ class Runner:
         self.pos = np.ascontiguousarray(system.pos, dtype=np.float64).copy()
         n, d = self.pos.shape
         settings.check_dim(d)
+        _check_system(self.pos, system.radius, system.role, p)
+        for name, v in (("e_wall", e_wall), ("strain0", strain0)):
+            if not math.isfinite(float(v)):
+                raise ValueError(f"{name} must be finite, got {v!r}")
+        for name, v in (("stride", stride), ("frame_every", frame_every)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
         self.radius = system.radius
         self.group = system.role.astype(np.int8)
         self.image = np.zeros((n, d), np.int64)
@@ -285,6 +292,18 @@ class Runner:
         out[:, 1] = self.pos[:, 1]
         return out
 
+    def _check_request(self, steps, until):
+        """Refuse, before any step, a request :meth:`advance` cannot meet as asked."""
+        if steps is None and until is None:
+            raise ValueError("give steps or until")
+        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0):
+            raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
+        if until is not None:
+            if not isinstance(until, (int, float, np.integer, np.floating)) or math.isnan(until):
+                raise ValueError(f"until must be a time (tau_d), got {until!r}")
+            if until < self.time:
+                raise ValueError(f"until = {until:g} is before the run's time {self.time:g}")
+
     def advance(self, steps: int | None = None, until: float | None = None, on_chunk=None, final: bool = True):
         """Run ``steps`` more steps or up to time ``until``, whichever comes first.
 
@@ -301,8 +320,7 @@ class Runner:
             After flushing everything recorded up to the failing step (to
             ``on_chunk``, or in the error's ``partial`` attribute).
         """
-        if steps is None and until is None:
-            raise ValueError("give steps or until")
+        self._check_request(steps, until)
         step_end = self.step + steps if steps is not None else np.iinfo(np.int64).max
         t_end = until if until is not None else math.inf
         kept = []
@@ -392,6 +410,34 @@ class Runner:
         # what was recorded before the failing step travels with the error, so nothing is lost
         err.partial = _concat(kept) if kept is not None else None
         return err
+
+
+def _check_system(pos, radius, role, geometry):
+    """Refuse a system the time loop cannot run: non-finite positions, radii not finite and > 0, roles other
+    than -1, 0, 1, counts that are not the geometry's (bulk first, then the two walls), a period or
+    height not finite and > 0, or a bulk bubble outside the walls' span."""
+    g = geometry
+    n = pos.shape[0]
+    if not (math.isfinite(g.L) and g.L > 0 and math.isfinite(g.H) and g.H > 0):
+        raise ValueError(f"the box must have a finite L > 0 and H > 0, got L = {g.L!r}, H = {g.H!r}")
+    radius, role = np.asarray(radius, np.float64), np.asarray(role)
+    if radius.shape != (n,) or role.shape != (n,):
+        raise ValueError(f"radius and role must have shape ({n},), got {radius.shape} and {role.shape}")
+    if g.n_bulk + 2 * g.n_wall != n:
+        raise ValueError(f"the geometry holds {g.n_bulk} bulk and 2 x {g.n_wall} wall bubbles, the system {n}")
+    if not np.all(np.isfinite(pos)):
+        raise ValueError("the positions must be finite")
+    if not np.all(np.isfinite(radius) & (radius > 0)):
+        raise ValueError("the radii must be finite and > 0")
+    if not (np.all(role[:g.n_bulk] == 0) and np.all(role[g.n_bulk:g.n_bulk + g.n_wall] == -1)
+            and np.all(role[g.n_bulk + g.n_wall:] == 1)):
+        raise ValueError("the roles must be 0 for the bulk, then -1 (bottom wall), then +1 (top wall)")
+    if g.n_wall:
+        y = pos[:, 1]
+        lo, hi = y[g.n_bulk:g.n_bulk + g.n_wall].min(), y[g.n_bulk + g.n_wall:].max()
+        out = int(np.count_nonzero((y[:g.n_bulk] < lo) | (y[:g.n_bulk] > hi)))
+        if out:
+            raise ValueError(f"{out} bulk bubbles lie outside the walls (y from {lo:.4g} to {hi:.4g})")
 
 
 def _concat(kept):

@@ -136,6 +136,8 @@ class IntegratorSettings:
                 raise ValueError(f"{name} must be an integer in [{0 if name == 'sweeps' else 1}, {hi}], got {v!r}")
         for name in ("dt", "tol", "dt_max", "skin", "cg_tol", "beta"):
             check_positive(name, getattr(self, name))
+        if self.integrator in ADAPTIVE_INTEGRATORS and self.dt > self.dt_max:
+            raise ValueError(f"dt (the first step of {self.integrator}, {self.dt:g}) must not exceed dt_max ({self.dt_max:g})")
 
     def check_dim(self, dim: int):
         """Refuse the schemes that have no stepper in ``dim`` dimensions."""
@@ -204,6 +206,9 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
     if kw.get("dt") is None:
         kw["dt"] = DEFAULT_DT[protocol]
     name = kw.pop("integrator", None) or default_integrator(dim, drag, protocol, rate)
+    if kw.get("tol") is not None and name not in ADAPTIVE_INTEGRATORS:
+        raise ValueError(f"tol does not apply to integrator {name!r} (only to the error-controlled schemes: "
+                         f"{', '.join(ADAPTIVE_INTEGRATORS)})")
     if kw.get("tol") is None:
         kw.pop("tol", None)
         if name in TOLERANCE_INTEGRATORS:

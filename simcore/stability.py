@@ -71,7 +71,8 @@ class UnstableStepError(ValueError):
         self.integrator, self.h, self.bound = integrator, h, bound
         super().__init__(
             f"dt = {h:.4g} is above the stability limit of '{integrator}' for {where}: the largest stable step "
-            f"is {bound:.4g} tau_d (docs/numerics.md); use --dt {SAFETY * bound:.3g} or less, or --dt auto")
+            f"is {bound:.4g} tau_d (docs/numerics.md); use a step of {SAFETY * bound:.3g} or less (--dt), or "
+            "stability='auto' (--dt auto)")
 
 
 def bulk_matrices(pos, radius, pi, pj, L, alpha, nb, contact_drag=False, beta=1e-3):

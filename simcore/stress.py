@@ -65,6 +65,9 @@ class RampSettings:
     max_iter: int = 2_000_000
     dt: float = 0.1
 
+    def __post_init__(self):
+        self.fire()  # the method, ftol, max_iter and dt, checked by the minimiser's settings
+
     def fire(self) -> FireSettings:
         return FireSettings(method=self.method, ftol=self.ftol, max_iter=self.max_iter, dt0=self.dt)
 
@@ -156,6 +159,8 @@ def stress_ramp(path, params: SystemParams, settings: RampSettings | None = None
     from .protocols import prepare, _relax_attrs
 
     drive = RampDrive(stress_step, strain_limit, max_points)
+    if not signs or any(s not in (1.0, -1.0) for s in signs):
+        raise ValueError(f"signs must list +1 and/or -1 (the ramp's directions), got {signs!r}")
     rs = settings or RampSettings()
     system, reports, e_wall = prepare(params, fire)
     branches = _resumed(path, system, stress_step) if resume else None
@@ -278,6 +283,8 @@ def stress_flow(path, params: SystemParams, settings: RampSettings | None = None
         raise ValueError("stress_flow follows the overdamped dynamics in time; method must be 'overdamped'")
     if not (math.isfinite(stress) and math.isfinite(t_end) and t_end > 0 and samples >= 1):
         raise ValueError("stress must be finite, t_end > 0 and samples >= 1")
+    if not strain_max > 0:  # inf (no limit) passes, NaN does not
+        raise ValueError(f"strain_max must be > 0 (inf: no limit), got {strain_max!r}")
     system, reports, e_wall = prepare(params, fire)
     writer = _create(path, params, system, e_wall, "stress-flow", FLOW_SERIES, overwrite, rs, stress=stress,
                      t_end=t_end, samples=samples, strain_max=strain_max, minimiser=rs.method, ramp_ftol=rs.ftol,

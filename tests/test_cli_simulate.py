@@ -117,7 +117,7 @@ def test_options_of_another_protocol_are_refused(tmp_path, argv, named, owner):
 
 
 @pytest.mark.parametrize("argv, named", [
-    (["--integrator", "euler", "--tol", 1e-5], "--tol does not apply to integrator 'euler'"),
+    (["--integrator", "euler", "--tol", 1e-5], "tol does not apply to integrator 'euler'"),
     (["--beta", 0.1], "--beta does not apply to drag 'mean-field'"),
 ])
 def test_settings_the_run_would_ignore_are_refused(tmp_path, argv, named):

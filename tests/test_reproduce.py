@@ -244,4 +244,4 @@ def test_table1_takes_a_step_and_refuses_a_bad_one_before_any_work(tmp_path, cap
     assert rc == 2 and "dt" in capsys.readouterr().err and not (tmp_path / "runs").exists()
     rc = main(["table1", "--sizes", "6", "--integrator", "euler", "--tol", "1e-5", "--runs-dir",
                str(tmp_path / "runs"), "--out-dir", str(tmp_path)])  # a tolerance the fixed step would ignore
-    assert rc == 2 and "--tol does not apply" in capsys.readouterr().err and not (tmp_path / "runs").exists()
+    assert rc == 2 and "tol does not apply" in capsys.readouterr().err and not (tmp_path / "runs").exists()
