@@ -201,6 +201,8 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
     'rosenbrock', 'rosenbrock3' and 'rkc' is :data:`DEFAULT_TOL` (times ``|gamma|``, default
     ``StepDrive.gamma``, for a step strain) unless ``tol`` is given.
     """
+    if protocol not in DEFAULT_DT:
+        raise ValueError(f"protocol must be one of {sorted(DEFAULT_DT)}, got {protocol!r}")
     if protocol == "steady-shear" and (kw.get("dt") is not None or kw.get("stability") == "auto"):
         rate = None  # a step (or --dt auto) without a scheme asks for the fixed step
     if kw.get("dt") is None:

@@ -64,9 +64,14 @@ class SystemParams:
     def __post_init__(self):
         for name in ("phi", "w", "alpha"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number, got {value!r}")
-        if self.dim not in (2, 3):
+            object.__setattr__(self, name, float(value))  # float64 whatever number type it came as
+        for name in ("n", "dim", "seed", "aspect"):
+            if isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be an integer, got {getattr(self, name)!r}")
+        if not isinstance(self.dim, (int, np.integer)) or self.dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {self.dim!r}")
         if not isinstance(self.n, (int, np.integer)) or self.n < 3:
             raise ValueError(f"n must be an integer >= 3 (two wall rows and one bulk row), got {self.n!r}")

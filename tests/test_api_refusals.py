@@ -85,3 +85,15 @@ def test_the_protocols_name_what_is_wrong_before_any_work(tmp_path):
     with pytest.raises(ValueError, match="strain_max"):
         stress.stress_flow(tmp_path / "f.h5", p, stress=0.02, t_end=10.0, strain_max=math.nan)
     assert not any(tmp_path.iterdir())
+
+
+def test_system_numbers_are_float64_and_booleans_are_no_numbers():
+    import numpy as np
+
+    p = SystemParams(n=6, phi=np.float32(0.9))
+    assert type(p.phi) is float and p.phi == float(np.float32(0.9))
+    for kw in (dict(phi=True), dict(seed=True), dict(dim=2.0)):
+        with pytest.raises(ValueError):
+            SystemParams(n=6, **kw)
+    with pytest.raises(ValueError, match="protocol"):
+        default_settings(2, protocol="foo")
