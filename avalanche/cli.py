@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import math
 import os
 import socket
 import sys
@@ -44,12 +43,6 @@ def check_output_dir(path, what="output directory"):
         here = os.path.dirname(here)
     if not os.path.isdir(here) or not os.access(here, os.W_OK):
         raise UsageError(f"cannot write {what} {path}: {here} is not a writable directory")
-
-
-def check_skip_strain(value) -> None:
-    """Refuse, before any work, a ``--skip-strain`` that is not a finite number >= 0."""
-    if not (math.isfinite(value) and value >= 0):
-        raise UsageError(f"--skip-strain must be a finite number >= 0, got {value:g}")
 
 
 def add_overwrite_argument(p) -> None:

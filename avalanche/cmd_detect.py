@@ -16,7 +16,9 @@ import sys
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError, check_output, check_skip_strain
+from simcore.settings import check_positive
+
+from .cli import UsageError, check_output
 from .events import DEFAULT_THRESHOLD_FACTOR, detect_events
 from .numfmt import fmt_pm
 from .runio import read_parameters, read_series
@@ -57,7 +59,7 @@ def register(subparsers) -> None:
 
 def skip_strain(series: pd.DataFrame, strain: float) -> pd.DataFrame:
     """The rows with ``strain >= strain[0] + S`` (the steady-state window)."""
-    check_skip_strain(strain)
+    check_positive("--skip-strain", strain, allow_zero=True)
     if strain == 0:
         return series
     g = series["strain"].to_numpy(np.float64)
@@ -135,9 +137,8 @@ def _pm(v, e, fmt):
 def run(args: argparse.Namespace) -> int:
     if args.bootstrap < 0:
         raise UsageError("--bootstrap must be >= 0")
-    if not (math.isfinite(args.threshold_factor) and args.threshold_factor >= 0):
-        raise UsageError(f"--threshold-factor must be a finite number >= 0, got {args.threshold_factor:g}")
-    check_skip_strain(args.skip_strain)
+    check_positive("--threshold-factor", args.threshold_factor, allow_zero=True)
+    check_positive("--skip-strain", args.skip_strain, allow_zero=True)
     if args.blocks is not None and args.method != "block":
         raise UsageError("--blocks applies to the block bootstrap (--method block) only")
     if args.blocks is None:

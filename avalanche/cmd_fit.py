@@ -22,7 +22,9 @@ import os
 import numpy as np
 import pandas as pd
 
-from .cli import UsageError, check_output, check_skip_strain
+from simcore.settings import check_positive
+
+from .cli import UsageError, check_output
 from .events import DEFAULT_THRESHOLD_FACTOR
 from .fits import Fit
 from .numfmt import fmt_pm
@@ -254,8 +256,8 @@ def run(args: argparse.Namespace) -> int:
             xmin = float(xmin)
         except ValueError:
             raise UsageError(f"--xmin must be a number or 'ks', got {args.xmin!r}") from None
-    if isinstance(xmin, float) and not (math.isfinite(xmin) and xmin > 0):
-        raise UsageError(f"--xmin must be a finite number > 0 or 'ks', got {args.xmin}")
+    if isinstance(xmin, float):
+        check_positive("--xmin", xmin)
     if not 0 < args.level < 1:
         raise UsageError("--level must lie in (0, 1)")
     if args.bootstrap < 0 or args.gof < 0:
@@ -268,11 +270,9 @@ def run(args: argparse.Namespace) -> int:
                          "and every input is an event table (detected already)")
     args.threshold_factor = DEFAULT_THRESHOLD_FACTOR if args.threshold_factor is None else args.threshold_factor
     args.skip_strain = 0.0 if args.skip_strain is None else args.skip_strain
-    if not (math.isfinite(args.threshold_factor) and args.threshold_factor >= 0):
-        raise UsageError(f"--threshold-factor must be a finite number >= 0, got {args.threshold_factor:g}")
-    check_skip_strain(args.skip_strain)
-    if not (math.isfinite(args.bins_per_decade) and args.bins_per_decade > 0):
-        raise UsageError(f"--bins-per-decade must be a finite number > 0, got {args.bins_per_decade:g}")
+    check_positive("--threshold-factor", args.threshold_factor, allow_zero=True)
+    check_positive("--skip-strain", args.skip_strain, allow_zero=True)
+    check_positive("--bins-per-decade", args.bins_per_decade)
     if args.figure:
         check_figure(args.figure, args.overwrite)
     seen = {}

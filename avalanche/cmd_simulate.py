@@ -153,7 +153,7 @@ def run(args):
 def _inputs(args):
     """The run's parameters, settings and recording rule, each checked by the object that owns it."""
     from simcore.protocols import Recording
-    from simcore.settings import ADAPTIVE_INTEGRATORS, default_settings, unused
+    from simcore.settings import default_settings, unused
     from simcore.system import SystemParams
 
     try:
@@ -170,12 +170,8 @@ def _inputs(args):
                                     stability="auto" if auto else "check",
                                     **({"integrator": args.integrator} if args.integrator else {}))
         settings.check_dim(args.dim)
-        idle = unused(settings, args.given)
-        if idle:
-            why = {"tol": f"--tol does not apply to integrator {settings.integrator!r} (only to the error-controlled "
-                          f"schemes: {', '.join(ADAPTIVE_INTEGRATORS)})",
-                   "beta": f"--beta does not apply to drag {settings.drag!r} (only to --drag contact)"}
-            raise ValueError("; ".join(why[k] for k in idle))
+        if unused(settings, args.given):  # a tol is refused by default_settings; beta is checked here
+            raise ValueError(f"--beta does not apply to drag {settings.drag!r} (only to --drag contact)")
         stride = args.stride if args.stride is not None else (0 if step else 1000)
         return params, settings, Recording(stride=stride, frame_every=args.frame_every)
     except (TypeError, ValueError) as exc:

@@ -22,9 +22,9 @@ import time
 
 import numpy as np
 
-from simcore.settings import DEFAULT_DT, INTEGRATORS, SLOW_RATE, ShearDrive
+from simcore.settings import DEFAULT_DT, INTEGRATORS, SLOW_RATE, ShearDrive, check_positive
 
-from .cli import UsageError, add_overwrite_argument, check_output_dir, check_outputs, check_scheduler, check_skip_strain
+from .cli import UsageError, add_overwrite_argument, check_output_dir, check_outputs, check_scheduler
 from .progress import note
 
 __all__ = ["register", "run", "TABLE1_TOL"]
@@ -101,7 +101,7 @@ def _check(args):
         raise UsageError("--workers must be >= 1")
     if args.bootstrap < 0 or args.fit_bootstrap < 0:
         raise UsageError("bootstrap replicates must be >= 0")
-    check_skip_strain(args.skip_strain)
+    check_positive("--skip-strain", args.skip_strain, allow_zero=True)
     settings = _settings(args)
     check_output_dir(args.out_dir)
     check_outputs(args.out_dir, outputs(args), args.overwrite)
@@ -115,15 +115,13 @@ def _settings(args):
     error-controlled schemes at :data:`TABLE1_TOL` unless ``--tol`` is given."""
     import dataclasses
 
-    from simcore.settings import TOLERANCE_INTEGRATORS, default_settings, unused
+    from simcore.settings import TOLERANCE_INTEGRATORS, default_settings
 
     try:
         st = default_settings(2, protocol="steady-shear", rate=args.rate, integrator=args.integrator, tol=args.tol,
                               dt=args.dt)
         if args.tol is None and st.integrator in TOLERANCE_INTEGRATORS:
             st = dataclasses.replace(st, tol=TABLE1_TOL)
-        if args.tol is not None and unused(st, ["tol"]):
-            raise UsageError(f"--tol does not apply to integrator {st.integrator!r}, a fixed step (--dt)")
         return st
     except ValueError as exc:
         raise UsageError(str(exc)) from None

@@ -131,16 +131,9 @@ def run_status(path, expected: dict | None = None) -> str:
     return "resumable"
 
 
-def runfile_attr(path, name):
-    """One attribute of a run file's parameters."""
-    from simcore import runfile
-
-    return runfile.read_parameters(path).get(name)
-
-
 def run_task(task: Task) -> TaskResult:
     """Run (or skip, resume, restart) one task; never raises for a failing run."""
-    from simcore import protocols
+    from simcore import protocols, runfile
 
     t_start = t0 = time.perf_counter()
     worker = f"{os.uname().nodename}:{os.getpid()}"
@@ -149,8 +142,9 @@ def run_task(task: Task) -> TaskResult:
         if state == "complete":
             status, t0 = "skipped", None
         elif state == "stopped":
+            why = runfile.read_parameters(task.path)["stopped"]
             raise RuntimeError(f"{task.path} stopped at a failed step, as it would again with these settings "
-                               f"({runfile_attr(task.path, 'stopped')}); remove it or change the settings")
+                               f"({why}); remove it or change the settings")
         elif task.protocol in STRESS:
             _start(task, overwrite=state != "missing", resume=state != "stale")
             status = "run" if state == "missing" else "restarted"

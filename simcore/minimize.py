@@ -40,6 +40,7 @@ import numpy as np
 
 from .cells import build_pairs, copy_into, max_displacement2, wrap
 from .config import jit
+from .system import outside_walls
 from .forces import forces, energy
 
 FIRE, OVERDAMPED = 0, 1
@@ -231,16 +232,14 @@ class FireSettings:
     skin: float = 0.3
 
     def __post_init__(self):
-        from .settings import check_positive
+        from .settings import check_count, check_positive
 
         if self.method not in METHODS:
             raise ValueError(f"minimiser method must be one of {sorted(METHODS)}, got {self.method!r}")
         for name in ("ftol", "dt0", "dt_max", "f_inc", "f_dec", "alpha0", "f_alpha", "skin"):
             check_positive(name, getattr(self, name))
-        for name in ("max_iter", "n_delay"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        check_count("max_iter", self.max_iter, 1)
+        check_count("n_delay", self.n_delay, 1)
 
 
 @dataclasses.dataclass
@@ -312,8 +311,7 @@ def equilibrate(system, settings: FireSettings | None = None, require: bool = Tr
     rep = run_relax(system.pos, system.radius, p.L, p.H, p.alpha, system.role, wall_groups(p), np.ones(d, np.bool_),
                     np.zeros((2, d)), s, "bulk")
     reports.append(rep)
-    y = system.pos[:, 1]
-    out = int(np.count_nonzero((y[:nb] < y[nb:nb + nw].min()) | (y[:nb] > y[nb + nw:].max()))) if nw else 0
+    out = outside_walls(system.pos, nb, nw)
     if out:  # a channel too narrow for its bulk (h_over_l): the relaxation pushed bubbles through a wall
         raise ValueError(f"{out} of the {nb} bulk bubbles left the channel while the packing relaxed: the walls "
                          f"(H = {p.H:.4g}) are too close for n = {p.n} at phi = {p.phi:g}; raise h_over_l")

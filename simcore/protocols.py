@@ -33,7 +33,7 @@ from .cells import build_pairs
 from .forces import energy as _energy, forces, wall_stress
 from .interrupt import DeferredInterrupt
 from .runner import BlowUpError, Runner
-from .settings import IntegratorSettings, RampDrive, ShearDrive, StepDrive, default_settings
+from .settings import IntegratorSettings, RampDrive, ShearDrive, StepDrive, check_count, default_settings
 from .state import checkpoint_fields, from_checkpoint
 from .minimize import FireSettings, equilibrate, run_relax
 from .system import SystemParams, build_system
@@ -62,10 +62,9 @@ class Recording:
     points_per_decade: int = 20
 
     def __post_init__(self):
-        for k in ("stride", "frame_every", "points_per_decade"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (1 if k == "points_per_decade" else 0):
-                raise ValueError(f"{k} must be an integer >= {1 if k == 'points_per_decade' else 0}, got {v!r}")
+        check_count("stride", self.stride)
+        check_count("frame_every", self.frame_every)
+        check_count("points_per_decade", self.points_per_decade, 1)
 
 
 def wall_energy(system) -> float:

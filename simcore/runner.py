@@ -13,8 +13,9 @@ from .cells import build_pairs
 from .forces import MAX_RELATIVE_OVERLAP
 from .loop import BLOWUP, BUFFER_FULL, SOLVER_FAILED, UNSTABLE, loop_for
 from .recorder import new_buffers
-from .settings import IntegratorSettings, check_positive, loop_params
+from .settings import IntegratorSettings, check_count, check_positive, loop_params
 from .stability import Guard, check_every
+from .system import outside_walls
 from .state import new_state
 
 
@@ -191,9 +192,8 @@ class Runner:
         for name, v in (("e_wall", e_wall), ("strain0", strain0)):
             if not math.isfinite(float(v)):
                 raise ValueError(f"{name} must be finite, got {v!r}")
-        for name, v in (("stride", stride), ("frame_every", frame_every)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+        check_count("stride", stride)
+        check_count("frame_every", frame_every)
         self.radius = system.radius
         self.group = system.role.astype(np.int8)
         self.image = np.zeros((n, d), np.int64)
@@ -432,12 +432,9 @@ def _check_system(pos, radius, role, geometry):
     if not (np.all(role[:g.n_bulk] == 0) and np.all(role[g.n_bulk:g.n_bulk + g.n_wall] == -1)
             and np.all(role[g.n_bulk + g.n_wall:] == 1)):
         raise ValueError("the roles must be 0 for the bulk, then -1 (bottom wall), then +1 (top wall)")
-    if g.n_wall:
-        y = pos[:, 1]
-        lo, hi = y[g.n_bulk:g.n_bulk + g.n_wall].min(), y[g.n_bulk + g.n_wall:].max()
-        out = int(np.count_nonzero((y[:g.n_bulk] < lo) | (y[:g.n_bulk] > hi)))
-        if out:
-            raise ValueError(f"{out} bulk bubbles lie outside the walls (y from {lo:.4g} to {hi:.4g})")
+    out = outside_walls(pos, g.n_bulk, g.n_wall)
+    if out:
+        raise ValueError(f"{out} bulk bubbles lie outside the walls")
 
 
 def _concat(kept):

@@ -37,6 +37,16 @@ VECTOR_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
 DEFAULT_DT = {"steady-shear": 0.1, "step-strain": 0.01}
 
 
+def check_count(name, value, low=0, high=None):
+    """``value`` as an int, or a ValueError naming ``name`` (an integer, not a bool, in ``[low, high]``)."""
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= low \
+        and (high is None or value <= high)
+    if not ok:
+        bound = f"in [{low}, {high}]" if high is not None else f">= {low}"
+        raise ValueError(f"{name} must be an integer {bound}, got {value!r}")
+    return int(value)
+
+
 def check_positive(name, value, allow_zero=False):
     """``value`` as a float, or a ValueError naming ``name`` (finite, > 0, or >= 0 with ``allow_zero``)."""
     ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) \
@@ -128,12 +138,8 @@ class IntegratorSettings:
             raise ValueError(f"{self.integrator} is defined for the mean-field drag only; "
                              "with the contact drag use the integrator 'trapezoid' (full sparse Jacobian), 'euler', "
                              "'adaptive' or 'rosenbrock'")
-        for name in ("sweeps", "cg_maxit"):
-            v = getattr(self, name)
-            hi = 20 if name == "sweeps" else 10**7
-            if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and (name == "sweeps" or v > 0)
-                    and 0 <= v <= hi):
-                raise ValueError(f"{name} must be an integer in [{0 if name == 'sweeps' else 1}, {hi}], got {v!r}")
+        check_count("sweeps", self.sweeps, 0, 20)
+        check_count("cg_maxit", self.cg_maxit, 1, 10**7)
         for name in ("dt", "tol", "dt_max", "skin", "cg_tol", "beta"):
             check_positive(name, getattr(self, name))
         if self.integrator in ADAPTIVE_INTEGRATORS and self.dt > self.dt_max:
@@ -208,15 +214,17 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
     if kw.get("dt") is None:
         kw["dt"] = DEFAULT_DT[protocol]
     name = kw.pop("integrator", None) or default_integrator(dim, drag, protocol, rate)
-    if kw.get("tol") is not None and name not in ADAPTIVE_INTEGRATORS:
-        raise ValueError(f"tol does not apply to integrator {name!r} (only to the error-controlled schemes: "
-                         f"{', '.join(ADAPTIVE_INTEGRATORS)})")
-    if kw.get("tol") is None:
+    given = ["tol"] if kw.get("tol") is not None else []
+    if not given:
         kw.pop("tol", None)
         if name in TOLERANCE_INTEGRATORS:
             step = abs(StepDrive.gamma if gamma is None else gamma) if protocol == "step-strain" else 1.0
             kw["tol"] = DEFAULT_TOL[protocol] * step
-    return IntegratorSettings(**{"integrator": name, "drag": drag, **kw})
+    settings = IntegratorSettings(**{"integrator": name, "drag": drag, **kw})
+    if unused(settings, given):
+        raise ValueError(f"tol does not apply to integrator {name!r} (only to the error-controlled schemes: "
+                         f"{', '.join(ADAPTIVE_INTEGRATORS)})")
+    return settings
 
 
 #: what the time loop reads of a run's settings, geometry and drive (one numba-typed record)

@@ -112,6 +112,16 @@ class SystemParams:
         return self.L / self.aspect * ratio
 
 
+def outside_walls(pos, n_bulk: int, n_wall: int) -> int:
+    """How many of the ``n_bulk`` bulk bubbles (listed first, then the bottom wall's ``n_wall``, then the
+    top's) lie below the lowest bottom-wall centre or above the highest top-wall centre."""
+    if not n_wall:
+        return 0
+    y = np.asarray(pos)[:, 1]
+    lo, hi = y[n_bulk:n_bulk + n_wall].min(), y[n_bulk + n_wall:].max()
+    return int(np.count_nonzero((y[:n_bulk] < lo) | (y[:n_bulk] > hi)))
+
+
 def radius_moment(w: float, dim: int) -> float:
     """``<R**dim>`` of the triangular distribution on [1-w, 1+w] peaked at 1.
 
