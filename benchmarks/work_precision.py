@@ -316,20 +316,26 @@ def runner_outputs(chunks, snaps):
     return {"series": series, "at": at, "positions": snaps}
 
 
+def timed(once):
+    """Call ``once()`` (which returns ``(wall, *outputs)``) once, or three times when it is under
+    :data:`REPEAT_BELOW` seconds; returns the median wall time and the last call's outputs."""
+    walls = []
+    while True:
+        wall, *out = once()
+        walls.append(wall)
+        if len(walls) == 3 or walls[0] >= REPEAT_BELOW:
+            return statistics.median(walls), out
+
+
 def run_runner(scene, system, e_wall, scheme, param, times):
     """A runner scheme at ``param``: timed (median of three when short), with its outputs."""
-    walls = []
     try:
-        while True:
-            wall, r, chunks, snaps = runner_once(scene, system, e_wall, scheme, param, times)
-            walls.append(wall)
-            if len(walls) == 3 or walls[0] >= REPEAT_BELOW:
-                break
+        wall, (r, chunks, snaps) = timed(lambda: runner_once(scene, system, e_wall, scheme, param, times))
     except (BlowUpError, UnstableStepError) as exc:
         return Run(scheme, param, failed=type(exc).__name__ + ": " + str(exc).split(";")[0][:120])
     st = r.state
     extra = f"rejected={int(st['rejected'][0])};cg={int(st['cg_iterations'][0])};rebuilds={r.rebuilds}"
-    return Run(scheme, param, statistics.median(walls), r.step, extra, runner_outputs(chunks, snaps))
+    return Run(scheme, param, wall, r.step, extra, runner_outputs(chunks, snaps))
 
 
 def scipy_once(scene, system, method, rtol, times):
@@ -375,18 +381,13 @@ def scipy_outputs(scene, sols, field, e_wall, times):
 
 def run_scipy(scene, system, e_wall, method, rtol, times):
     """A SciPy method at ``rtol``: timed (median of three when short), with its outputs and counters."""
-    walls = []
-    while True:
-        wall, sols, field = scipy_once(scene, system, method, rtol, times)
-        walls.append(wall)
-        if len(walls) == 3 or walls[0] >= REPEAT_BELOW:
-            break
+    wall, (sols, field) = timed(lambda: scipy_once(scene, system, method, rtol, times))
     if not all(s.success for s in sols):
         return Run("scipy-" + method, rtol, failed=sols[-1].message[:120])
     steps = sum(int(s.t.size) - 1 for s in sols)
     nfev, njev, nlu = (sum(int(getattr(s, k)) for s in sols) for k in ("nfev", "njev", "nlu"))
     extra = f"nfev={nfev};njev={njev};nlu={nlu};rebuilds={field.rebuilds}"
-    return Run("scipy-" + method, rtol, statistics.median(walls), steps, extra,
+    return Run("scipy-" + method, rtol, wall, steps, extra,
                scipy_outputs(scene, sols, field, e_wall, times))
 
 
@@ -406,16 +407,12 @@ def run_lammps(system, e_wall, dt, times):
     evaluated by :meth:`Field.observe` outside the timing."""
     from bench_lammps import lammps_relaxation
 
-    lammps, walls = lammps_module(), []
-    while True:
-        wall, steps, snaps = lammps_relaxation(lammps, system, dt, times)
-        walls.append(wall)
-        if len(walls) == 3 or walls[0] >= REPEAT_BELOW:
-            break
+    lammps = lammps_module()
+    wall, (steps, snaps) = timed(lambda: lammps_relaxation(lammps, system, dt, times))
     field = Field(system, 0.0)
     obs = np.array([field.observe(t, y.ravel()) for t, y in zip(times, snaps)])
     at = {"time": np.asarray(times, float), "energy": obs[:, 0] + e_wall, "stress": obs[:, 1]}
-    return Run("lammps-euler", dt, statistics.median(walls), steps, "", {"series": at, "at": at, "positions": snaps})
+    return Run("lammps-euler", dt, wall, steps, "", {"series": at, "at": at, "positions": snaps})
 
 
 def run_scheme(scene, system, e_wall, scheme, param, times):
@@ -688,6 +685,14 @@ def _fastest(rows, err):
     return min(ok, key=lambda r: r[2]) if ok else None
 
 
+def read_results(path):
+    """A CSV of this script: ``(its two comment lines, the rows as dicts of strings)``."""
+    with open(path) as fh:
+        head = [fh.readline(), fh.readline()]
+        cols = fh.readline().strip().split(",")
+        return head, [dict(zip(cols, line.rstrip("\n").split(","))) for line in fh]
+
+
 def frontier(paths, out):
     """From step-strain CSVs: at each error of :data:`FRONTIER_ERRORS`, the fastest run of this package and
     the fastest of SciPy's solvers that reach it (final stress), their ratio, whether the references
@@ -695,13 +700,9 @@ def frontier(paths, out):
     reaches it; written to ``out``."""
     lines, cpus = [], []
     for path in paths:
-        with open(path) as fh:
-            head = [fh.readline(), fh.readline()]
+        head, data = read_results(path)
+        cols = list(data[0]) if data else []
         cpus.append(head[0].split(":", 1)[1].strip() if head[0].lower().startswith("# cpu:") else "unknown")
-        with open(path) as fh:
-            head = [fh.readline(), fh.readline()]
-            cols = fh.readline().strip().split(",")
-            data = [dict(zip(cols, line.rstrip("\n").split(","))) for line in fh]
         checks = [float(r["err_sigma_final"]) for r in data
                   if r["scheme"].startswith("reference-check") and r.get("err_sigma_final")]
         if "phi=" not in head[1] or "err_sigma_final" not in cols or not checks:
@@ -730,10 +731,7 @@ def frontier(paths, out):
 def replot(paths, figures_dir=FIGURES_DIR):
     """Draw the figure of each of this script's CSVs again (no runs), beside the figures it writes."""
     for path in paths:
-        with open(path) as fh:
-            facts = [fh.readline(), fh.readline()][1]
-            cols = fh.readline().strip().split(",")
-            rows = [dict(zip(cols, line.rstrip("\n").split(","))) for line in fh]
+        (_, facts), rows = read_results(path)
         name = facts.split("scene=")[1].split(";")[0]
         rows = [{k: (v if k in ("scheme", "extra") else float(v)) for k, v in r.items() if v} for r in rows]
         scene = Scene(name, name.split("_")[0], 0, 0.0, 0.0, 0.0)
