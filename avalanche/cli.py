@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import socket
 import sys
 from urllib.parse import urlsplit
@@ -105,8 +106,18 @@ def check_sweep(args):
     check_scheduler(args.scheduler)
 
 
+#: a negative number, exponent notation included ('-1e-4'), taken as an option's value, not as an option
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with the project's one-line errors (no usage dump)."""
+    """argparse with the project's one-line errors (no usage dump), and with values such as ``--rate -1e-4``
+    read as negative numbers (argparse's own rule knows only ``-1`` and ``-0.5``: no command has an option
+    that looks like a number, so nothing else is meant by such a word)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message):
         self.exit(2, f"error: {message} (see '{self.prog} --help')\n")

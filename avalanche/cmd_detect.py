@@ -8,6 +8,7 @@ Example::
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -24,7 +25,7 @@ from .numfmt import fmt_pm
 from .runio import read_parameters, read_series
 from .stats import table_row
 
-__all__ = ["register", "load_events", "skip_strain", "write_table"]
+__all__ = ["register", "load_events", "run_fingerprint", "skip_strain", "write_table"]
 
 #: strain blocks of the block bootstrap when ``--blocks`` is not given
 DEFAULT_BLOCKS = 40
@@ -79,7 +80,8 @@ def load_events(path, *, threshold_factor: float, skip: float):
     window : DataFrame
         The analysed part of the series.
     events : DataFrame
-        Per-event table, with an extra column ``n`` (bubbles per side).
+        Per-event table, with the extra columns ``n`` (bubbles per side) and ``run``
+        (:func:`run_fingerprint`).
     """
     params = read_parameters(path)
     _warn_if_not_table1(path, params)
@@ -91,9 +93,19 @@ def load_events(path, *, threshold_factor: float, skip: float):
     window = skip_strain(series, skip)
     events = detect_events(window, n=n, threshold_factor=threshold_factor, dim=dim)
     attrs = dict(events.attrs)
-    events = events.assign(n=n)
+    events = events.assign(n=n, run=run_fingerprint(series))
     events.attrs.update(attrs)
     return params, window, events
+
+
+def run_fingerprint(series: pd.DataFrame) -> str:
+    """The identity of a run's record: 16 hex digits of the SHA-256 of its steps and energies (the whole
+    series, before any ``--skip-strain``).  Two copies of one run, or runs that repeat it bit for bit,
+    have the same fingerprint: the same events."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(series["step"].to_numpy(), dtype="<i8").tobytes())
+    h.update(np.ascontiguousarray(series["energy"].to_numpy(), dtype="<f8").tobytes())
+    return h.hexdigest()[:16]
 
 
 def _warn_if_not_table1(path, params) -> None:

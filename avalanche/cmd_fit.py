@@ -82,7 +82,9 @@ def check_figure(path, overwrite):
 TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
 
 
-def _read_input(path: str, args) -> list[tuple[str, np.ndarray]]:
+def _read_input(path: str, args) -> tuple[list[tuple[str, np.ndarray]], set[str]]:
+    """The data sets of one input (label, dE/E_b) and the fingerprints of the runs its events come from
+    (:func:`.cmd_detect.run_fingerprint`; a table without a ``run`` column gives none)."""
     suffix = os.path.splitext(path)[1].lower()
     if suffix in TABLE_SUFFIXES:
         if not os.path.exists(path):
@@ -108,15 +110,16 @@ def _read_input(path: str, args) -> list[tuple[str, np.ndarray]]:
             raise UsageError(f"{path}: {int(bad.sum())} of its {x.size} values of x (dE/E_b) are not finite numbers "
                              f"> 0, the first in data row {int(np.argmax(bad)) + 1}")
         df = df.assign(x=x)
+        runs = set(df["run"].dropna().astype(str)) if "run" in df else set()
         if "n" in df and df["n"].nunique() > 0:
             return [(f"N = {int(k)}", g["x"].to_numpy(np.float64))
-                    for k, g in df.groupby("n", sort=True)]
-        return [(os.path.basename(path), df["x"].to_numpy(np.float64))]
+                    for k, g in df.groupby("n", sort=True)], runs
+        return [(os.path.basename(path), df["x"].to_numpy(np.float64))], runs
     from .cmd_detect import load_events
 
     params, _, events = load_events(path, threshold_factor=args.threshold_factor,
                                     skip=args.skip_strain)
-    return [(f"N = {params['n']}", events["x"].to_numpy(np.float64))]
+    return [(f"N = {params['n']}", events["x"].to_numpy(np.float64))], set(events["run"])
 
 
 def fit_summary(x: np.ndarray, *, xmin=None, n_boot: int = 200, n_gof: int = 100,
@@ -282,8 +285,15 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"{path} is given twice (as {seen[key]}): its events would be pooled twice")
         seen[key] = path
     groups: list[tuple[str, np.ndarray]] = []
+    source: dict[str, str] = {}  # run fingerprint -> the first input that holds its events
     for path in args.inputs:
-        groups.extend(_read_input(path, args))
+        sets_of, runs = _read_input(path, args)
+        for fp in sorted(runs):
+            if fp in source:
+                raise UsageError(f"{source[fp]} and {path} hold the events of the same run (fingerprint {fp}): "
+                                 "they would be pooled twice")
+            source[fp] = path
+        groups.extend(sets_of)
     # merge sets with the same label (e.g. several runs of one N)
     merged: dict[str, list[np.ndarray]] = {}
     for label, x in groups:

@@ -302,6 +302,32 @@ def test_fit_refuses_the_same_input_twice(tmp_path, capsys):
     assert rc == 2 and len(err) == 1 and "twice" in err[0]
 
 
+def test_fit_refuses_a_run_and_its_own_events_table(run_file, tmp_path, capsys):
+    """A run file and the table detected from it (or a copy of the run) hold the same events: refused, naming
+    both; a different run beside it is pooled."""
+    import shutil
+
+    from avalanche.cli import main
+
+    path, _, _ = run_file
+    csv = tmp_path / "events.csv"
+    assert main(["detect", str(path), "--bootstrap", "0", "-o", str(csv)]) == 0
+    fp = pd.read_csv(csv)["run"].unique()
+    assert fp.size == 1 and len(fp[0]) == 16
+    copy = tmp_path / "copy.h5"
+    shutil.copy(path, copy)
+    for pair in ([path, csv], [csv, copy], [path, copy]):
+        capsys.readouterr()
+        assert main(["fit", *map(str, pair), "--bootstrap", "0", "--gof", "0"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "same run" in err[0] and "pooled twice" in err[0]
+        assert str(pair[0]) in err[0] and str(pair[1]) in err[0]
+    other = tmp_path / "run12.h5"
+    s2, _ = synthetic_series(300, seed=5)
+    write_run(other, s2, n=12)
+    assert main(["fit", str(csv), str(other), "--bootstrap", "0", "--gof", "0"]) == 0
+
+
 def test_detect_warns_on_an_incomplete_run(tmp_path, capsys):
     from avalanche.cli import main
     from simcore import protocols

@@ -120,6 +120,15 @@ def test_bad_parameters_give_one_error_line_and_no_file(tmp_path, bad, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("value", ["-1e-5", "-1E-5", "-.5e+1", "-0.00001"])
+def test_a_negative_value_in_exponent_notation_reaches_the_check(tmp_path, value, capsys):
+    """'--rate -1e-5' is the value -1e-5, refused by the rate's own check, not argparse's missing argument."""
+    out = tmp_path / "x.h5"
+    assert main(["simulate", "steady-shear", "--rate", value, "-o", str(out)]) == 2
+    assert capsys.readouterr().err.startswith("error: rate must be a finite number > 0")
+    assert not out.exists()
+
+
 def test_existing_file_and_unwritable_path_are_refused(tmp_path, capsys):
     out = tmp_path / "x.h5"
     out.write_bytes(b"precious")
