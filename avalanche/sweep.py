@@ -192,13 +192,14 @@ def _dynamics(task: Task) -> dict:
 
         rs = task.settings or RampSettings()
         return {"minimiser": rs.method, "ramp_dt": rs.dt, "ramp_ftol": rs.ftol}
-    from simcore.settings import ShearDrive
+    from simcore.settings import ShearDrive, run_attributes
 
     protocol = "step-strain" if task.protocol == "step-strain" else "steady-shear"
     opts = dict(task.options)
     rate = None if protocol == "step-strain" else opts.get("rate", ShearDrive.rate)
     st = task.settings or default_settings(task.params.dim, protocol=protocol, gamma=opts.get("gamma"), rate=rate)
-    return {"integrator": st.integrator, "dt": st.dt, "drag": st.drag, "tolerance": st.tol, "skin": st.skin}
+    d = run_attributes(st)
+    return {k: d[k] for k in ("integrator", "dt", "drag", "tolerance", "skin") if k in d}
 
 
 def _start(task: Task, overwrite: bool, resume: bool = False):

@@ -33,7 +33,7 @@ from .cells import build_pairs
 from .forces import energy as _energy, forces, wall_stress
 from .interrupt import DeferredInterrupt
 from .runner import BlowUpError, Runner
-from .settings import IntegratorSettings, RampDrive, ShearDrive, StepDrive, check_count, default_settings
+from .settings import IntegratorSettings, RampDrive, ShearDrive, StepDrive, check_count, default_settings, run_attributes
 from .state import checkpoint_fields, from_checkpoint
 from .minimize import FireSettings, equilibrate, run_relax
 from .system import SystemParams, build_system
@@ -100,10 +100,7 @@ def system_parameters(params, protocol, **extra):
 def _parameters(params, settings, protocol, **extra):
     """:func:`system_parameters` and the time loop's settings."""
     d = system_parameters(params, protocol)
-    d.update(drag=settings.drag, integrator=settings.integrator, dt=settings.dt, tolerance=settings.tol,
-             dt_max=settings.dt_max,
-             beta=settings.beta, skin=settings.skin, sweeps=settings.sweeps, kernel=settings.kernel,
-             stability=settings.stability, allow_deep_overlaps=settings.allow_deep_overlaps)
+    d.update(run_attributes(settings))
     d.update(extra)
     return d
 
@@ -258,8 +255,9 @@ def resume(path, progress=None):
                           seed=int(params_attrs["seed"]), h_over_l=None if hol == "default" else float(hol),
                           aspect=int(params_attrs.get("aspect", 1)))
     settings = IntegratorSettings(integrator=params_attrs["integrator"], dt=float(params_attrs["dt"]),
-                                  tol=float(params_attrs["tolerance"]), dt_max=float(params_attrs["dt_max"]),
-                                  drag=params_attrs["drag"], beta=float(params_attrs["beta"]),
+                                  tol=float(params_attrs.get("tolerance", IntegratorSettings.tol)),
+                                  dt_max=float(params_attrs.get("dt_max", IntegratorSettings.dt_max)),
+                                  drag=params_attrs["drag"], beta=float(params_attrs.get("beta", IntegratorSettings.beta)),
                                   skin=float(params_attrs["skin"]), sweeps=int(params_attrs.get("sweeps", 2)),
                                   kernel=str(params_attrs.get("kernel", "auto")),
                                   stability=str(params_attrs.get("stability", "check")),

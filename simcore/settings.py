@@ -191,8 +191,26 @@ def default_integrator(dim: int, drag: str, protocol: str, rate: float | None = 
 def unused(settings: IntegratorSettings, given) -> list[str]:
     """Which of the settings named in ``given`` (those a user set) ``settings`` does not use: ``tol`` outside
     the error-controlled schemes, ``beta`` outside the contact drag."""
-    idle = {"tol": settings.integrator not in ADAPTIVE_INTEGRATORS, "beta": settings.drag != "contact"}
+    idle = _idle(settings)
     return [k for k in given if idle.get(k, False)]
+
+
+def _idle(settings: IntegratorSettings) -> dict:
+    """The settings that ``settings`` leaves unused: the error control's outside the error-controlled schemes,
+    ``beta`` outside the contact drag."""
+    fixed = settings.integrator not in ADAPTIVE_INTEGRATORS
+    return {"tol": fixed, "dt_max": fixed, "beta": settings.drag != "contact"}
+
+
+def run_attributes(settings: IntegratorSettings) -> dict:
+    """The time loop's settings as a run file records them: those the run uses, so ``tolerance`` and
+    ``dt_max`` only for the error-controlled schemes and ``beta`` only for the contact drag (a file
+    without them resumes with the defaults, which it does not use)."""
+    idle = _idle(settings)
+    d = dict(drag=settings.drag, integrator=settings.integrator, dt=settings.dt, tolerance=settings.tol,
+             dt_max=settings.dt_max, beta=settings.beta, skin=settings.skin, sweeps=settings.sweeps,
+             kernel=settings.kernel, stability=settings.stability, allow_deep_overlaps=settings.allow_deep_overlaps)
+    return {k: v for k, v in d.items() if not idle.get("tol" if k == "tolerance" else k, False)}
 
 
 def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "steady-shear", gamma: float | None = None,

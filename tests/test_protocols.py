@@ -46,9 +46,11 @@ def test_runfile_layout_follows_h5md_and_the_contract(tmp_path):
             assert "unit" in g["value"].attrs and "unit" in g["time"].attrs
             assert g["value"].maxshape == (None,) and g["value"].chunks
         attrs = f["parameters"].attrs
-        for key in ("n", "phi", "w", "dim", "alpha", "seed", "rate", "drag", "integrator", "dt", "tolerance",
+        for key in ("n", "phi", "w", "dim", "alpha", "seed", "rate", "drag", "integrator", "dt",
                     "protocol", "H", "L", "package_version"):
             assert key in attrs
+        # a fixed-step run does not record the error control's settings, nor the contact drag's beta
+        assert attrs["integrator"] == "trapezoid-jacobi" and not {"tolerance", "dt_max", "beta"} & set(attrs)
         assert attrs["complete"]
         s = f["observables/strain/value"][...]
         assert s[0] == 0.0 and s[-1] == pytest.approx(0.2, rel=1e-9)
