@@ -23,6 +23,10 @@ from .steppers import advance, evaluate, functions, refresh
 # status codes of run_loop
 RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED, UNSTABLE = 0, 1, 2, 3, 4, 5
 
+#: a step that ends within this fraction of its size before ``t_end`` (or a landing time) is stretched to
+#: end there: the clock's rounding (``t += dt``) leaves no sliver step of ~1e-13 to take after it
+STRETCH = 1e-9
+
 
 def _refresh_list(pos, image, ref, radius, group, prm, st):
     """Wrap the periodic axes, rebuild the Verlet list (by ``build_pairs``, the stepper class's builder in each
@@ -38,10 +42,11 @@ def _refresh_list(pos, image, ref, radius, group, prm, st):
 
 @jit_glue
 def _landing(grid, g, t, h):
-    """The grid time inside the step ``(t, t + h)`` that an error-controlled step stops at, or -1."""
+    """The grid time inside the step ``(t, t + h)`` (stretched by :data:`STRETCH`) that an error-controlled step
+    stops at, or -1."""
     while g < grid.size and grid[g] <= t:
         g += 1
-    if g < grid.size and grid[g] < t + h:
+    if g < grid.size and grid[g] < t + h * (1.0 + STRETCH):
         return grid[g]
     return -1.0
 
@@ -115,13 +120,15 @@ def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, yc
             status = BUFFER_FULL
             break
         h = s.h
-        clipped = t + h > prm.t_end
-        if clipped:
+        ends = t + h * (1.0 + STRETCH) >= prm.t_end
+        clipped = ends
+        if ends:
             h = prm.t_end - t
         land = _landing(grid, s.grid_index, t, h) if prm.land else -1.0
         if land > 0.0:
             h = land - t
             clipped = True
+            ends = False
         e, worst, sig, P = evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h)
         e += prm.e_wall
         if not np.isfinite(e) or (worst > MAX_RELATIVE_OVERLAP and not prm.deep):
@@ -142,7 +149,10 @@ def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, yc
         if swapped:
             pos, posb = posb, pos
             flips += 1
-        s.t = land if (land > 0.0 and h == land - t) else t + h
+        if ends and h == prm.t_end - t:  # the step the clock lands on t_end (t + h may round off it)
+            s.t = prm.t_end
+        else:
+            s.t = land if (land > 0.0 and h == land - t) else t + h
         s.strain = strain + prm.rate * h
         s.step = step + 1
     return status, due, flips

@@ -133,6 +133,20 @@ def test_energy_never_rises_at_zero_rate(integrator):
     assert np.all(np.diff(e) <= 1e-14 * e[0])
 
 
+@pytest.mark.parametrize("integrator,dt", [("euler", 0.1), ("trapezoid-jacobi", 0.1), ("euler", 0.3), ("rkc", 0.1)])
+def test_a_run_ends_on_t_end_without_a_sliver_step(integrator, dt):
+    """``t += dt`` rounds below t_end after t_end / dt steps; the last step is stretched to land on t_end, so no
+    step of ~1e-13 follows it (no two samples a rounding apart) and a fixed step takes ceil(t_end / dt) steps."""
+    s = build_system(SystemParams(n=6, phi=1.0, seed=0))
+    equilibrate(s)
+    r = Runner(s, IntegratorSettings(integrator=integrator, dt=dt), rate=1e-3, stride=1)
+    t = r.advance(until=100.0)["time"]
+    assert t[-1] == 100.0 and r.state["t"][0] == 100.0
+    assert np.diff(t).min() > 0.01
+    if integrator != "rkc":
+        assert r.step == math.ceil(100.0 / dt - 1e-9)
+
+
 def test_same_seed_same_bits_different_seed_differs():
     def run(seed):
         s = build_system(SystemParams(n=6, phi=1.0, seed=seed))
