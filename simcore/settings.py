@@ -63,6 +63,11 @@ def check_positive(name, value, allow_zero=False):
 DEFAULT_SKIN = {None: 0.3, "rkc": 0.6}
 
 
+class _DefaultSkin(float):
+    """A skin taken from :data:`DEFAULT_SKIN`, not given: ``dataclasses.replace`` hands it back to
+    ``__init__``, which takes the default of the new integrator instead of keeping the old one's."""
+
+
 @dataclasses.dataclass(frozen=True)
 class IntegratorSettings:
     """How Eq. 3 is integrated.
@@ -85,7 +90,8 @@ class IntegratorSettings:
     beta : float
         Background drag of the contact closure (Eq. 4's beta2 / b), > 0.
     skin : float
-        Verlet skin (length units); default :data:`DEFAULT_SKIN` of the integrator.
+        Verlet skin (length units); default :data:`DEFAULT_SKIN` of the integrator (a skin left to its default
+        follows the integrator through ``dataclasses.replace``; one given stays).
     cg_tol, cg_maxit : float, int
         Relative residual and iteration cap of the sparse solves.
     sweeps : int
@@ -129,8 +135,8 @@ class IntegratorSettings:
     allow_deep_overlaps: bool = False
 
     def __post_init__(self):
-        if self.skin is None and self.integrator in INTEGRATORS:
-            object.__setattr__(self, "skin", DEFAULT_SKIN.get(self.integrator, DEFAULT_SKIN[None]))
+        if (self.skin is None or isinstance(self.skin, _DefaultSkin)) and self.integrator in INTEGRATORS:
+            object.__setattr__(self, "skin", _DefaultSkin(DEFAULT_SKIN.get(self.integrator, DEFAULT_SKIN[None])))
         for name, allowed in (("stability", STABILITY_MODES), ("kernel", KERNELS), ("integrator", INTEGRATORS), ("drag", CLOSURES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {sorted(allowed)}, got {getattr(self, name)!r}")

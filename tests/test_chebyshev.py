@@ -204,3 +204,28 @@ def test_slow_steady_shear_takes_rkc_by_default():
         IntegratorSettings(integrator="rkc").check_dim(3)
     with pytest.raises(ValueError, match="mean-field"):
         IntegratorSettings(integrator="rkc", drag="contact")
+
+
+def test_a_default_skin_follows_the_integrator_through_replace(tmp_path):
+    """The skin left to its default is the new integrator's after ``dataclasses.replace``; a skin given stays,
+    and either is recorded in the run file as a plain number."""
+    import dataclasses
+
+    import h5py
+
+    from simcore import protocols
+    from simcore.settings import DEFAULT_SKIN
+    from simcore.system import SystemParams
+
+    euler = IntegratorSettings(integrator="euler")
+    assert euler.skin == DEFAULT_SKIN[None]
+    assert dataclasses.replace(euler, integrator="rkc").skin == DEFAULT_SKIN["rkc"]
+    assert dataclasses.replace(dataclasses.replace(euler, integrator="rkc"), integrator="euler").skin == DEFAULT_SKIN[None]
+    given = IntegratorSettings(integrator="euler", skin=0.45)
+    assert dataclasses.replace(given, integrator="rkc").skin == 0.45
+    assert dataclasses.replace(euler, integrator="rkc", skin=0.5).skin == 0.5
+    path = tmp_path / "r.h5"
+    protocols.steady_shear(path, SystemParams(n=6, seed=1), dataclasses.replace(euler, integrator="rkc"), rate=1e-3,
+                           strain=0.01)
+    with h5py.File(path) as f:
+        assert f["parameters"].attrs["skin"] == DEFAULT_SKIN["rkc"]
