@@ -101,8 +101,9 @@ def scalar_scheme(settings, n, d, nb, m, vel, drprev, radius):
     return implicit.new(integ == "adaptive", n, d, m, vel, drprev)
 
 
-def vector_scheme(settings, geometry, radius):
-    """The vector stepper of ``settings`` (``simcore.accel.steppers``): group kernels where they apply."""
+def vector_scheme(settings, geometry, radius, vel, drprev):
+    """The vector stepper of ``settings`` (``simcore.accel``): group kernels where they apply; None for an ``rkc``
+    run where they do not (it takes the scalar stepper)."""
     from .accel import GROUP_MIN_BUBBLES, steppers
     from .accel.bubblepass import fixed_images_valid
 
@@ -112,6 +113,9 @@ def vector_scheme(settings, geometry, radius):
     n, skin = radius.size, settings.skin
     rmax = float(radius.max())
     grouped = fixed_images_valid(geometry.L, rmax, skin) and n >= GROUP_MIN_BUBBLES[integ]
+    if integ == "rkc":
+        from .accel import chebyshev
+        return chebyshev.new(n, geometry.n_bulk, vel, drprev, radius) if grouped else None
     return steppers.new(integ, grouped, n, geometry.n_bulk, 2.0 * rmax + skin)
 
 
@@ -198,7 +202,7 @@ class Runner:
         self.group = system.role.astype(np.int8)
         self.image = np.zeros((n, d), np.int64)
         self.ref = self.pos.copy()
-        self.vector = settings.uses_vector_kernel(d, p.alpha) and not _VECTOR_FAILED
+        self.vector = settings.uses_vector_kernel(d, p.alpha, n) and not _VECTOR_FAILED
         self.pi, self.pj = self._first_list() if pairs is None else _checked_pairs(pairs, n)
         self.vel = np.zeros((n, d))
         self.drprev = np.zeros((n, d))
@@ -229,9 +233,11 @@ class Runner:
         if self.vector:
             try:
                 with config.compiling("the vector stepper's tables"):
-                    self.scheme = vector_scheme(self.settings, self.geometry, self.radius)
-                self.posb = np.empty((n, d))
-                return
+                    scheme = vector_scheme(self.settings, self.geometry, self.radius, self.vel, self.drprev)
+                if scheme is not None:
+                    self.scheme = scheme
+                    self.posb = np.empty((n, d))
+                    return
             except Exception as exc:  # the vector backend failing on an llvmlite it was not written for
                 self._fall_back(exc)
         self.scheme = scalar_scheme(self.settings, n, d, self.geometry.n_bulk, self.pi.size, self.vel, self.drprev,

@@ -31,7 +31,10 @@ ADAPTIVE_INTEGRATORS = ("adaptive", "rosenbrock", "rosenbrock3", "rkc")
 STABILITY_MODES = ("check", "auto", "watch", "off")
 #: the integrators with a vector stepper (2-D, mean-field, alpha = 2); 'auto' takes it for them at
 #: every size (benchmarks/results/step.csv)
-VECTOR_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi")
+VECTOR_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi", "rkc")
+#: 'rkc' with ``kernel='auto'`` takes the vector pass from this many bubbles on: below it the scalar pass is as
+#: fast or nearly (benchmarks/results/rkc_kernels.csv), and a run would compile the vector stepper for little
+VECTOR_RKC_MIN_BUBBLES = 400
 #: the step size of each protocol when none is given (tau_d): relaxations resolve t = 0.01 on their
 #: log grid, shear runs are limited by accuracy (docs/integrators.md)
 DEFAULT_DT = {"steady-shear": 0.1, "step-strain": 0.01}
@@ -98,12 +101,15 @@ class IntegratorSettings:
         Block-Jacobi corrections of 'trapezoid-jacobi' (1 gives second order).
     kernel : {'auto', 'vector', 'scalar'}
         How the forces are evaluated for 2-D, mean-field, harmonic (alpha = 2)
-        runs with 'euler', 'trapezoid-block' or 'trapezoid-jacobi': 'vector'
+        runs with 'euler', 'trapezoid-block', 'trapezoid-jacobi' or 'rkc': 'vector'
         uses the vector steppers of :mod:`simcore.accel`; 'scalar' the
         one-sweep scalar pass ``steppers.meanfield.mf_pass_2d`` (same physics;
         other summation order, no fused multiply-adds); 'auto' (default) the
-        vector one (``VECTOR_INTEGRATORS``).  Other scenes have one kernel and
-        ignore this.
+        vector one (``VECTOR_INTEGRATORS``).  'rkc' takes the vector pass for its
+        stages where the group kernels apply (a box wide enough for fixed periodic
+        images) and, with 'auto', from :data:`VECTOR_RKC_MIN_BUBBLES` bubbles on; the
+        scalar one elsewhere.
+        Other scenes have one kernel and ignore this.
     stability : {'check', 'auto', 'watch', 'off'}
         The guard of the fixed-step schemes (:class:`simcore.stability.Guard`):
         'check' (default) refuses a ``dt`` above the scheme's stability bound
@@ -156,9 +162,12 @@ class IntegratorSettings:
         if self.integrator in ("trapezoid-jacobi", "rosenbrock3", "rkc") and dim != 2:
             raise ValueError(f"{self.integrator} is implemented in 2-D; use 'trapezoid' or 'rosenbrock' in 3-D")
 
-    def uses_vector_kernel(self, dim: int, alpha: float) -> bool:
-        """Whether this run's forces come from the vector steppers (:mod:`simcore.accel`)."""
+    def uses_vector_kernel(self, dim: int, alpha: float, n: int | None = None) -> bool:
+        """Whether this run's forces come from the vector steppers (:mod:`simcore.accel`); ``n``: the bubbles
+        (``rkc`` takes its vector pass from :data:`VECTOR_RKC_MIN_BUBBLES` on, or with ``kernel='vector'``)."""
         if not (dim == 2 and self.drag == "mean-field" and alpha == 2.0 and self.integrator in VECTOR_INTEGRATORS):
+            return False
+        if self.integrator == "rkc" and self.kernel == "auto" and n is not None and n < VECTOR_RKC_MIN_BUBBLES:
             return False
         return self.kernel in ("auto", "vector")
 

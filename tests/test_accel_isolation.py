@@ -51,6 +51,7 @@ def _python(code, *args, env=None):
 
 @pytest.mark.parametrize("dim,drag,integ,kernel,stepper", [
     ("2", "mean-field", "trapezoid-jacobi", "scalar", "MFBlock"),
+    ("2", "mean-field", "rkc", "auto", "MFRKC"),  # below settings.VECTOR_RKC_MIN_BUBBLES
     ("2", "contact", "trapezoid", "auto", "Trapezoid"),
     ("3", "mean-field", "euler", "auto", "Explicit")])
 def test_scalar_paths_never_import_the_vector_backend(dim, drag, integ, kernel, stepper):

@@ -229,3 +229,35 @@ def test_a_default_skin_follows_the_integrator_through_replace(tmp_path):
                            strain=0.01)
     with h5py.File(path) as f:
         assert f["parameters"].attrs["skin"] == DEFAULT_SKIN["rkc"]
+
+
+def test_the_vector_pass_gives_the_scalar_run_to_round_off():
+    """'rkc' on the group kernels (simcore.accel.chebyshev) is the scalar stepper with its stages' forces summed in
+    another order: as many steps, and times, positions and energies that agree to round-off over a sheared stretch."""
+    s = build_system(SystemParams(n=12, phi=1.0, w=0.75, seed=3))
+    equilibrate(s)
+    runs = {}
+    for kernel in ("scalar", "vector"):
+        r = Runner(s, IntegratorSettings(integrator="rkc", tol=1e-5, kernel=kernel), rate=1e-4, stride=1)
+        out = r.advance(until=100.0)
+        runs[kernel] = (r, out)
+    (rs, os_), (rv, ov) = runs["scalar"], runs["vector"]
+    assert (rs.stepper, rv.stepper) == ("MFRKC", "VectorRKC")
+    assert rs.step == rv.step  # the steps follow the error estimate, which differs by round-off
+    np.testing.assert_allclose(ov["time"], os_["time"], rtol=1e-7)  # the step control amplifies the round-off
+    assert not np.array_equal(rs.pos, rv.pos)  # another summation order
+    assert np.max(np.abs(rs.pos - rv.pos)) < 1e-10  # the tolerance is 1e-5 per step
+    np.testing.assert_allclose(ov["energy"], os_["energy"], rtol=1e-9)
+    np.testing.assert_allclose(ov["stress"], os_["stress"], rtol=0, atol=1e-10)
+
+
+def test_auto_takes_the_vector_pass_from_its_size_on():
+    from simcore.settings import VECTOR_RKC_MIN_BUBBLES
+
+    st = IntegratorSettings(integrator="rkc")
+    assert not st.uses_vector_kernel(2, 2.0, VECTOR_RKC_MIN_BUBBLES - 1)
+    assert st.uses_vector_kernel(2, 2.0, VECTOR_RKC_MIN_BUBBLES)
+    assert IntegratorSettings(integrator="rkc", kernel="vector").uses_vector_kernel(2, 2.0, 10)
+    assert not IntegratorSettings(integrator="rkc", kernel="scalar").uses_vector_kernel(2, 2.0, 10 ** 4)
+    small = build_system(SystemParams(n=12, phi=1.0, seed=3))
+    assert Runner(small, st, rate=1e-4).stepper == "MFRKC"

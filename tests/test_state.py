@@ -104,7 +104,8 @@ def test_newer_schema_is_refused():
     (dict(n=6, seed=1), dict(integrator="rosenbrock", tol=1e-6), 0.3, "MFROS2"),
     (dict(n=6, seed=1), dict(integrator="rosenbrock", tol=1e-6, drag="contact"), 0.3, "ROS2"),
     (dict(n=6, seed=1), dict(integrator="rosenbrock3", tol=1e-6), 0.3, "MFROS34"),
-    (dict(n=6, seed=1), dict(integrator="rkc", tol=1e-6), 0.3, "MFRKC")])
+    (dict(n=6, seed=1), dict(integrator="rkc", tol=1e-6), 0.3, "MFRKC"),
+    (dict(n=10, seed=1), dict(integrator="rkc", tol=1e-6, kernel="vector"), 0.3, "VectorRKC")])
 def test_every_stepper_resumes_bit_for_bit(tmp_path, params, settings, strain, stepper):
     """Interrupted after its first chunk and resumed, each stepper ends on the bits of the run done in one go
     (the warm starts ``vel``/``drprev`` and the adaptive step size travel through the checkpoint)."""

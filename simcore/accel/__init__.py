@@ -10,6 +10,7 @@ says so once and runs the scalar stepper instead.
 ``pairpass``    the pair physics in lanes (``PairLanes``), the pair-row pass, the move
 ``bubblepass``  the group kernels (each pair from both sides, one pass per step)
 ``steppers``    the vector steppers over those kernels
+``chebyshev``   ``rkc`` with its stages' forces by the group kernels
 """
 #: the llvmlite releases the vector IR is tested against (pyproject.toml pins the same range)
 LLVMLITE_TESTED = ">=0.44,<0.51"
@@ -18,4 +19,4 @@ LLVMLITE_TESTED = ">=0.44,<0.51"
 #: evaluated from both sides, no row buffer, no pull), below it the pair rows of :mod:`.pairpass`, whose
 #: fixed costs per step are lower (measurements: benchmarks/results/step.csv, docs/performance.md).
 #: Boxes too narrow for fixed periodic images (:func:`.bubblepass.fixed_images_valid`) take the pair rows.
-GROUP_MIN_BUBBLES = {"euler": 64, "trapezoid-block": 64, "trapezoid-jacobi": 64}
+GROUP_MIN_BUBBLES = {"euler": 64, "trapezoid-block": 64, "trapezoid-jacobi": 64, "rkc": 64}

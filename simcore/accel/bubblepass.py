@@ -74,7 +74,9 @@ Entry points (``accel.GROUP_MIN_BUBBLES`` says where the vector steppers take th
   one, so that the blocks and iterates in flight stay in L2 (at N = 300 the
   passes one after the other stream about 300 bytes per bubble per sweep
   from L3).  The same bits either way;
-- :func:`bubble_sums`: the sums alone (tests, analysis).
+- :func:`bubble_sums`: the sums alone (tests, analysis);
+- :func:`bubble_forces`: the force and the energy alone, every bubble's row
+  stored (the stages of ``rkc``).
 
 Each has a scalar twin (``*_reference``) that the tests compare bit for bit.
 """
@@ -92,8 +94,8 @@ from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, Move
                        group_terms_reference, lane_count, lane_total, step_move, step_move_lanes,
                        step_move_reference)
 
-#: the third kind of :func:`_group_pass8`: sums only, stored for every bubble
-SUMS_ONLY = -1
+#: the other kinds of :func:`_group_pass8`: the sums only, or the force and the energy only, stored for every bubble
+SUMS_ONLY, FORCES_ONLY = -1, -2
 
 
 #: the lanes of a group are bubbles of similar neighbour counts, sorted within windows of this many
@@ -327,10 +329,10 @@ def _group_codegen(kind):
         vi64 = ir.VectorType(I64, 8)
         bad = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
         far = cgutils.alloca_once_value(builder, ir.Constant(vi64, [0] * 8))
-        mv = MoveLanes(builder, kind, *args[13:18]) if kind != SUMS_ONLY else None
+        mv = MoveLanes(builder, kind, *args[13:18]) if kind not in (SUMS_ONLY, FORCES_ONLY) else None
         with cgutils.for_range(builder, ngv) as loop:
             g = loop.index
-            c, x, y, ii = code.sums_of(g, kind != STEP_EULER)
+            c, x, y, ii = code.sums_of(g, kind not in (STEP_EULER, FORCES_ONLY))
             if mv is None:
                 code.store_sums(acca, ii, c)
             else:
@@ -367,6 +369,7 @@ def _group_intrinsic(kind):
 
 
 _group_sums8 = _group_intrinsic(SUMS_ONLY)
+_group_forces8 = _group_intrinsic(FORCES_ONLY)
 _group_euler8 = _group_intrinsic(STEP_EULER)
 _group_block8 = _group_intrinsic(STEP_BLOCK)
 
@@ -441,6 +444,22 @@ def bubble_sums(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout):
     deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, hr, 8 * ngv, n, acc, elanes, True, np.empty(0))
     deep = _halved_totals(elanes, eout, deep)
     return deep
+
+
+@jit_glue
+def bubble_forces(pos, off, nbr, S, iS, X, perm, L, acc, eout, elanes, counts):
+    """The force and the energy of every bubble, ``acc[i] = (F, 0, ..., 0, e_i)`` (the explicit step's sums,
+    stored for every row), ``eout[0]`` the energy; returns the deep-overlap count.  ``elanes`` (8,) and
+    ``counts`` (3,) are work arrays.  The same bits as ``bubble_sums_reference(..., full=False)``."""
+    _check(pos, off, nbr, S, iS, X, perm, acc)
+    n = pos.shape[0]
+    ngv = n // 8
+    elanes[:] = 0.0
+    _group_forces8(pos, nbr, S, iS, off, np.float64(L), 0.0, acc, elanes, pos, pos, ngv, np.int64(0),
+                   0.0, 0.0, 0.0, 0.0, 0.0, counts, perm, X)
+    deep = counts[0] + _sums_scalar(pos, off, nbr, S, iS, X, perm, L, 0.0, 8 * ngv, n, acc, elanes, False,
+                                    np.empty(0))
+    return _halved_totals(elanes, eout, deep)
 
 
 @jit

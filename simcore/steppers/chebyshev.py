@@ -76,10 +76,39 @@ def _stages_for(h_rho):
 @jit
 def rkc_refresh(s, pos, radius, pi, pj, prm):
     """New tables for the list; the kept forces and the spectral radius are stale."""
+    return MFRKC(*refreshed(s, radius, pi, pj, prm))
+
+
+@jit_glue
+def refreshed(s, radius, pi, pj, prm):
+    """The fields of an :class:`MFRKC` for a new list (the spectral radius marked stale), in order."""
     s.rho[1] = 0.0
-    return MFRKC(s.f, s.f2, s.g0, s.dr, s.drprev, s.vel, s.k0, s.work, s.pos2,
-                 inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)),
-                 radius, 2.0 * radius.max() + prm.skin, np.zeros(6), s.rho, s.coef, s.pvec)
+    return (s.f, s.f2, s.g0, s.dr, s.drprev, s.vel, s.k0, s.work, s.pos2, inverse_contact_distance(radius, pi, pj),
+            s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)), radius, 2.0 * radius.max() + prm.skin,
+            np.zeros(6), s.rho, s.coef, s.pvec)
+
+
+@jit_glue
+def force_tables(s):
+    """The arrays :func:`force_pass` reads, as a tuple (read from the stepper once per try, not per stage)."""
+    return s.radius, s.sinv, s.bxx, s.kp
+
+
+@jit_glue
+def force_pass(t, pos, pi, pj, prm, out):
+    """The forces at ``pos`` by the scalar pass of :mod:`.meanfield` (``t``: :func:`force_tables`), into ``out``:
+    ``(E, largest relative overlap, the array that holds them)``.  :mod:`simcore.accel.chebyshev` binds its
+    vector pass and its tables in their place."""
+    radius, sinv, bxx, kp = t
+    e, worst = mf_pass_2d(pos, radius, sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, False, 0.0, out,
+                          bxx, bxx, bxx, bxx, bxx, False, kp)
+    return e, worst, out
+
+
+@jit_glue
+def end_forces(s):
+    """The array that holds the forces at a try's end: ``f2`` (:func:`force_pass` wrote them there)."""
+    return s.f2
 
 
 @jit_glue
@@ -91,10 +120,19 @@ def rkc_evaluate(s, pos, posb, ref, radius, pi, pj, prm, st, h):
     c = s.cache
     if c[0] == 1.0:
         return c[1], c[2], c[3], c[4]
-    e, worst = mf_pass_2d(pos, radius, s.sinv, pi, pj, prm.L, prm.alpha, prm.nb, prm.nw, False, 0.0, s.f,
-                          s.bxx, s.bxx, s.bxx, s.bxx, s.bxx, False, s.kp)
-    sig, P = wall_observables(s.f, prm.nb, prm.nw)
+    f = s.f
+    e, worst, forces = force_pass(force_tables(s), pos, pi, pj, prm, f)
+    copy_rows2(f, forces)
+    sig, P = wall_observables(f, prm.nb, prm.nw)
     return e, worst, sig, P
+
+
+@jit
+def copy_rows2(dst, src):
+    """``dst[:, :2] = src[:, :2]``."""
+    for i in range(dst.shape[0]):
+        dst[i, 0] = src[i, 0]
+        dst[i, 1] = src[i, 1]
 
 
 @jit
@@ -275,10 +313,11 @@ def rkc_attempt(s, pos, pi, pj, prm, h):
     """One try of a step of size ``h``: ``(stages, error, largest move)``; ``s.dr`` the step, ``s.f2`` its forces.
 
     The stepper's arrays are read from its named tuple once, before the stages (numba counts a reference
-    for each read), and handed to the glue of :func:`_finish` one by one."""
+    for each read), and handed to the glue one by one; the forces come from :func:`force_pass`, the array it
+    returns holding them."""
     n = pos.shape[0]
     nb = prm.nb
-    f, f2, pos2, radius, sinv, bxx, kp = s.f, s.f2, s.pos2, s.radius, s.sinv, s.bxx, s.kp
+    f, f2, pos2, tabs = s.f, s.f2, s.pos2, force_tables(s)
     m = min(MAX_STAGES, _stages_for(h * s.rho[0]))
     cf = s.coef
     stage_coefficients(m, cf)
@@ -293,18 +332,44 @@ def rkc_attempt(s, pos, pi, pj, prm, h):
         w[b, i, 0] = h * cf[2, 1] * g0[i, 0]
         w[b, i, 1] = h * cf[2, 1] * g0[i, 1]
     big = _largest_move(w, b, nb)
+    _positions(pos, w, b, pos2)
     for j in range(2, m + 1):
-        mu, nu, hm, ajm1 = cf[0, j], cf[1, j], h * cf[2, j], cf[3, j]
-        _positions(pos, w, b, pos2)
-        mf_pass_2d(pos2, radius, sinv, pi, pj, prm.L, prm.alpha, nb, prm.nw, False, 0.0, f2, bxx, bxx, bxx, bxx, bxx,
-                   False, kp)
-        for i in range(n):
-            v0, v1 = _velocity(f2, pos2, i, prm)
-            w[c, i, 0] = mu * w[b, i, 0] + nu * w[a, i, 0] + hm * (v0 - ajm1 * g0[i, 0])
-            w[c, i, 1] = mu * w[b, i, 1] + nu * w[a, i, 1] + hm * (v1 - ajm1 * g0[i, 1])
-        big = max(big, _largest_move(w, c, nb))
+        forces = force_pass(tabs, pos2, pi, pj, prm, f2)[2]
+        big = max(big, _stage(pos, w, a, b, c, forces, g0, pos2, prm, cf[0, j], cf[1, j], h * cf[2, j], cf[3, j]))
         a, b, c = b, c, a
-    return m, _finish(pos, w, b, s.dr, pos2, f2, g0, s.cache, radius, sinv, bxx, kp, pi, pj, prm, h), big
+    _end_positions(pos, w, b, s.dr, pos2, prm, h)
+    e, worst, forces = force_pass(tabs, pos2, pi, pj, prm, f2)
+    s.cache[1] = e
+    s.cache[2] = worst
+    return m, _error(w, b, g0, forces, pos2, prm, h), big
+
+
+@jit
+def _stage(pos, w, a, b, c, forces, g0, pos2, prm, mu, nu, hm, ajm1):
+    """Stage ``j``: ``D_j = w[c]`` from ``D_{j-1} = w[b]``, ``D_{j-2} = w[a]`` and the forces at ``pos2 = pos + D_{j-1}``
+    (module docstring), then ``pos2 = pos + D_j``, the next stage's positions, in the same sweep; returns the largest
+    bulk move of ``D_j``.  The bulk and the walls in two loops, so that the bulk's has no branch."""
+    n, nb = pos.shape[0], prm.nb
+    rate, half = prm.rate, 0.5 * prm.H
+    big = 0.0
+    for i in range(nb):
+        v0 = forces[i, 0] + rate * (pos2[i, 1] - half)
+        d0 = mu * w[b, i, 0] + nu * w[a, i, 0] + hm * (v0 - ajm1 * g0[i, 0])
+        d1 = mu * w[b, i, 1] + nu * w[a, i, 1] + hm * (forces[i, 1] - ajm1 * g0[i, 1])
+        w[c, i, 0] = d0
+        w[c, i, 1] = d1
+        pos2[i, 0] = pos[i, 0] + d0
+        pos2[i, 1] = pos[i, 1] + d1
+        big = max(big, d0 * d0 + d1 * d1)
+    for i in range(nb, n):
+        v0, v1 = _velocity(forces, pos2, i, prm)
+        d0 = mu * w[b, i, 0] + nu * w[a, i, 0] + hm * (v0 - ajm1 * g0[i, 0])
+        d1 = mu * w[b, i, 1] + nu * w[a, i, 1] + hm * (v1 - ajm1 * g0[i, 1])
+        w[c, i, 0] = d0
+        w[c, i, 1] = d1
+        pos2[i, 0] = pos[i, 0] + d0
+        pos2[i, 1] = pos[i, 1] + d1
+    return np.sqrt(big)
 
 
 @jit
@@ -317,10 +382,9 @@ def _largest_move(w, k, nb):
 
 
 @jit_glue
-def _finish(pos, w, k, dr, pos2, f2, g0, cache, radius, sinv, bxx, kp, pi, pj, prm, h):
-    """The step ``dr = D_m = w[k]`` (the walls exactly as :func:`.common.move` moves them), the forces at its end
-    into ``f2`` (at ``pos2``) with the energy and overlap in ``cache[1:3]``, and the error estimate (the
-    stepper's arrays handed one by one: glue copies no named tuple)."""
+def _end_positions(pos, w, k, dr, pos2, prm, h):
+    """The step ``dr = D_m = w[k]`` and the positions at its end into ``pos2`` (the walls exactly as
+    :func:`.common.move` moves them)."""
     n = pos.shape[0]
     nb, nw = prm.nb, prm.nw
     dw = 0.5 * prm.rate * prm.H * h
@@ -333,13 +397,15 @@ def _finish(pos, w, k, dr, pos2, f2, g0, cache, radius, sinv, bxx, kp, pi, pj, p
         else:
             pos2[i, 0] = pos[i, 0] - dw if i < nb + nw else pos[i, 0] + dw
             pos2[i, 1] = pos[i, 1]
-    e, worst = mf_pass_2d(pos2, radius, sinv, pi, pj, prm.L, prm.alpha, nb, nw, False, 0.0, f2, bxx,
-                          bxx, bxx, bxx, bxx, False, kp)
-    cache[1] = e
-    cache[2] = worst
+
+
+@jit_glue
+def _error(w, k, g0, forces, pos2, prm, h):
+    """The error estimate of the step ``w[k]`` (module docstring) from the velocities at its start ``g0`` and the
+    forces at its end: the largest bulk bubble's."""
     err = 0.0
-    for i in range(nb):
-        v0, v1 = _velocity(f2, pos2, i, prm)
+    for i in range(prm.nb):
+        v0, v1 = _velocity(forces, pos2, i, prm)
         e0 = -0.8 * w[k, i, 0] + 0.4 * h * (g0[i, 0] + v0)
         e1 = -0.8 * w[k, i, 1] + 0.4 * h * (g0[i, 1] + v1)
         err = max(err, e0 * e0 + e1 * e1)
@@ -358,8 +424,9 @@ def rkc_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
         clipped = False
     status, h, due, swapped = _control(s, pos, ref, pi, pj, prm, st, h, clipped, 3.0)
     if status == RUNNING:
-        copy_into(s.f, s.f2)
-        sig, P = wall_observables(s.f, prm.nb, prm.nw)
+        f = s.f
+        copy_rows2(f, end_forces(s))
+        sig, P = wall_observables(f, prm.nb, prm.nw)
         s.cache[3] = sig
         s.cache[4] = P
         s.cache[0] = 1.0 if due == 0 else 0.0
