@@ -85,6 +85,7 @@ vrkc_evaluate = jit_glue(rebind(scalar.rkc_evaluate.py_func, "vrkc_evaluate", fo
                                 force_tables=vector_tables, current_rho=vector_rho))
 vrkc_advance = jit_glue(rebind(scalar.rkc_advance.py_func, "vrkc_advance", current_rho=vector_rho,
                                end_forces=vector_end_forces,
-                               _control=control_with(vrkc_attempt, "VectorRKC", keeps_margin=True)))
+                               _control=control_with(vrkc_attempt, "VectorRKC", keeps_margin=True,
+                                                     warm_start=False)))
 
 IMPL = {"VectorRKC": (vrkc_refresh, vrkc_evaluate, vrkc_advance)}

@@ -274,15 +274,6 @@ def _velocity(f, pos, i, prm):
 
 
 @jit
-def _positions(pos, w, k, out):
-    """``out = pos + w[k]`` (every row)."""
-    n = pos.shape[0]
-    for i in range(n):
-        out[i, 0] = pos[i, 0] + w[k, i, 0]
-        out[i, 1] = pos[i, 1] + w[k, i, 1]
-
-
-@jit
 def stage_coefficients(m, out):
     """The coefficients of an ``m``-stage step into ``out`` (4, m + 1): rows ``mu, nu, mut, a_{j-1}`` of stage
     ``j`` (column ``j``, from 2), and ``mut_1 = b_1 w1`` in ``out[2, 1]``."""
@@ -322,17 +313,9 @@ def rkc_attempt(s, pos, pi, pj, prm, h):
     cf = s.coef
     stage_coefficients(m, cf)
     g0, w = s.g0, s.work
-    for i in range(n):
-        g0[i, 0], g0[i, 1] = _velocity(f, pos, i, prm)
     # the rotating displacements D_{j-2}, D_{j-1}, D_j
     a, b, c = 0, 1, 2
-    for i in range(n):
-        w[a, i, 0] = 0.0
-        w[a, i, 1] = 0.0
-        w[b, i, 0] = h * cf[2, 1] * g0[i, 0]
-        w[b, i, 1] = h * cf[2, 1] * g0[i, 1]
-    big = _largest_move(w, b, nb)
-    _positions(pos, w, b, pos2)
+    big = _first_stage(f, pos, w, a, b, g0, pos2, prm, h * cf[2, 1])
     for j in range(2, m + 1):
         forces = force_pass(tabs, pos2, pi, pj, prm, f2)[2]
         big = max(big, _stage(pos, w, a, b, c, forces, g0, pos2, prm, cf[0, j], cf[1, j], h * cf[2, j], cf[3, j]))
@@ -342,6 +325,29 @@ def rkc_attempt(s, pos, pi, pj, prm, h):
     s.cache[1] = e
     s.cache[2] = worst
     return m, _error(w, b, g0, forces, pos2, prm, h), big
+
+
+@jit
+def _first_stage(f, pos, w, a, b, g0, pos2, prm, hm):
+    """``g0 = g(r_n)`` from the kept forces ``f``, ``D_0 = w[a] = 0``, ``D_1 = w[b] = hm g0`` (``hm = h mut_1``) and
+    ``pos2 = pos + D_1`` in one sweep; returns the largest bulk move of ``D_1``."""
+    n, nb = pos.shape[0], prm.nb
+    big = 0.0
+    for i in range(n):
+        v0, v1 = _velocity(f, pos, i, prm)
+        g0[i, 0] = v0
+        g0[i, 1] = v1
+        d0 = hm * v0
+        d1 = hm * v1
+        w[a, i, 0] = 0.0
+        w[a, i, 1] = 0.0
+        w[b, i, 0] = d0
+        w[b, i, 1] = d1
+        pos2[i, 0] = pos[i, 0] + d0
+        pos2[i, 1] = pos[i, 1] + d1
+        if i < nb:
+            big = max(big, d0 * d0 + d1 * d1)
+    return np.sqrt(big)
 
 
 @jit
@@ -369,15 +375,6 @@ def _stage(pos, w, a, b, c, forces, g0, pos2, prm, mu, nu, hm, ajm1):
         w[c, i, 1] = d1
         pos2[i, 0] = pos[i, 0] + d0
         pos2[i, 1] = pos[i, 1] + d1
-    return np.sqrt(big)
-
-
-@jit
-def _largest_move(w, k, nb):
-    """The largest bulk move of the displacements ``w[k]``."""
-    big = 0.0
-    for i in range(nb):
-        big = max(big, w[k, i, 0] * w[k, i, 0] + w[k, i, 1] * w[k, i, 1])
     return np.sqrt(big)
 
 
@@ -434,6 +431,6 @@ def rkc_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
     return status, h, due, swapped
 
 
-_control = control_with(rkc_attempt, "MFRKC", keeps_margin=True)
+_control = control_with(rkc_attempt, "MFRKC", keeps_margin=True, warm_start=False)
 
 IMPL = {"MFRKC": (rkc_refresh, rkc_evaluate, rkc_advance)}

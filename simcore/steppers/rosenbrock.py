@@ -469,7 +469,8 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
             margin = s.cache[5]
     if margin < 0.0:
         margin = list_margin(pos, ref, rec.strain - rec.strain_ref, prm.H, prm.skin, s.ycut)
-    copy_into(s.k0, s.vel)
+    if WARM_START:
+        copy_into(s.k0, s.vel)
     rejected = False
     while True:
         if not (h > 0.0 and margin > 0.0):
@@ -488,7 +489,8 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
         h = _fitting_step(h * fac, big / h, margin, quarter, prm, s.ycut) if big > lim else h * fac
         rec.h = h
         rejected = True
-        copy_into(s.vel, s.k0)  # the warm start of the retry
+        if WARM_START:
+            copy_into(s.vel, s.k0)  # the warm start of the retry
     ratio = max(err / prm.tol, RATIO_FLOOR)
     hn = rec.h
     if not clipped:
@@ -509,17 +511,20 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
     return RUNNING, h, due, False
 
 
-#: whether a stepper keeps the margin of its last step (:func:`control_with`; rebound per stepper class)
-KEEPS_MARGIN = False
+#: whether a stepper keeps the margin of its last step, and whether its tries start their solves from the
+#: last step's solution (``s.vel``, restored after a rejection) (:func:`control_with`; rebound per stepper class)
+KEEPS_MARGIN, WARM_START = False, True
 
 
-def control_with(try_fn, name, keeps_margin=False):
+def control_with(try_fn, name, keeps_margin=False, warm_start=True):
     """:func:`control` with its ``attempt`` bound to the stepper's try ``try_fn``, as glue: one copy per
     stepper class, which calls its try directly.  ``keeps_margin``: the stepper's ``cache`` holds in
     ``[5]`` the list margin after each accepted step, valid while ``cache[0] == 1`` (the stepper sets that
     flag after a step that keeps its list, and its ``refresh`` clears it), so the next step starts from it
-    instead of computing it again."""
-    return jit_glue(rebind(control, f"control_{name}", attempt=try_fn, KEEPS_MARGIN=bool(keeps_margin)))
+    instead of computing it again.  ``warm_start=False``: the tries solve nothing, so ``s.vel`` is neither
+    saved nor restored around them (``rkc``, whose ``vel`` is its power iteration's vector)."""
+    return jit_glue(rebind(control, f"control_{name}", attempt=try_fn, KEEPS_MARGIN=bool(keeps_margin),
+                           WARM_START=bool(warm_start)))
 
 
 _control_sparse = control_with(sparse_attempt, "ROS2")
