@@ -91,7 +91,7 @@ def _read_input(path: str, args) -> tuple[list[tuple[str, np.ndarray]], set[str]
             raise FileNotFoundError(f"no such event table: {path}")
         if suffix == ".csv":
             try:
-                df = pd.read_csv(path)
+                df = pd.read_csv(path, dtype={"run": str})  # a fingerprint of digits only stays a string
             except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
                 raise UsageError(f"cannot read {path} as CSV: {e}") from None
         else:

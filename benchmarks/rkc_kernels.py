@@ -2,8 +2,9 @@
 
 For each size, one equilibrated packing is sheared at ``--rate`` to ``--strain`` by ``rkc`` at ``--tol`` with
 ``kernel='scalar'`` and ``kernel='vector'``, alternating, the fastest of ``--repeats`` timings of each kept.
-Both take as many steps (the error estimates differ by round-off); the table gives the wall time, the steps,
-the force passes, the time per pass and the scalar-over-vector ratio.  ``settings.VECTOR_RKC_MIN_BUBBLES``,
+Both take nearly as many steps (the error estimates differ by round-off, and the step control follows them);
+the table gives the wall time, the steps, the force passes, the time per pass and the scalar-over-vector ratio
+of the wall times.  ``settings.VECTOR_RKC_MIN_BUBBLES``,
 where ``kernel='auto'`` takes the vector pass, is read off this table.
 
     python benchmarks/rkc_kernels.py                    # N = 12, 18, 24, 30; rate 1e-5, strain 1, tol 1e-4

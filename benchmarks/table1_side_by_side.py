@@ -3,7 +3,7 @@ tolerance, one command after the other on one machine.
 
 Each command runs into fresh run and output directories (so no run is skipped), after one short run that
 compiles the kernels; the wall time is the whole command's (runs and analysis), each run's own is its
-``run_wall_s`` in the command's ``table1.csv``.  About 9 minutes on two cores, most of it the fixed step.
+``run_wall_s`` in the command's ``table1.csv``.  Most of the time is the fixed step's.
 
     python benchmarks/table1_side_by_side.py            # writes benchmarks/results/table1_side_by_side.csv
 """

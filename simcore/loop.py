@@ -125,6 +125,8 @@ def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, yc
         if ends:
             h = prm.t_end - t
         land = _landing(grid, s.grid_index, t, h) if prm.land else -1.0
+        if land > 0.0 and ends and abs(land - prm.t_end) <= STRETCH * h:
+            land = -1.0  # a grid time a rounding off t_end: the step lands on t_end
         if land > 0.0:
             h = land - t
             clipped = True

@@ -104,7 +104,7 @@ def scalar_scheme(settings, n, d, nb, m, vel, drprev, radius):
 def vector_scheme(settings, geometry, radius, vel, drprev):
     """The vector stepper of ``settings`` (``simcore.accel``): group kernels where they apply; None for an ``rkc``
     run where they do not (it takes the scalar stepper)."""
-    from .accel import GROUP_MIN_BUBBLES, steppers
+    from .accel import GROUP_MIN_BUBBLES
     from .accel.bubblepass import fixed_images_valid
 
     integ = settings.integrator
@@ -116,6 +116,7 @@ def vector_scheme(settings, geometry, radius, vel, drprev):
     if integ == "rkc":
         from .accel import chebyshev
         return chebyshev.new(n, geometry.n_bulk, vel, drprev, radius) if grouped else None
+    from .accel import steppers
     return steppers.new(integ, grouped, n, geometry.n_bulk, 2.0 * rmax + skin)
 
 
@@ -238,6 +239,7 @@ class Runner:
                     self.scheme = scheme
                     self.posb = np.empty((n, d))
                     return
+                self.vector = False  # 'rkc' where the group kernels do not apply: the scalar stepper
             except Exception as exc:  # the vector backend failing on an llvmlite it was not written for
                 self._fall_back(exc)
         self.scheme = scalar_scheme(self.settings, n, d, self.geometry.n_bulk, self.pi.size, self.vel, self.drprev,

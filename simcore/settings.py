@@ -29,11 +29,12 @@ ADAPTIVE_INTEGRATORS = ("adaptive", "rosenbrock", "rosenbrock3", "rkc")
 #: what the stability guard does with a fixed step (simcore.stability.Guard): refuse one above the
 #: bound, take ``min(dt, SAFETY * bound)``, only watch the run for an instability, or nothing
 STABILITY_MODES = ("check", "auto", "watch", "off")
-#: the integrators with a vector stepper (2-D, mean-field, alpha = 2); 'auto' takes it for them at
-#: every size (benchmarks/results/step.csv)
+#: the integrators with a vector stepper (2-D, mean-field, alpha = 2); 'auto' takes it for the fixed-step ones at
+#: every size (benchmarks/results/step.csv), for 'rkc' from VECTOR_RKC_MIN_BUBBLES on
 VECTOR_INTEGRATORS = ("euler", "trapezoid-block", "trapezoid-jacobi", "rkc")
-#: 'rkc' with ``kernel='auto'`` takes the vector pass from this many bubbles on: below it the scalar pass is as
-#: fast or nearly (benchmarks/results/rkc_kernels.csv), and a run would compile the vector stepper for little
+#: 'rkc' with ``kernel='auto'`` takes the vector pass from this many bubbles on: below it the scalar pass, which takes
+#: each pair once, is as fast or less than a tenth slower (benchmarks/results/rkc_kernels.csv), and a run would
+#: compile the vector stepper for that
 VECTOR_RKC_MIN_BUBBLES = 400
 #: the step size of each protocol when none is given (tau_d): relaxations resolve t = 0.01 on their
 #: log grid, shear runs are limited by accuracy (docs/integrators.md)
@@ -163,8 +164,9 @@ class IntegratorSettings:
             raise ValueError(f"{self.integrator} is implemented in 2-D; use 'trapezoid' or 'rosenbrock' in 3-D")
 
     def uses_vector_kernel(self, dim: int, alpha: float, n: int | None = None) -> bool:
-        """Whether this run's forces come from the vector steppers (:mod:`simcore.accel`); ``n``: the bubbles
-        (``rkc`` takes its vector pass from :data:`VECTOR_RKC_MIN_BUBBLES` on, or with ``kernel='vector'``)."""
+        """Whether this run asks for the vector steppers (:mod:`simcore.accel`); ``n``: the bubbles (``rkc`` asks
+        from :data:`VECTOR_RKC_MIN_BUBBLES` on, or with ``kernel='vector'``, and still takes its scalar stepper
+        where the group kernels do not apply: :func:`simcore.runner.vector_scheme`)."""
         if not (dim == 2 and self.drag == "mean-field" and alpha == 2.0 and self.integrator in VECTOR_INTEGRATORS):
             return False
         if self.integrator == "rkc" and self.kernel == "auto" and n is not None and n < VECTOR_RKC_MIN_BUBBLES:
@@ -204,8 +206,8 @@ def default_integrator(dim: int, drag: str, protocol: str, rate: float | None = 
 
 
 def unused(settings: IntegratorSettings, given) -> list[str]:
-    """Which of the settings named in ``given`` (those a user set) ``settings`` does not use: ``tol`` outside
-    the error-controlled schemes, ``beta`` outside the contact drag."""
+    """Which of the settings named in ``given`` (those a user set) ``settings`` does not use: ``tol`` and
+    ``dt_max`` outside the error-controlled schemes, ``beta`` outside the contact drag."""
     idle = _idle(settings)
     return [k for k in given if idle.get(k, False)]
 

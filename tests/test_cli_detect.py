@@ -328,6 +328,20 @@ def test_fit_refuses_a_run_and_its_own_events_table(run_file, tmp_path, capsys):
     assert main(["fit", str(csv), str(other), "--bootstrap", "0", "--gof", "0"]) == 0
 
 
+def test_a_fingerprint_of_digits_only_is_read_as_a_string(run_file, tmp_path, capsys, monkeypatch):
+    """A fingerprint such as 0012345678901234 must not become the number 12345678901234 when read back."""
+    from avalanche import cmd_detect
+    from avalanche.cli import main
+
+    monkeypatch.setattr(cmd_detect, "run_fingerprint", lambda series: "0012345678901234")
+    path, _, _ = run_file
+    csv = tmp_path / "events.csv"
+    assert main(["detect", str(path), "--bootstrap", "0", "-o", str(csv)]) == 0
+    capsys.readouterr()
+    assert main(["fit", str(path), str(csv), "--bootstrap", "0", "--gof", "0"]) == 2
+    assert "same run (fingerprint 0012345678901234)" in capsys.readouterr().err
+
+
 def test_detect_warns_on_an_incomplete_run(tmp_path, capsys):
     from avalanche.cli import main
     from simcore import protocols

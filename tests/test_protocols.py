@@ -279,6 +279,20 @@ def test_interrupted_step_strain_resumes_on_its_own_grid(tmp_path):
     assert len(a) == len(b) and np.array_equal(a["step"], b["step"]) and np.array_equal(a["energy"], b["energy"])
 
 
+@pytest.mark.parametrize("t_end", [500.0, 3000.0])
+def test_step_strain_ends_on_t_end_when_its_grid_ends_a_rounding_off_it(tmp_path, t_end):
+    """log_grid's last time lies a few ulps below t_end (500) or above it (3000): the error-controlled relaxation
+    still lands on t_end, without a sliver step after the grid's time or a last step past t_end."""
+    from simcore.protocols import log_grid
+
+    g = log_grid(t_end, Recording().points_per_decade)
+    assert g[-1] != t_end  # the case this test is about
+    path = tmp_path / "r.h5"
+    protocols.step_strain(path, SystemParams(n=6, seed=2), gamma=1e-4, t_end=t_end)
+    t = read_series(path)["time"].to_numpy()
+    assert t[-1] == t_end and np.diff(t).min() > 1e-6
+
+
 def test_stress_ramp_flow_and_unresolved_points_are_not_static(tmp_path):
     from simcore.stress import RampSettings
 

@@ -18,5 +18,6 @@ LLVMLITE_TESTED = ">=0.44,<0.51"
 #: from this many bubbles on, the vector steppers take the group kernels of :mod:`.bubblepass` (each pair
 #: evaluated from both sides, no row buffer, no pull), below it the pair rows of :mod:`.pairpass`, whose
 #: fixed costs per step are lower (measurements: benchmarks/results/step.csv, docs/performance.md).
-#: Boxes too narrow for fixed periodic images (:func:`.bubblepass.fixed_images_valid`) take the pair rows.
+#: Boxes too narrow for fixed periodic images (:func:`.bubblepass.fixed_images_valid`) take the pair rows; ``rkc``,
+#: which has no pair-row stepper, takes its scalar stepper there and below its entry here.
 GROUP_MIN_BUBBLES = {"euler": 64, "trapezoid-block": 64, "trapezoid-jacobi": 64, "rkc": 64}

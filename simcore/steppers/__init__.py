@@ -27,7 +27,7 @@ Steppers: :mod:`.meanfield` (2-D mean-field scalar pass: explicit, block and
 Jacobi trapezoid), :mod:`.explicit`, :mod:`.block`, :mod:`.implicit` (full
 trapezoid and adaptive, conjugate gradients), :mod:`.rosenbrock` (ROS2 and
 ROS34PW2 with step control), :mod:`.chebyshev` (``rkc``, under the same
-control), and the vector steppers of :mod:`simcore.accel.steppers`.
+control), and the vector steppers of :mod:`simcore.accel.steppers` and :mod:`simcore.accel.chebyshev`.
 """
 from __future__ import annotations
 

@@ -30,7 +30,9 @@ it is chunked: power iteration on the bulk stiffness, warm-started from the prev
 vector (``vel``, which a checkpoint also holds; :func:`current_rho`), times :data:`RHO_SAFETY` for the
 contacts that close while the list lives, and never above the Gershgorin bound of the same
 matrix times that factor; a list on which no bubble touches yet takes what its first contact
-would give (:func:`_first_contact`).  The forces come from the scalar pass of :mod:`.meanfield`.
+would give (:func:`_first_contact`).  The forces come from the scalar pass of :mod:`.meanfield`
+(:func:`force_pass`); :mod:`simcore.accel.chebyshev` makes copies of this stepper's functions with the
+vector pass in its place.
 """
 from __future__ import annotations
 
@@ -301,7 +303,8 @@ def stage_coefficients(m, out):
 
 @jit
 def rkc_attempt(s, pos, pi, pj, prm, h):
-    """One try of a step of size ``h``: ``(stages, error, largest move)``; ``s.dr`` the step, ``s.f2`` its forces.
+    """One try of a step of size ``h``: ``(stages, error, largest move)``; ``s.dr`` the step, its end's forces in
+    :func:`end_forces` (``s.f2``, or the vector copy's ``acc``).
 
     The stepper's arrays are read from its named tuple once, before the stages (numba counts a reference
     for each read), and handed to the glue one by one; the forces come from :func:`force_pass`, the array it
