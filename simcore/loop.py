@@ -24,8 +24,11 @@ from .steppers import advance, evaluate, functions, refresh
 RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED, UNSTABLE = 0, 1, 2, 3, 4, 5
 
 #: a step that ends within this fraction of its size before ``t_end`` (or a landing time) is stretched to
-#: end there: the clock's rounding (``t += dt``) leaves no sliver step of ~1e-13 to take after it
+#: end there: the clock's rounding (``t += dt``) leaves no sliver step of ~1e-13 to take after it.  The
+#: stretched step is ``t_end - t``, exact (Sterbenz) whenever it is shorter than ``t_end / 2``, so that
+#: ``t + h`` is ``t_end`` and the run ends on it
 STRETCH = 1e-9
+STRETCH1 = 1.0 + STRETCH
 
 
 def _refresh_list(pos, image, ref, radius, group, prm, st):
@@ -120,17 +123,15 @@ def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, yc
             status = BUFFER_FULL
             break
         h = s.h
-        ends = t + h * (1.0 + STRETCH) >= prm.t_end
-        clipped = ends
-        if ends:
+        clipped = t + h > prm.t_end or prm.t_end - t <= STRETCH1 * h
+        if clipped:
             h = prm.t_end - t
         land = _landing(grid, s.grid_index, t, h) if prm.land else -1.0
-        if land > 0.0 and ends and abs(land - prm.t_end) <= STRETCH * h:
+        if land > 0.0 and clipped and abs(land - prm.t_end) <= STRETCH * h:
             land = -1.0  # a grid time a rounding off t_end: the step lands on t_end
         if land > 0.0:
             h = land - t
             clipped = True
-            ends = False
         e, worst, sig, P = evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h)
         e += prm.e_wall
         if not np.isfinite(e) or (worst > MAX_RELATIVE_OVERLAP and not prm.deep):
@@ -151,10 +152,7 @@ def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, yc
         if swapped:
             pos, posb = posb, pos
             flips += 1
-        if ends and h == prm.t_end - t:  # the step the clock lands on t_end (t + h may round off it)
-            s.t = prm.t_end
-        else:
-            s.t = land if (land > 0.0 and h == land - t) else t + h
+        s.t = land if (land > 0.0 and h == land - t) else t + h
         s.strain = strain + prm.rate * h
         s.step = step + 1
     return status, due, flips
