@@ -49,7 +49,7 @@ def _landing(grid, g, t, h):
     stops at, or -1."""
     while g < grid.size and grid[g] <= t:
         g += 1
-    if g < grid.size and grid[g] < t + h * (1.0 + STRETCH):
+    if g < grid.size and grid[g] < t + h * STRETCH1:
         return grid[g]
     return -1.0
 
@@ -123,6 +123,7 @@ def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, yc
             status = BUFFER_FULL
             break
         h = s.h
+        # the plain clip decides all but the last steps; the second test stretches a step that would leave a sliver
         clipped = t + h > prm.t_end or prm.t_end - t <= STRETCH1 * h
         if clipped:
             h = prm.t_end - t

@@ -357,20 +357,10 @@ def _first_stage(f, pos, w, a, b, g0, pos2, prm, hm):
 def _stage(pos, w, a, b, c, forces, g0, pos2, prm, mu, nu, hm, ajm1):
     """Stage ``j``: ``D_j = w[c]`` from ``D_{j-1} = w[b]``, ``D_{j-2} = w[a]`` and the forces at ``pos2 = pos + D_{j-1}``
     (module docstring), then ``pos2 = pos + D_j``, the next stage's positions, in the same sweep; returns the largest
-    bulk move of ``D_j``.  The bulk and the walls in two loops, so that the bulk's has no branch."""
+    bulk move of ``D_j``."""
     n, nb = pos.shape[0], prm.nb
-    rate, half = prm.rate, 0.5 * prm.H
     big = 0.0
-    for i in range(nb):
-        v0 = forces[i, 0] + rate * (pos2[i, 1] - half)
-        d0 = mu * w[b, i, 0] + nu * w[a, i, 0] + hm * (v0 - ajm1 * g0[i, 0])
-        d1 = mu * w[b, i, 1] + nu * w[a, i, 1] + hm * (forces[i, 1] - ajm1 * g0[i, 1])
-        w[c, i, 0] = d0
-        w[c, i, 1] = d1
-        pos2[i, 0] = pos[i, 0] + d0
-        pos2[i, 1] = pos[i, 1] + d1
-        big = max(big, d0 * d0 + d1 * d1)
-    for i in range(nb, n):
+    for i in range(n):
         v0, v1 = _velocity(forces, pos2, i, prm)
         d0 = mu * w[b, i, 0] + nu * w[a, i, 0] + hm * (v0 - ajm1 * g0[i, 0])
         d1 = mu * w[b, i, 1] + nu * w[a, i, 1] + hm * (v1 - ajm1 * g0[i, 1])
@@ -378,6 +368,8 @@ def _stage(pos, w, a, b, c, forces, g0, pos2, prm, mu, nu, hm, ajm1):
         w[c, i, 1] = d1
         pos2[i, 0] = pos[i, 0] + d0
         pos2[i, 1] = pos[i, 1] + d1
+        if i < nb:
+            big = max(big, d0 * d0 + d1 * d1)
     return np.sqrt(big)
 
 
