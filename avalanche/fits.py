@@ -33,7 +33,12 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+import llvmlite.binding as llvm
+import numba
+from numba.extending import get_cython_function_address
 from scipy import optimize, special, stats
+
+from simcore.config import jit
 
 __all__ = [
     "MODELS", "log_upper_gamma", "upper_gamma",
@@ -107,41 +112,88 @@ def _log_gamma_small_z(s: float, z: np.ndarray) -> np.ndarray:
 
 
 def _log_gamma_scalar(s: float, z: float) -> float:
-    """Scalar twin of :func:`log_upper_gamma` in plain floats (the likelihood's hot path)."""
+    """Scalar twin of :func:`log_upper_gamma` (the likelihood's hot path), compiled (:func:`_log_gamma_compiled`):
+    the same floating-point operations and special functions as :func:`_log_gamma_python`, so the same bits.
+    A result that is not finite is computed again by :func:`_log_gamma_python`, which raises where plain
+    floats do (a domain error, an overflow)."""
+    v = _log_gamma_compiled(s, z)
+    return v if math.isfinite(v) else _log_gamma_python(s, z)
+
+
+def _external(name: str, nargs: int):
+    """scipy.special's ``name`` as a C function (its ``cython_special`` module) that compiled code calls by a
+    symbol of its own (``avalanche_<name>``), so the functions that call it are cached like any other."""
+    llvm.add_symbol(f"avalanche_{name}", get_cython_function_address("scipy.special.cython_special", name))
+    return numba.types.ExternalFunction(f"avalanche_{name}", numba.float64(*(numba.float64,) * nargs))
+
+
+_GAMMAINCC = _external("gammaincc", 2)
+_GAMMALN = _external("gammaln", 1)
+
+
+@jit
+def _log_gamma_compiled(s, z):
+    """:func:`log_upper_gamma`'s three regimes for one ``z`` (``Gamma(s, 1)`` of the small-``z`` series by the
+    continued fraction, as there); NaN or an infinity where plain Python floats would raise."""
     if z >= max(1.0, s + 1.0):
-        tiny = 1e-300
-        b = z + 1.0 - s
-        c = 1.0 / tiny
-        d = 1.0 / b
-        h = d
-        for i in range(1, 5000):
-            an = -i * (i - s)
-            b += 2.0
-            d = an * d + b
-            if abs(d) < tiny:
-                d = tiny
-            c = b + an / c
-            if abs(c) < tiny:
-                c = tiny
-            d = 1.0 / d
-            delta = d * c
-            h *= delta
-            if abs(delta - 1.0) < 1e-16:
-                break
-        return -z + s * math.log(z) + math.log(h)
+        return _log_gamma_cf_scalar(s, z)
     if s < 1.0 and z < 1.0:
-        lz = math.log(z)
-        total = 0.0
-        fact = 1.0
-        sign = 1.0
-        for k in range(26 + max(0, math.ceil(-s))):
-            if k:
-                fact *= k
-                sign = -sign
-            c = s + k
-            br = -lz if c == 0.0 else -math.expm1(c * lz) / c
-            total += sign * br / fact
-        return math.log(math.exp(_log_gamma_scalar(s, 1.0)) + total)
+        return _log_gamma_series_scalar(s, z, math.exp(_log_gamma_cf_scalar(s, 1.0)))
+    return math.log(_GAMMAINCC(s, z)) + _GAMMALN(s)
+
+
+@jit
+def _log_gamma_cf_scalar(s, z):
+    """``log Gamma(s, z)`` by the Legendre continued fraction (modified Lentz), where ``z >= max(1, s + 1)`` and for
+    ``Gamma(s, 1)``, ``s < 1``, as :func:`_log_gamma_cf` (its array twin) takes them."""
+    tiny = 1e-300
+    b = z + 1.0 - s
+    c = 1.0 / tiny
+    d = 1.0 / b
+    h = d
+    for i in range(1, 5000):
+        an = -i * (i - s)
+        b += 2.0
+        d = an * d + b
+        if abs(d) < tiny:
+            d = tiny
+        c = b + an / c
+        if abs(c) < tiny:
+            c = tiny
+        d = 1.0 / d
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < 1e-16:
+            break
+    return -z + s * math.log(z) + math.log(h)
+
+
+@jit
+def _log_gamma_series_scalar(s, z, g1):
+    """``log(Gamma(s, 1) + sum_k ...)`` for ``s < 1``, ``z < 1``, ``g1 = Gamma(s, 1)`` (:func:`_log_gamma_small_z`,
+    its array twin)."""
+    lz = math.log(z)
+    total = 0.0
+    fact = 1.0
+    sign = 1.0
+    for k in range(26 + max(0, math.ceil(-s))):
+        if k:
+            fact *= k
+            sign = -sign
+        c = s + k
+        br = -lz if c == 0.0 else -math.expm1(c * lz) / c
+        total += sign * br / fact
+    return math.log(g1 + total)
+
+
+def _log_gamma_python(s: float, z: float) -> float:
+    """:func:`_log_gamma_compiled` in plain Python floats (the same functions run uncompiled): the reference
+    of the tests, and the path of a result that is not finite, where Python raises."""
+    cf, series = _log_gamma_cf_scalar.py_func, _log_gamma_series_scalar.py_func
+    if z >= max(1.0, s + 1.0):
+        return cf(s, z)
+    if s < 1.0 and z < 1.0:
+        return series(s, z, math.exp(cf(s, 1.0)))
     return math.log(float(special.gammaincc(s, z))) + float(special.gammaln(s))
 
 

@@ -52,6 +52,37 @@ def test_log_upper_gamma_against_mpmath():
     assert upper_gamma(0.0, 1.0) == pytest.approx(float(mpmath.e1(1.0)), rel=1e-14)
 
 
+def test_scalar_log_gamma_compiled_same_bits_as_python():
+    """The likelihood's compiled log Gamma(s, z) is its plain-Python twin to the bit, raises where it raises,
+    and agrees with the array path and mpmath."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from avalanche.fits import _log_gamma_python, _log_gamma_scalar
+
+    def outcome(f, s, z):
+        try:
+            return f(s, z)
+        except (ValueError, OverflowError) as exc:
+            return type(exc)
+
+    @settings(max_examples=400, deadline=None)
+    @given(st.floats(-19.9, 30.0), st.floats(-17.0, 2.5))
+    def check(s, lz):
+        z = 10.0 ** lz
+        a, b = outcome(_log_gamma_python, s, z), outcome(_log_gamma_scalar, s, z)
+        assert a == b or (a != a and b != b), (s, z, a, b)
+        if isinstance(b, float) and math.isfinite(b):
+            assert b == pytest.approx(float(log_upper_gamma(s, np.array([z]))[0]), rel=1e-13, abs=1e-13)
+
+    check()
+    mpmath = pytest.importorskip("mpmath")
+    for s in (0.999, 0.7, 0.3, 1e-6, -0.3, -2.6):  # Gamma(s, 1) of the series by the continued fraction
+        for z in (1e-12, 1e-3, 0.5):
+            ref = float(mpmath.log(mpmath.gammainc(s, z)))
+            assert abs(_log_gamma_scalar(s, z) - ref) <= 1e-13 * max(1.0, abs(ref)), (s, z)
+
+
 @pytest.mark.parametrize("tau", [0.7, 0.0, -0.5, 1.0, 1.6, 3.0])
 def test_truncated_density_normalised_and_cdf_consistent(tau):
     xc, xmin = 5.0, 1e-3
