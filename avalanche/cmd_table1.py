@@ -110,6 +110,47 @@ def _check(args):
     return settings
 
 
+class _Analyse:
+    """The sweep's progress callback: prints each finished run and hands a size to the :class:`Table1Builder`
+    once all of its runs are written and a core is free (fewer runs left than local workers; at once with
+    ``--scheduler serial`` or a scheduler address, whose workers are not this machine's cores), so the
+    analysis of the small sizes overlaps the largest run."""
+
+    def __init__(self, tasks, builder, scheduler, workers):
+        self.builder, self.sizes = builder, {}
+        for t in tasks:
+            self.sizes.setdefault(t.params.n, []).append(t.path)
+        self.left = {n: len(v) for n, v in self.sizes.items()}
+        self.failed: set[int] = set()
+        self.done: set[int] = set()
+        self.n_of = {t.path: t.params.n for t in tasks}
+        self.cores = (workers or os.cpu_count() or 1) if scheduler is None else None
+
+    def __call__(self, k, total, res):
+        from .sweep import _print_progress
+
+        _print_progress(k, total, res)
+        n = self.n_of[res.path]
+        self.left[n] -= 1
+        if res.status == "failed":
+            self.failed.add(n)
+        if self.cores is None or total - k < min(self.cores, total):
+            for m in sorted(self.left):
+                if self.left[m] == 0 and m not in self.failed and m not in self.done:
+                    self._add(m, self.sizes[m])
+
+    def _add(self, n, paths):
+        note(f"table1: N = {n}: events, bootstrap and fit")
+        self.builder.add(n, paths)
+        self.done.add(n)
+
+    def rest(self, paths: dict):
+        """Every size of ``paths`` (its runs that did not fail) not handed over yet."""
+        for n in sorted(paths):
+            if n not in self.done:
+                self._add(n, paths[n])
+
+
 def _settings(args):
     """The integrator settings of the runs, checked before any work: the steady-shear default at ``--rate``, its
     error-controlled schemes at :data:`TABLE1_TOL` unless ``--tol`` is given."""
@@ -139,7 +180,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"table1: {len(tasks)} steady-shear runs (N = {', '.join(map(str, sorted(args.sizes)))}; "
           f"seeds {seeds[0]}..{seeds[-1]}; strain scale {args.strain_scale:g}) in {args.runs_dir}",
           flush=True)
-    results = run_sweep(tasks, scheduler=args.scheduler, workers=args.workers)
+    note(f"table1: per N, its events, block bootstrap ({args.bootstrap} replicates) and fit "
+         f"({args.fit_bootstrap} replicates) once its runs are written and a core is free")
+    builder = rp.Table1Builder(skip_strain=args.skip_strain, n_boot=args.bootstrap, n_blocks=args.blocks,
+                               fit_boot=args.fit_bootstrap, rng=args.seed)
+    analyse = _Analyse(tasks, builder, args.scheduler, args.workers)
+    results = run_sweep(tasks, scheduler=args.scheduler, workers=args.workers, progress=analyse)
     wall = time.perf_counter() - t0
     print(f"{summarize(results)}; {wall:.1f} s wall", flush=True)
     failed = [r for r in results if r.status == "failed"]
@@ -151,11 +197,10 @@ def run(args: argparse.Namespace) -> int:
             paths.setdefault(t.params.n, []).append(t.path)
     if not paths:
         raise UsageError("every run failed; nothing to tabulate")
-    note(f"table1: events, block bootstrap ({args.bootstrap} replicates) and fits "
-         f"({args.fit_bootstrap} replicates) of {len(paths)} size(s)")
-    rows, fits, groups, summaries = rp.table1(paths, skip_strain=args.skip_strain, n_boot=args.bootstrap,
-                                              n_blocks=args.blocks, fit_boot=args.fit_bootstrap,
-                                              rng=args.seed)
+    analyse.rest(paths)
+    if len(paths) > 1:
+        note("table1: the pooled fit")
+    rows, fits, groups, summaries = builder.result()
     cpu = {}  # the wall time of the runs that wrote the files, skipped ones included (stored in each file)
     for t, r in zip(tasks, results):
         if r.status != "failed":

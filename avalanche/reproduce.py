@@ -33,7 +33,7 @@ from .sweep import Task
 
 __all__ = [
     "PAPER_STRAINS", "TABLE1_SIZES", "reference_path", "read_reference",
-    "shear_run_path", "shear_tasks", "load_shear_run", "pool_runs", "table1", "compare_table",
+    "shear_run_path", "shear_tasks", "load_shear_run", "pool_runs", "table1", "Table1Builder", "compare_table",
     "MELT_PHI", "step_run_path", "step_strain_tasks", "analyse_step_strain",
     "fit_modulus", "fit_pressure", "fit_modulus_vs_z", "spanning_threshold",
     "plot_fig1", "plot_fig4", "plot_fig5",
@@ -187,6 +187,8 @@ def table1(paths_by_n: dict, *, skip_strain: float = 0.0, n_boot: int = 1000, n_
     fit_boot : int
         Parametric-bootstrap replicates for the tau, x_c intervals (0: none).
     rng : None, int or Generator
+        The seed of the bootstraps: each size and the pooled fit draw from streams of their own
+        (:class:`Table1Builder`), so a size's errors do not depend on the other sizes.
 
     Returns
     -------
@@ -201,42 +203,73 @@ def table1(paths_by_n: dict, *, skip_strain: float = 0.0, n_boot: int = 1000, n_
     summaries : list of dict
         :func:`avalanche.cmd_fit.fit_summary` per group, pooled last when several.
     """
-    from .stats import table_row
-
-    rng = np.random.default_rng(rng)
-    rows, groups = [], []
+    builder = Table1Builder(skip_strain=skip_strain, n_boot=n_boot, n_blocks=n_blocks, fit_boot=fit_boot,
+                            rng=rng, threshold_factor=threshold_factor)
     for n in sorted(paths_by_n):
-        runs = [load_shear_run(p, skip_strain=skip_strain, threshold_factor=threshold_factor)[1:]
-                for p in paths_by_n[n]]
+        builder.add(n, paths_by_n[n])
+    return builder.result()
+
+
+class Table1Builder:
+    """:func:`table1` one size at a time: :meth:`add` analyses a size as soon as its runs are written (the
+    command line does so while the other sizes still run), :meth:`result` adds the pooled fit and
+    assembles the tables, sizes in increasing order whatever the order of the calls.
+
+    The bootstraps of size N draw from ``SeedSequence(seed, spawn_key=(N, k))`` (``k = 0``: the block
+    bootstrap, 1: the fit's), the pooled fit's from ``spawn_key=(0, 1)``, so the results do not depend on
+    the order in which the sizes are added; ``seed`` is the integer ``rng``, or drawn once from a
+    Generator, or fresh entropy for None.
+    """
+
+    def __init__(self, *, skip_strain: float = 0.0, n_boot: int = 1000, n_blocks: int = 40, fit_boot: int = 200,
+                 rng=None, threshold_factor: float | None = None):
+        if isinstance(rng, np.random.Generator):
+            rng = int(rng.integers(2 ** 63))
+        self.entropy = np.random.SeedSequence(rng).entropy
+        self.kw = dict(skip_strain=skip_strain, threshold_factor=threshold_factor)
+        self.n_boot, self.n_blocks, self.fit_boot = n_boot, n_blocks, fit_boot
+        self.sizes: dict[int, tuple] = {}
+
+    def _rng(self, n: int, k: int) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence(self.entropy, spawn_key=(int(n), k)))
+
+    def add(self, n: int, paths) -> None:
+        """Size ``n``'s row, event sizes and fit, from its run files ``paths``."""
+        from .stats import table_row
+
+        n = int(n)
+        if n in self.sizes:
+            raise ValueError(f"size N = {n} was added twice")
+        runs = [load_shear_run(p, **self.kw)[1:] for p in paths]
         s, e = pool_runs(runs)
-        r = table_row(s, e, n=int(n), n_boot=n_boot, n_blocks=n_blocks, rng=rng)
-        d = r.to_dict()
-        d = {k: (np.nan if v is None else v) for k, v in d.items()}
+        r = table_row(s, e, n=n, n_boot=self.n_boot, n_blocks=self.n_blocks, rng=self._rng(n, 0))
+        d = {k: (np.nan if v is None else v) for k, v in r.to_dict().items()}
         d["runs"] = len(runs)
-        rows.append(d)
-        groups.append((f"N = {n}", e["x"].to_numpy(np.float64)))
-    sets = list(groups)
-    if len(groups) > 1:
-        sets.append(("pooled", np.concatenate([x for _, x in groups])))
-    summaries, fits = [], []
-    for label, x in sets:
-        rec, summary = _fit_record(label, x, fit_boot, rng)
-        fits.append(rec)
-        if summary is not None:
-            summaries.append(summary)
-    fit_cols = ["label", "n_events", "tau", "tau_lo", "tau_hi", "x_c", "x_c_lo", "x_c_hi", "xmin",
-                "alpha_csn", "alpha_csn_se", "xmin_csn", "lam_above_mean", "lam_above_mean_se"]
-    fits = pd.DataFrame(fits).reindex(columns=fit_cols)
-    rows = pd.DataFrame(rows)
-    cols = ["n", "runs", "strain", "n_events", "rate", "rate_err", "mean", "mean_err", "std", "std_err",
-            "median", "median_err", "e_b", "e_b_err"]
-    rows = rows[cols]
-    if len(fits):
-        per_n = fits[fits["label"] != "pooled"].copy()
-        per_n["n"] = [int(lbl.split("=")[1]) for lbl in per_n["label"]]
-        keep = ["n", "tau", "tau_lo", "tau_hi", "x_c", "x_c_lo", "x_c_hi"]
-        rows = rows.merge(per_n[keep], on="n", how="left")
-    return rows, fits, groups, summaries
+        x = e["x"].to_numpy(np.float64)
+        self.sizes[n] = (d, x, _fit_record(f"N = {n}", x, self.fit_boot, self._rng(n, 1)))
+
+    def result(self):
+        """``(rows, fits, groups, summaries)`` of :func:`table1`."""
+        order = sorted(self.sizes)
+        groups = [(f"N = {n}", self.sizes[n][1]) for n in order]
+        done = [self.sizes[n][2] for n in order]
+        if len(groups) > 1:
+            done.append(_fit_record("pooled", np.concatenate([x for _, x in groups]), self.fit_boot,
+                                    self._rng(0, 1)))
+        fits = [rec for rec, _ in done]
+        summaries = [summary for _, summary in done if summary is not None]
+        fit_cols = ["label", "n_events", "tau", "tau_lo", "tau_hi", "x_c", "x_c_lo", "x_c_hi", "xmin",
+                    "alpha_csn", "alpha_csn_se", "xmin_csn", "lam_above_mean", "lam_above_mean_se"]
+        fits = pd.DataFrame(fits).reindex(columns=fit_cols)
+        cols = ["n", "runs", "strain", "n_events", "rate", "rate_err", "mean", "mean_err", "std", "std_err",
+                "median", "median_err", "e_b", "e_b_err"]
+        rows = pd.DataFrame([self.sizes[n][0] for n in order])[cols]
+        if len(fits):
+            per_n = fits[fits["label"] != "pooled"].copy()
+            per_n["n"] = [int(lbl.split("=")[1]) for lbl in per_n["label"]]
+            keep = ["n", "tau", "tau_lo", "tau_hi", "x_c", "x_c_lo", "x_c_hi"]
+            rows = rows.merge(per_n[keep], on="n", how="left")
+        return rows, fits, groups, summaries
 
 
 def _fit_record(label: str, x: np.ndarray, fit_boot: int, rng):

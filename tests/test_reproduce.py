@@ -245,3 +245,63 @@ def test_table1_takes_a_step_and_refuses_a_bad_one_before_any_work(tmp_path, cap
     rc = main(["table1", "--sizes", "6", "--integrator", "euler", "--tol", "1e-5", "--runs-dir",
                str(tmp_path / "runs"), "--out-dir", str(tmp_path)])  # a tolerance the fixed step would ignore
     assert rc == 2 and "tol does not apply" in capsys.readouterr().err and not (tmp_path / "runs").exists()
+
+
+def test_table1_builder_same_tables_whatever_the_order_of_the_sizes(tmp_path):
+    """Each size draws its bootstraps from streams of its own: adding the sizes in another order (as the
+    command line does, as their runs finish) gives the same tables to the bit, and so does table1()."""
+    argv = ["table1", "--sizes", "6", "12", "--strain-scale", "0.005", "--scheduler", "serial", "--no-figure",
+            "--runs-dir", str(tmp_path / "runs"), "--out-dir", str(tmp_path / "out"),
+            "--bootstrap", "40", "--fit-bootstrap", "8", "--seed", "7"]
+    assert main(argv) == 0
+    paths = {n: sorted(str(p) for p in (tmp_path / "runs" / "table1").glob(f"N{n:02d}_*.h5")) for n in (6, 12)}
+    kw = dict(n_boot=40, fit_boot=8, rng=7)
+    out = []
+    for order in ((6, 12), (12, 6)):
+        b = rp.Table1Builder(**kw)
+        for n in order:
+            b.add(n, paths[n])
+        out.append(b.result())
+    out.append(rp.table1(paths, **kw))
+    for rows, fits, groups, _ in out[1:]:
+        pd.testing.assert_frame_equal(rows, out[0][0])
+        pd.testing.assert_frame_equal(fits, out[0][1])
+        assert [g[0] for g in groups] == ["N = 6", "N = 12"]
+    written = pd.read_csv(tmp_path / "out" / "table1.csv")
+    np.testing.assert_array_equal(written["mean_err"], out[0][0]["mean_err"])
+    with pytest.raises(ValueError, match="added twice"):
+        b.add(6, paths[6])
+
+
+def test_table1_analyses_a_size_once_its_runs_are_written_and_a_core_is_free():
+    """cmd_table1._Analyse hands a size over when all its runs are done and fewer runs are left than
+    workers; a size with a failed run waits for the end (its other runs only)."""
+    from types import SimpleNamespace
+
+    from avalanche.sweep import TaskResult
+
+    class Builder:
+        def __init__(self):
+            self.added = []
+
+        def add(self, n, paths):
+            self.added.append((n, list(paths)))
+
+    tasks = [SimpleNamespace(path=f"N{n}-s{k}.h5", params=SimpleNamespace(n=n)) for n in (30, 18, 6) for k in (0, 1)]
+    b = Builder()
+    a = cmd_table1._Analyse(tasks, b, None, 2)
+    finish = [("N6-s0.h5", "run"), ("N6-s1.h5", "run"), ("N18-s0.h5", "failed"), ("N18-s1.h5", "run"),
+              ("N30-s0.h5", "run")]
+    seen = []
+    for k, (path, status) in enumerate(finish, 1):
+        a(k, len(tasks), TaskResult(path, path, status, 1.0))
+        seen.append([n for n, _ in b.added])
+    assert seen == [[], [], [], [], [6]]  # one run left of six, on two workers: a core is free
+    a(6, len(tasks), TaskResult("N30-s1.h5", "N30-s1.h5", "run", 1.0))
+    assert [n for n, _ in b.added] == [6, 30]
+    a.rest({6: ["N6-s0.h5", "N6-s1.h5"], 18: ["N18-s1.h5"], 30: ["N30-s0.h5", "N30-s1.h5"]})
+    assert b.added[-1] == (18, ["N18-s1.h5"]) and len(b.added) == 3
+    serial = cmd_table1._Analyse(tasks[4:], Builder(), "serial", None)
+    serial(1, 2, TaskResult("N6-s0.h5", "N6-s0.h5", "run", 1.0))
+    serial(2, 2, TaskResult("N6-s1.h5", "N6-s1.h5", "run", 1.0))
+    assert [n for n, _ in serial.builder.added] == [6]
