@@ -25,7 +25,8 @@ from .numfmt import fmt_pm
 from .runio import read_parameters, read_series
 from .stats import table_row
 
-__all__ = ["register", "load_events", "run_fingerprint", "skip_strain", "write_table"]
+__all__ = ["register", "load_events", "run_fingerprint", "run_start_fingerprint", "skip_strain",
+           "write_table"]
 
 #: strain blocks of the block bootstrap when ``--blocks`` is not given
 DEFAULT_BLOCKS = 40
@@ -80,8 +81,8 @@ def load_events(path, *, threshold_factor: float, skip: float):
     window : DataFrame
         The analysed part of the series.
     events : DataFrame
-        Per-event table, with the extra columns ``n`` (bubbles per side) and ``run``
-        (:func:`run_fingerprint`).
+        Per-event table, with the extra columns ``n`` (bubbles per side), ``run``
+        (:func:`run_fingerprint`) and ``run_start`` (:func:`run_start_fingerprint`).
     """
     params = read_parameters(path)
     _warn_if_not_table1(path, params)
@@ -93,7 +94,7 @@ def load_events(path, *, threshold_factor: float, skip: float):
     window = skip_strain(series, skip)
     events = detect_events(window, n=n, threshold_factor=threshold_factor, dim=dim)
     attrs = dict(events.attrs)
-    events = events.assign(n=n, run=run_fingerprint(series))
+    events = events.assign(n=n, run=run_fingerprint(series), run_start=run_start_fingerprint(series))
     events.attrs.update(attrs)
     return params, window, events
 
@@ -106,6 +107,18 @@ def run_fingerprint(series: pd.DataFrame) -> str:
     h.update(np.ascontiguousarray(series["step"].to_numpy(), dtype="<i8").tobytes())
     h.update(np.ascontiguousarray(series["energy"].to_numpy(), dtype="<f8").tobytes())
     return h.hexdigest()[:16]
+
+
+#: the samples at the start of a run's record that :func:`run_start_fingerprint` hashes
+RUN_START_SAMPLES = 16
+
+
+def run_start_fingerprint(series: pd.DataFrame) -> str:
+    """:func:`run_fingerprint` of the first :data:`RUN_START_SAMPLES` samples: the same for a run and a longer
+    copy of it (resumed, or run again to a larger strain), which share their start bit for bit, so that
+    ``fit`` does not pool the events of their common part twice.  Runs that differ in seed, rate or
+    integrator differ from the first step on."""
+    return run_fingerprint(series.iloc[:RUN_START_SAMPLES])
 
 
 def _warn_if_not_table1(path, params) -> None:

@@ -18,6 +18,7 @@ import argparse
 import json
 import math
 import os
+import sys
 
 import numpy as np
 import pandas as pd
@@ -82,16 +83,17 @@ def check_figure(path, overwrite):
 TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
 
 
-def _read_input(path: str, args) -> tuple[list[tuple[str, np.ndarray]], set[str]]:
-    """The data sets of one input (label, dE/E_b) and the fingerprints of the runs its events come from
-    (:func:`.cmd_detect.run_fingerprint`; a table without a ``run`` column gives none)."""
+def _read_input(path: str, args) -> tuple[list[tuple[str, np.ndarray]], set[tuple[str, str]] | None]:
+    """The data sets of one input (label, dE/E_b) and the runs its events come from, as pairs of fingerprints
+    ``(run, run_start)`` (:func:`.cmd_detect.run_fingerprint`, :func:`.cmd_detect.run_start_fingerprint`; the
+    start is empty in a table written before that column); None for a table without a ``run`` column."""
     suffix = os.path.splitext(path)[1].lower()
     if suffix in TABLE_SUFFIXES:
         if not os.path.exists(path):
             raise FileNotFoundError(f"no such event table: {path}")
         if suffix == ".csv":
             try:
-                df = pd.read_csv(path, dtype={"run": str})  # a fingerprint of digits only stays a string
+                df = pd.read_csv(path, dtype={"run": str, "run_start": str})  # digits only stay a string
             except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
                 raise UsageError(f"cannot read {path} as CSV: {e}") from None
         else:
@@ -110,7 +112,11 @@ def _read_input(path: str, args) -> tuple[list[tuple[str, np.ndarray]], set[str]
             raise UsageError(f"{path}: {int(bad.sum())} of its {x.size} values of x (dE/E_b) are not finite numbers "
                              f"> 0, the first in data row {int(np.argmax(bad)) + 1}")
         df = df.assign(x=x)
-        runs = set(df["run"].dropna().astype(str)) if "run" in df else set()
+        runs = None
+        if "run" in df:
+            start = df["run_start"] if "run_start" in df else pd.Series("", index=df.index)
+            keep = df["run"].notna()
+            runs = set(zip(df["run"][keep].astype(str), start[keep].fillna("").astype(str)))
         if "n" in df and df["n"].nunique() > 0:
             return [(f"N = {int(k)}", g["x"].to_numpy(np.float64))
                     for k, g in df.groupby("n", sort=True)], runs
@@ -119,7 +125,8 @@ def _read_input(path: str, args) -> tuple[list[tuple[str, np.ndarray]], set[str]
 
     params, _, events = load_events(path, threshold_factor=args.threshold_factor,
                                     skip=args.skip_strain)
-    return [(f"N = {params['n']}", events["x"].to_numpy(np.float64))], set(events["run"])
+    return [(f"N = {params['n']}", events["x"].to_numpy(np.float64))], \
+        set(zip(events["run"], events["run_start"]))
 
 
 def fit_summary(x: np.ndarray, *, xmin=None, n_boot: int = 200, n_gof: int = 100,
@@ -286,13 +293,23 @@ def run(args: argparse.Namespace) -> int:
         seen[key] = path
     groups: list[tuple[str, np.ndarray]] = []
     source: dict[str, str] = {}  # run fingerprint -> the first input that holds its events
+    starts: dict[str, str] = {}  # the fingerprint of a run's start -> the first input that holds such a run
     for path in args.inputs:
         sets_of, runs = _read_input(path, args)
-        for fp in sorted(runs):
+        if runs is None and len(args.inputs) > 1:
+            print(f"warning: {path} has no column 'run': fit cannot tell whether another input holds events of the "
+                  "same run", file=sys.stderr)
+        for fp, start in sorted(runs or ()):
             if fp in source:
                 raise UsageError(f"{source[fp]} and {path} hold the events of the same run (fingerprint {fp}): "
                                  "they would be pooled twice")
+            if start and start in starts:
+                raise UsageError(f"{starts[start]} and {path} hold events of one run, one of them a longer copy "
+                                 f"of the other (the same first samples, fingerprint {start}): the events of "
+                                 "their common part would be pooled twice")
             source[fp] = path
+            if start:
+                starts[start] = path
         groups.extend(sets_of)
     # merge sets with the same label (e.g. several runs of one N)
     merged: dict[str, list[np.ndarray]] = {}

@@ -370,3 +370,28 @@ def test_debug_may_follow_the_command(tmp_path):
         with pytest.raises(FileNotFoundError):
             main(argv)
     assert main(["detect", str(tmp_path / "no.h5")]) == 2
+
+
+def test_fit_refuses_a_run_beside_a_longer_copy_of_it(tmp_path, capsys):
+    """A run and a longer copy of it (resumed, or run again to a larger strain) share their first samples:
+    their common events would be pooled twice, so fit refuses them, from run files and from tables; a table
+    without fingerprints is pooled with a warning."""
+    from avalanche.cli import main
+
+    s, _ = synthetic_series(600, seed=3)
+    short, long_ = tmp_path / "short.h5", tmp_path / "long.h5"
+    write_run(short, s.iloc[:300].reset_index(drop=True), n=12)
+    write_run(long_, s, n=12)
+    csv = tmp_path / "long.csv"
+    assert main(["detect", str(long_), "--bootstrap", "0", "-o", str(csv)]) == 0
+    assert pd.read_csv(csv, dtype=str)["run_start"].nunique() == 1
+    for pair in ([short, long_], [short, csv]):
+        capsys.readouterr()
+        assert main(["fit", *map(str, pair), "--bootstrap", "0", "--gof", "0"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "longer copy" in err[0] and str(pair[0]) in err[0] and str(pair[1]) in err[0]
+    bare = tmp_path / "bare.csv"
+    pd.read_csv(csv)[["x"]].to_csv(bare, index=False)
+    capsys.readouterr()
+    assert main(["fit", str(short), str(bare), "--bootstrap", "0", "--gof", "0"]) == 0
+    assert "has no column 'run'" in capsys.readouterr().err
