@@ -77,7 +77,8 @@ from simcore.cells import build_pairs  # noqa: E402
 from simcore.forces import forces, forces_and_stiffness, jacobian_sparse, wall_stress  # noqa: E402
 from simcore.minimize import equilibrate  # noqa: E402
 from simcore.runner import BlowUpError, Runner, stable_step  # noqa: E402
-from simcore.settings import ADAPTIVE_INTEGRATORS, BOUNDED_INTEGRATORS, IntegratorSettings  # noqa: E402
+from simcore.settings import (ADAPTIVE_INTEGRATORS, BOUNDED_INTEGRATORS, DEFAULT_DT_MAX,  # noqa: E402
+                              IntegratorSettings)
 from simcore.stability import UnstableStepError  # noqa: E402
 from simcore.system import SystemParams, build_system  # noqa: E402
 
@@ -284,10 +285,12 @@ def output_times(scene, t_pos=None):
     return np.array([scene.t_end])
 
 
-def settings_for(scheme, param):
-    """``IntegratorSettings`` of a runner scheme: ``param`` is dt (fixed step) or tol (first step 1e-3)."""
+def settings_for(scheme, param, scene=None):
+    """``IntegratorSettings`` of a runner scheme: ``param`` is dt (fixed step) or tol (first step 1e-3, the
+    longest step the scene's protocol's, ``simcore.settings.DEFAULT_DT_MAX``)."""
     if scheme in ADAPTIVE_INTEGRATORS:
-        return IntegratorSettings(integrator=scheme, tol=param, dt=1e-3)
+        protocol = "step-strain" if scene is not None and scene.kind == "step" else "steady-shear"
+        return IntegratorSettings(integrator=scheme, tol=param, dt=1e-3, dt_max=DEFAULT_DT_MAX[protocol])
     return IntegratorSettings(integrator=scheme, dt=param, stability="watch")
 
 
@@ -299,7 +302,7 @@ def recording(scene):
 def runner_once(scene, system, e_wall, scheme, param, times):
     """One timed runner run; returns (wall, runner, per-output samples, bulk positions at each output)."""
     stride, extrema = recording(scene)
-    r = Runner(system, settings_for(scheme, param), rate=scene.rate, e_wall=e_wall, strain0=scene.gamma,
+    r = Runner(system, settings_for(scheme, param, scene), rate=scene.rate, e_wall=e_wall, strain0=scene.gamma,
                stride=stride, extrema=extrema, guard=False)
     nb, chunks, snaps = system.n_bulk, [], []
     t0 = time.perf_counter()
@@ -427,7 +430,7 @@ def run_scheme(scene, system, e_wall, scheme, param, times):
 def warm_up(scene, system, e_wall, plan):
     """Compile every runner scheme of ``plan`` on a short run (the time loops are cached per stepper)."""
     for scheme in dict.fromkeys(s for s, _ in plan if not s.startswith(("scipy-", "lammps-"))):
-        r = Runner(system, settings_for(scheme, 0.05 if scheme not in ADAPTIVE_INTEGRATORS else 1e-5),
+        r = Runner(system, settings_for(scheme, 0.05 if scheme not in ADAPTIVE_INTEGRATORS else 1e-5, scene),
                    rate=scene.rate, e_wall=e_wall, strain0=scene.gamma, stride=1, guard=False)
         r.advance(until=2.0)
 
@@ -597,7 +600,8 @@ def write_csv(path, scene, ctx, rows):
     cols += [k for k in dict.fromkeys(k for r in rows[1:] + rows[:1] for k in r) if k not in cols + ["extra"]]
     cols += ["extra"]
     facts = f"scene={scene.name};n={scene.n};phi={scene.phi};rate={scene.rate};t_end={scene.t_end:g}"
-    facts += f";gamma={scene.gamma:g};rosenbrock_sha={stepper_hash()};stability_bounds="
+    facts += f";gamma={scene.gamma:g};dt_max={settings_for('rosenbrock3', 1e-6, scene).dt_max:g}"
+    facts += f";rosenbrock_sha={stepper_hash()};stability_bounds="
     facts += "/".join(f"{k}:{v:.4g}" for k, v in ctx["bounds"].items())
     facts += f";scipy_atol=rtol*{ATOL_FACTOR:g};jacobian_vs_jacobian_sparse={ctx['jacobian_check']:.2g}"
     if "t_first" in ctx:

@@ -39,6 +39,10 @@ VECTOR_RKC_MIN_BUBBLES = 400
 #: the step size of each protocol when none is given (tau_d): relaxations resolve t = 0.01 on their
 #: log grid, shear runs are limited by accuracy (docs/integrators.md)
 DEFAULT_DT = {"steady-shear": 0.1, "step-strain": 0.01}
+#: the longest step of the error-controlled schemes (``dt_max``) per protocol when none is given: under shear
+#: 50 tau_d; at rate 0 (step strain) nothing drives the foam once it has relaxed and the output grid cuts the
+#: steps anyway, so 1000 tau_d (a tenth of the default relaxation, docs/numerics.md "Step strain")
+DEFAULT_DT_MAX = {"steady-shear": 50.0, "step-strain": 1000.0}
 
 
 def check_count(name, value, low=0, high=None):
@@ -89,7 +93,8 @@ class IntegratorSettings:
     tol : float
         Local error tolerance of the error-controlled schemes (length units, max over bubbles).
     dt_max : float
-        Largest step the error-controlled schemes may take.
+        Largest step the error-controlled schemes may take (:func:`default_settings` takes the protocol's
+        :data:`DEFAULT_DT_MAX`).
     drag : {'mean-field', 'contact'}
     beta : float
         Background drag of the contact closure (Eq. 4's beta2 / b), > 0.
@@ -130,7 +135,7 @@ class IntegratorSettings:
     integrator: str = "trapezoid-jacobi"
     dt: float = DEFAULT_DT["steady-shear"]
     tol: float = 1e-6
-    dt_max: float = 50.0
+    dt_max: float = DEFAULT_DT_MAX["steady-shear"]
     drag: str = "mean-field"
     beta: float = 1e-3
     skin: float | None = None
@@ -238,7 +243,8 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
     A steady shear given a ``dt`` (or ``stability='auto'``) and no
     ``integrator`` takes the fixed step, whatever its rate.  The step (the
     first step of the error-controlled schemes) is the protocol's
-    :data:`DEFAULT_DT` unless ``dt`` is given; the tolerance of
+    :data:`DEFAULT_DT` unless ``dt`` is given, their longest step its
+    :data:`DEFAULT_DT_MAX` unless ``dt_max`` is given; the tolerance of
     'rosenbrock', 'rosenbrock3' and 'rkc' is :data:`DEFAULT_TOL` (times ``|gamma|``, default
     ``StepDrive.gamma``, for a step strain) unless ``tol`` is given.
     """
@@ -248,6 +254,8 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
         rate = None  # a step (or --dt auto) without a scheme asks for the fixed step
     if kw.get("dt") is None:
         kw["dt"] = DEFAULT_DT[protocol]
+    if kw.get("dt_max") is None:
+        kw["dt_max"] = DEFAULT_DT_MAX[protocol]
     name = kw.pop("integrator", None) or default_integrator(dim, drag, protocol, rate)
     given = ["tol"] if kw.get("tol") is not None else []
     if not given:

@@ -178,3 +178,25 @@ def test_bits_do_not_depend_on_where_the_buffers_fill(foam, integrator):
     assert big.state["rebuilds"][0] > 10
     assert np.array_equal(big.pos, small.pos) and big.time == small.time
     assert big.state["rebuilds"][0] == small.state["rebuilds"][0]
+
+
+def test_step_strain_takes_the_longest_step_of_its_protocol(foam):
+    """At rate 0 the default longest step is DEFAULT_DT_MAX['step-strain']: a relaxation to t = 1e4 takes
+    fewer steps than under the shear cap and ends on the same stress and energy."""
+    from simcore.settings import DEFAULT_DT_MAX, default_settings
+
+    st = default_settings(2, protocol="step-strain")
+    assert st.integrator == "rosenbrock3" and st.dt_max == DEFAULT_DT_MAX["step-strain"] == 1000.0
+    assert default_settings(2, rate=1e-3, integrator="rosenbrock").dt_max == DEFAULT_DT_MAX["steady-shear"] == 50.0
+    assert default_settings(2, protocol="step-strain", dt_max=7.0).dt_max == 7.0
+    s = build_system(SystemParams(n=8, phi=1.0, seed=6))
+    equilibrate(s)
+    s.pos[:, 0] += 1e-3 * (s.pos[:, 1] - 0.5 * s.H)
+    ends = []
+    for dt_max in (DEFAULT_DT_MAX["steady-shear"], st.dt_max):
+        r = Runner(s, IntegratorSettings(integrator="rosenbrock3", tol=st.tol, dt=1e-3, dt_max=dt_max), stride=0)
+        out = r.advance(until=1e4)
+        ends.append((r.step, out["stress"][-1], out["energy"][-1]))
+    (k50, sig50, e50), (k, sig, e) = ends
+    assert k < 0.8 * k50
+    assert sig == pytest.approx(sig50, rel=1e-4) and e == pytest.approx(e50, rel=1e-9)
