@@ -27,7 +27,6 @@ from simcore.settings import check_positive
 
 from .cli import UsageError, check_output
 from .events import DEFAULT_THRESHOLD_FACTOR
-from .fits import Fit
 from .numfmt import fmt_pm
 from .progress import Progress
 from .stats import log_binned_pdf, plot_pdf
@@ -144,6 +143,8 @@ def fit_summary(x: np.ndarray, *, xmin=None, n_boot: int = 200, n_gof: int = 100
     level : float
     rng : None, int or numpy.random.Generator
     """
+    from .fits import Fit  # scipy.optimize and scipy.stats: imported when a fit is made, not with the CLI
+
     rng = np.random.default_rng(rng)
     x = np.asarray(x, np.float64)
     x = x[np.isfinite(x) & (x > 0)]
