@@ -32,9 +32,9 @@ import math
 import warnings
 from dataclasses import dataclass, field
 
-import numpy as np
 import llvmlite.binding as llvm
 import numba
+import numpy as np
 from numba.extending import get_cython_function_address
 from scipy import optimize, special, stats
 
@@ -116,6 +116,8 @@ def _log_gamma_scalar(s: float, z: float) -> float:
     the same floating-point operations and special functions as :func:`_log_gamma_python`, so the same bits.
     A result that is not finite is computed again by :func:`_log_gamma_python`, which raises where plain
     floats do (a domain error, an overflow)."""
+    if not _COMPILED:
+        return _log_gamma_python(s, z)
     v = _log_gamma_compiled(s, z)
     return v if math.isfinite(v) else _log_gamma_python(s, z)
 
@@ -127,8 +129,15 @@ def _external(name: str, nargs: int):
     return numba.types.ExternalFunction(f"avalanche_{name}", numba.float64(*(numba.float64,) * nargs))
 
 
-_GAMMAINCC = _external("gammaincc", 2)
-_GAMMALN = _external("gammaln", 1)
+try:
+    _GAMMAINCC = _external("gammaincc", 2)
+    _GAMMALN = _external("gammaln", 1)
+    #: whether :func:`_log_gamma_scalar` takes the compiled twin: a SciPy whose ``cython_special`` does not
+    #: export the two functions leaves the likelihood in plain Python (the same bits, slower)
+    _COMPILED = True
+except (ImportError, ValueError, AttributeError, KeyError):
+    _GAMMAINCC = _GAMMALN = None
+    _COMPILED = False
 
 
 @jit

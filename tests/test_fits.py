@@ -246,3 +246,15 @@ def test_bootstrap_coverage():
     hits = _coverage(reps, 150, level, seed=31)
     lo, hi = stats.binom.ppf([0.0025, 0.9975], reps, level)
     assert np.all((hits >= lo) & (hits <= hi)), hits
+
+
+def test_scalar_log_gamma_without_scipys_c_functions(monkeypatch):
+    """A SciPy whose cython_special lacks gammaincc or gammaln leaves the likelihood in plain Python: the same
+    bits, so the same fits."""
+    from avalanche import fits
+
+    x = sample_truncated_powerlaw(300, 0.7, 5.0, 0.05, rng=np.random.default_rng(2))
+    compiled = fit_truncated_powerlaw(x)
+    monkeypatch.setattr(fits, "_COMPILED", False)
+    assert fits._log_gamma_scalar(0.3, 1e-3) == fits._log_gamma_python(0.3, 1e-3)
+    assert fit_truncated_powerlaw(x) == compiled
