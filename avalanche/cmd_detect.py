@@ -117,7 +117,8 @@ def run_start_fingerprint(series: pd.DataFrame) -> str:
     """:func:`run_fingerprint` of the first :data:`RUN_START_SAMPLES` samples: the same for a run and a longer
     copy of it (resumed, or run again to a larger strain), which share their start bit for bit, so that
     ``fit`` does not pool the events of their common part twice.  Runs that differ in seed, rate or
-    integrator differ from the first step on."""
+    integrator differ from the first step on.  A record shorter than that is hashed whole, so its longer
+    copy is not caught (such a run holds hardly any events)."""
     return run_fingerprint(series.iloc[:RUN_START_SAMPLES])
 
 

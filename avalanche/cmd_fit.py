@@ -305,9 +305,10 @@ def run(args: argparse.Namespace) -> int:
                 raise UsageError(f"{source[fp]} and {path} hold the events of the same run (fingerprint {fp}): "
                                  "they would be pooled twice")
             if start and start in starts:
-                raise UsageError(f"{starts[start]} and {path} hold events of one run, one of them a longer copy "
-                                 f"of the other (the same first samples, fingerprint {start}): the events of "
-                                 "their common part would be pooled twice")
+                where = f"{path} holds" if starts[start] == path else f"{starts[start]} and {path} hold"
+                raise UsageError(f"{where} events of one run, one of them a longer copy of the other (the same "
+                                 f"first samples, fingerprint {start}): the events of their common part would be "
+                                 "pooled twice")
             source[fp] = path
             if start:
                 starts[start] = path

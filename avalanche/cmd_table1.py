@@ -112,9 +112,11 @@ def _check(args):
 
 class _Analyse:
     """The sweep's progress callback: prints each finished run and hands a size to the :class:`Table1Builder`
-    once all of its runs are written and a core is free (fewer runs left than local workers; at once with
-    ``--scheduler serial`` or a scheduler address, whose workers are not this machine's cores), so the
-    analysis of the small sizes overlaps the largest run."""
+    once all of its runs are written and a core is free (fewer runs going on than this machine's cores; at
+    once with ``--scheduler serial`` or a scheduler address, whose workers are not this machine's cores), so
+    the analysis of the small sizes overlaps the largest run.  An analysis that fails during the sweep stops
+    the analyses there, not the sweep: its size is analysed again by :meth:`rest`, after every run, where the
+    error is raised as before."""
 
     def __init__(self, tasks, builder, scheduler, workers):
         self.builder, self.sizes = builder, {}
@@ -124,7 +126,9 @@ class _Analyse:
         self.failed: set[int] = set()
         self.done: set[int] = set()
         self.n_of = {t.path: t.params.n for t in tasks}
-        self.cores = (workers or os.cpu_count() or 1) if scheduler is None else None
+        self.cpus = os.cpu_count() or 1
+        self.workers = (workers or self.cpus) if scheduler is None else None
+        self.stopped = False
 
     def __call__(self, k, total, res):
         from .sweep import _print_progress
@@ -134,10 +138,16 @@ class _Analyse:
         self.left[n] -= 1
         if res.status == "failed":
             self.failed.add(n)
-        if self.cores is None or total - k < min(self.cores, total):
-            for m in sorted(self.left):
-                if self.left[m] == 0 and m not in self.failed and m not in self.done:
+        going = min(total - k, self.workers) if self.workers is not None else 0
+        if self.stopped or going >= self.cpus:
+            return
+        for m in sorted(self.left):
+            if self.left[m] == 0 and m not in self.failed and m not in self.done:
+                try:
                     self._add(m, self.sizes[m])
+                except Exception:  # raised again by rest(), once every run is written
+                    self.stopped = True
+                    return
 
     def _add(self, n, paths):
         note(f"table1: N = {n}: events, bootstrap and fit")
@@ -187,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
     analyse = _Analyse(tasks, builder, args.scheduler, args.workers)
     results = run_sweep(tasks, scheduler=args.scheduler, workers=args.workers, progress=analyse)
     wall = time.perf_counter() - t0
-    print(f"{summarize(results)}; {wall:.1f} s wall", flush=True)
+    print(f"{summarize(results)}; {wall:.1f} s wall (with the analyses done meanwhile)", flush=True)
     failed = [r for r in results if r.status == "failed"]
     for r in failed:
         print(f"FAILED {r.name}: {r.error}")

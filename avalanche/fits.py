@@ -124,9 +124,10 @@ def _log_gamma_scalar(s: float, z: float) -> float:
 
 def _external(name: str, nargs: int):
     """scipy.special's ``name`` as a C function (its ``cython_special`` module) that compiled code calls by a
-    symbol of its own (``avalanche_<name>``), so the functions that call it are cached like any other."""
+    symbol of its own (``avalanche_<name>``), so the functions that call it are cached like any other.  Its C
+    signature is ``double (double, ..., int __pyx_skip_dispatch)``: the calls pass 0 for the last argument."""
     llvm.add_symbol(f"avalanche_{name}", get_cython_function_address("scipy.special.cython_special", name))
-    return numba.types.ExternalFunction(f"avalanche_{name}", numba.float64(*(numba.float64,) * nargs))
+    return numba.types.ExternalFunction(f"avalanche_{name}", numba.float64(*(numba.float64,) * nargs, numba.int32))
 
 
 try:
@@ -148,7 +149,7 @@ def _log_gamma_compiled(s, z):
         return _log_gamma_cf_scalar(s, z)
     if s < 1.0 and z < 1.0:
         return _log_gamma_series_scalar(s, z, math.exp(_log_gamma_cf_scalar(s, 1.0)))
-    return math.log(_GAMMAINCC(s, z)) + _GAMMALN(s)
+    return math.log(_GAMMAINCC(s, z, 0)) + _GAMMALN(s, 0)
 
 
 @jit

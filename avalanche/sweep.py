@@ -199,7 +199,7 @@ def _dynamics(task: Task) -> dict:
     rate = None if protocol == "step-strain" else opts.get("rate", ShearDrive.rate)
     st = task.settings or default_settings(task.params.dim, protocol=protocol, gamma=opts.get("gamma"), rate=rate)
     d = run_attributes(st)
-    return {k: d[k] for k in ("integrator", "dt", "drag", "tolerance", "skin") if k in d}
+    return {k: d[k] for k in ("integrator", "dt", "drag", "tolerance", "dt_max", "skin") if k in d}
 
 
 def _start(task: Task, overwrite: bool, resume: bool = False):

@@ -24,7 +24,7 @@ import numba
 
 
 def _source_key() -> str:
-    """A hash of every module that numba compiles here (simcore, analysis) and of numba's version.
+    """A hash of every module that numba compiles here (simcore, analysis, avalanche) and of numba's version.
 
     numba keys a cached function by its own source file only, so a
     kernel cached in ``loop.py`` that inlines one from ``accel/pairpass.py``
@@ -33,7 +33,7 @@ def _source_key() -> str:
     """
     root = pathlib.Path(__file__).resolve().parent.parent
     h = hashlib.sha1(numba.__version__.encode())
-    for pkg in ("simcore", "analysis"):
+    for pkg in ("simcore", "analysis", "avalanche"):
         for f in sorted((root / pkg).rglob("*.py")):
             h.update(str(f.relative_to(root)).encode())
             h.update(f.read_bytes())
@@ -127,7 +127,7 @@ def _stamp_key(root) -> str:
     """
     root = pathlib.Path(root).resolve()
     h = hashlib.sha1(str(root).encode())
-    for pkg in ("simcore", "analysis"):
+    for pkg in ("simcore", "analysis", "avalanche"):
         for f in sorted((root / pkg).rglob("*.py")):
             st = f.stat()
             h.update(f"{f.relative_to(root)}:{st.st_mtime_ns}:{st.st_size}".encode())

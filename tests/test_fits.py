@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -58,7 +60,10 @@ def test_scalar_log_gamma_compiled_same_bits_as_python():
     from hypothesis import given, settings
     from hypothesis import strategies as st
 
+    from avalanche import fits
     from avalanche.fits import _log_gamma_python, _log_gamma_scalar
+
+    assert fits._COMPILED  # this SciPy exports the C functions: the compiled twin is the one tested
 
     def outcome(f, s, z):
         try:
@@ -258,3 +263,10 @@ def test_scalar_log_gamma_without_scipys_c_functions(monkeypatch):
     monkeypatch.setattr(fits, "_COMPILED", False)
     assert fits._log_gamma_scalar(0.3, 1e-3) == fits._log_gamma_python(0.3, 1e-3)
     assert fit_truncated_powerlaw(x) == compiled
+    code = ("import numba.extending as e\n"
+            "def missing(module, name):\n    raise KeyError(name)\n"
+            "e.get_cython_function_address = missing\n"
+            "from avalanche import fits\n"
+            "print(fits._COMPILED, repr(fits._log_gamma_scalar(0.3, 1e-3)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out[0] == "False" and float(out[1]) == fits._log_gamma_python(0.3, 1e-3)

@@ -273,10 +273,12 @@ def test_table1_builder_same_tables_whatever_the_order_of_the_sizes(tmp_path):
         b.add(6, paths[6])
 
 
-def test_table1_analyses_a_size_once_its_runs_are_written_and_a_core_is_free():
-    """cmd_table1._Analyse hands a size over when all its runs are done and fewer runs are left than
-    workers; a size with a failed run waits for the end (its other runs only)."""
+def test_table1_analyses_a_size_once_its_runs_are_written_and_a_core_is_free(monkeypatch):
+    """cmd_table1._Analyse hands a size over when all its runs are done and fewer runs are going on than
+    cores; a size with a failed run waits for the end (its other runs only)."""
     from types import SimpleNamespace
+
+    monkeypatch.setattr(cmd_table1.os, "cpu_count", lambda: 2)
 
     from avalanche.sweep import TaskResult
 
@@ -305,3 +307,19 @@ def test_table1_analyses_a_size_once_its_runs_are_written_and_a_core_is_free():
     serial(1, 2, TaskResult("N6-s0.h5", "N6-s0.h5", "run", 1.0))
     serial(2, 2, TaskResult("N6-s1.h5", "N6-s1.h5", "run", 1.0))
     assert [n for n, _ in serial.builder.added] == [6]
+    one = cmd_table1._Analyse(tasks, Builder(), None, 1)  # one worker on two cores: at once
+    one(1, len(tasks), TaskResult("N6-s0.h5", "N6-s0.h5", "run", 1.0))
+    one(2, len(tasks), TaskResult("N6-s1.h5", "N6-s1.h5", "run", 1.0))
+    assert [n for n, _ in one.builder.added] == [6]
+
+
+def test_table1_an_analysis_that_fails_stops_no_run(tmp_path, capsys):
+    """A size whose analysis fails (here: nothing left after --skip-strain) does not stop the sweep: every
+    run is written, and the error comes after them, as a usage error."""
+    argv = ["table1", "--sizes", "6", "12", "--strain-scale", "0.002", "--scheduler", "serial", "--no-figure",
+            "--skip-strain", "100", "--runs-dir", str(tmp_path / "runs"), "--out-dir", str(tmp_path / "out"),
+            "--bootstrap", "10", "--fit-bootstrap", "0"]
+    assert main(argv) == 2
+    cap = capsys.readouterr()
+    assert sorted(p.name[:3] for p in (tmp_path / "runs" / "table1").glob("*.h5")) == ["N06", "N12"]
+    assert "2 tasks: 2 run" in cap.out and "skipping" in cap.err
