@@ -57,6 +57,13 @@ def measure(root, strain):
     return cold, warm, err
 
 
+def _commit(root):
+    """The short commit of the checkout at ``root`` (with ``+`` when its tracked files differ from it)."""
+    rev = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    dirty = subprocess.run(["git", "-C", root, "diff", "--quiet", "HEAD"], capture_output=True)
+    return (rev.stdout.strip() or "?") + ("+" if dirty.returncode else "")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--against", metavar="DIR", help="a second checkout ('main'), measured alternately")
@@ -76,9 +83,10 @@ def main(argv=None):
             print(f"{name}: cold {cold:.1f} s, warm {warm:.1f} s, compile {cold - warm:.1f} s; "
                   f"{len(notice)} compile notice(s) on stderr", flush=True)
     cpu = cpu_model()
+    commits = ", ".join(f"{name} = {_commit(root)}" for name, root in roots.items())
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as fh:
-        fh.write(f"# cpu: {cpu}\n# README main job at strain {args.strain}, medians of {args.repeats}\n")
+        fh.write(f"# cpu: {cpu}\n# README main job at strain {args.strain}, medians of {args.repeats}; {commits}\n")
         fh.write("checkout,cold_s,warm_s,compile_s\n")
         for name, rows in res.items():
             cold = statistics.median(r[0] for r in rows)
