@@ -23,8 +23,12 @@ import types
 import numba
 
 
+#: the packages whose modules numba compiles with ``cache=True`` (:func:`_source_key`, :func:`_stamp_key`)
+COMPILED_PACKAGES = ("simcore", "analysis", "avalanche")
+
+
 def _source_key() -> str:
-    """A hash of every module that numba compiles here (simcore, analysis, avalanche) and of numba's version.
+    """A hash of every module of :data:`COMPILED_PACKAGES` and of numba's version.
 
     numba keys a cached function by its own source file only, so a
     kernel cached in ``loop.py`` that inlines one from ``accel/pairpass.py``
@@ -33,7 +37,7 @@ def _source_key() -> str:
     """
     root = pathlib.Path(__file__).resolve().parent.parent
     h = hashlib.sha1(numba.__version__.encode())
-    for pkg in ("simcore", "analysis", "avalanche"):
+    for pkg in COMPILED_PACKAGES:
         for f in sorted((root / pkg).rglob("*.py")):
             h.update(str(f.relative_to(root)).encode())
             h.update(f.read_bytes())
@@ -127,7 +131,7 @@ def _stamp_key(root) -> str:
     """
     root = pathlib.Path(root).resolve()
     h = hashlib.sha1(str(root).encode())
-    for pkg in ("simcore", "analysis", "avalanche"):
+    for pkg in COMPILED_PACKAGES:
         for f in sorted((root / pkg).rglob("*.py")):
             st = f.stat()
             h.update(f"{f.relative_to(root)}:{st.st_mtime_ns}:{st.st_size}".encode())
