@@ -66,6 +66,45 @@ def build_pairs(pos, radius, L, skin, exclude_group):
     return build_pairs_with(Candidates(1), pos, radius, L, skin, exclude_group)
 
 
+@jit
+def build_pairs_2d(pos, radius, L, skin, exclude_group):
+    """:func:`build_pairs` for 2-D positions: the same list, by a kernel that holds no 3-D code (the time loops
+    of the 2-D steppers and the 2-D equilibration compile only this one)."""
+    return pairs_2d_with(Candidates(1), pos, radius, L, skin, exclude_group)
+
+
+def pairs_builder(d):
+    """The compiled list build for ``d``-dimensional positions: :func:`build_pairs_2d` in 2-D, else
+    :func:`build_pairs` (for Python callers; the two give the same list)."""
+    return build_pairs_2d if d == 2 else build_pairs
+
+
+@jit_glue
+def _cell_grid(pos, radius, L, skin):
+    """The cell grid of a list build: cells per periodic axis and along y, their widths, the lowest y."""
+    n = pos.shape[0]
+    rmax = 0.0
+    for i in range(n):
+        rmax = max(rmax, radius[i])
+    cell = 2.0 * rmax + skin
+    ymin, ymax = pos[0, 1], pos[0, 1]
+    for i in range(n):
+        ymin = min(ymin, pos[i, 1])
+        ymax = max(ymax, pos[i, 1])
+    nc0 = max(1, int(L / cell))
+    nc1 = max(1, int((ymax - ymin) / cell))
+    w0 = L / nc0
+    w1 = (ymax - ymin) / nc1 if ymax > ymin else 1.0
+    return nc0, nc1, w0, w1, ymin, cell
+
+
+@jit_inner
+def pairs_2d_with(lanes, pos, radius, L, skin, exclude_group):
+    """:func:`build_pairs_with` for 2-D positions (its 2-D branch, compiled without the 3-D one)."""
+    nc0, nc1, w0, w1, ymin, cell = _cell_grid(pos, radius, L, skin)
+    return _build_pairs_2d(pos, radius, L, skin, exclude_group, nc0, nc1, w0, w1, ymin, lanes)
+
+
 @jit_inner
 def build_pairs_with(lanes, pos, radius, L, skin, exclude_group):
     """Verlet list of all pairs within ``R_i + R_j + skin``.
@@ -95,23 +134,12 @@ def build_pairs_with(lanes, pos, radius, L, skin, exclude_group):
         ``pi < pj``, sorted by ``pi`` (deterministic).
     """
     n, d = pos.shape
-    rmax = 0.0
-    for i in range(n):
-        rmax = max(rmax, radius[i])
-    cell = 2.0 * rmax + skin
-    ymin, ymax = pos[0, 1], pos[0, 1]
-    for i in range(n):
-        ymin = min(ymin, pos[i, 1])
-        ymax = max(ymax, pos[i, 1])
-    nc0 = max(1, int(L / cell))
-    nc1 = max(1, int((ymax - ymin) / cell))
+    if d == 2:
+        return pairs_2d_with(lanes, pos, radius, L, skin, exclude_group)
+    nc0, nc1, w0, w1, ymin, cell = _cell_grid(pos, radius, L, skin)
     nc2 = max(1, int(L / cell)) if d == 3 else 1
-    w0 = L / nc0
-    w1 = (ymax - ymin) / nc1 if ymax > ymin else 1.0
     w2 = L / nc2
     ncell = nc0 * nc1 * nc2
-    if d == 2:
-        return _build_pairs_2d(pos, radius, L, skin, exclude_group, nc0, nc1, w0, w1, ymin, lanes)
     head = -np.ones(ncell, np.int64)
     nxt = -np.ones(n, np.int64)
     c0 = np.empty(n, np.int64)

@@ -38,8 +38,8 @@ import math
 
 import numpy as np
 
-from .cells import build_pairs, copy_into, max_displacement2, wrap
-from .config import jit
+from .cells import build_pairs, build_pairs_2d, copy_into, max_displacement2, wrap
+from .config import jit, rebind
 from .system import outside_walls
 from .forces import forces, energy
 
@@ -76,7 +76,6 @@ def _effective(pos, f, group, ngroups, gsize, free_axes, applied, fg):
     return np.sqrt(res)
 
 
-@jit
 def relax(pos, radius, L, alpha, skin, exclude, group, free_axes, applied,
           ftol, max_iter, method, dt0, dt_max, n_delay, f_inc, f_dec, alpha0, f_alpha,
           strain_limit, H):
@@ -215,6 +214,11 @@ def relax(pos, radius, L, alpha, skin, exclude, group, free_axes, applied,
     return it, res, e, rebuilds, status, gshift
 
 
+#: :func:`relax` for 2-D positions, its lists by :func:`simcore.cells.build_pairs_2d` (no 3-D code compiled)
+relax_2d = jit(rebind(relax, "relax_2d", build_pairs=build_pairs_2d))
+relax = jit(relax)
+
+
 @dataclasses.dataclass(frozen=True)
 class FireSettings:
     """Settings of :func:`relax` (defaults are the tuned FIRE values, see module doc)."""
@@ -262,7 +266,8 @@ class RelaxReport:
 def run_relax(pos, radius, L, H, alpha, exclude, group, free_axes, applied, settings: FireSettings,
               stage: str, strain_limit: float = math.inf) -> RelaxReport:
     s = settings
-    it, res, e, nb, status, shift = relax(pos, radius, float(L), float(alpha), s.skin, exclude.astype(np.int8),
+    fire = relax_2d if pos.shape[1] == 2 else relax
+    it, res, e, nb, status, shift = fire(pos, radius, float(L), float(alpha), s.skin, exclude.astype(np.int8),
                                    group.astype(np.int64), np.asarray(free_axes, np.bool_),
                                    np.asarray(applied, np.float64), s.ftol, s.max_iter, METHODS[s.method],
                                    s.dt0, s.dt_max, s.n_delay, s.f_inc, s.f_dec, s.alpha0, s.f_alpha,

@@ -6,7 +6,11 @@ share nothing that takes long, so on a machine with two cores or more
 :func:`start` launches ``python -m simcore.prewarm`` to compile the time loop
 into numba's cache (:data:`simcore.config.CACHE_DIR`) for the same system and
 settings, on a packing that is built but not equilibrated, while the caller
-equilibrates.  :meth:`Prewarm.wait`, called before the run's
+equilibrates.  The caller first compiles kernels of the loop that the second process then
+loads from the cache, and the second process first compiles kernels that the equilibration
+then loads (:func:`ahead`, the stepper module's ``AHEAD``: for ``rkc`` the caller takes its try and its
+step control's kernels; for the Rosenbrock steppers the caller takes their step, the second
+process the list build), so that the two shares of the work come out closer to even.  :meth:`Prewarm.wait`, called before the run's
 :class:`simcore.runner.Runner` is made, waits for it; the Runner then loads
 the loop from the cache.  The physics does not depend on it: the second
 process only fills the cache, and if it fails, is slow or compiles another
@@ -21,11 +25,14 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib
 import json
 import os
 import subprocess
 import sys
+import types
 
+import numba
 import numpy as np
 
 from . import config
@@ -83,10 +90,16 @@ def start(params, settings) -> Prewarm | None:
 
 @contextlib.contextmanager
 def beside(params, settings):
-    """Run the block (the equilibration) while a second process compiles the time loop (:func:`start`);
-    wait for it at the end, or stop it if the block raises."""
+    """Run the block (the equilibration) while a second process compiles the time loop (:func:`start`), after
+    compiling here the loop's kernels that the second process reaches last (:func:`ahead`); wait for it at
+    the end, or stop it if the block raises."""
     pre = start(params, settings)
     try:
+        if pre is not None:
+            try:
+                ahead(params, settings)
+            except Exception:  # noqa: BLE001 - only the cache is at stake: the run compiles what it needs itself
+                pass
         yield
     except BaseException:
         if pre is not None:
@@ -117,20 +130,74 @@ def _pairs(system, skin):
     return pi.astype(np.int64), pj.astype(np.int64)
 
 
-def compile_loop(job: dict) -> None:
-    """The second process: build the system, make its Runner and take one step (which compiles the loop)."""
-    from .runner import BlowUpError, Runner
-    from .settings import IntegratorSettings
-    from .system import SystemParams, build_system
+def _scratch_runner(params, settings):
+    """A Runner on a built, not equilibrated packing of ``params``: the time loop's arguments, with the loop's
+    types.  The rate is a value, not a type: one loop serves every rate.  The first list comes from NumPy
+    (:func:`_pairs`): in the second process the list build is then compiled last, inside the loop, by when
+    the equilibration has put it in the cache (a system too large for :func:`_pairs` compiles it first, as a
+    run does)."""
+    from .runner import Runner
+    from .system import build_system
 
-    params = SystemParams(**job["params"])
-    settings = IntegratorSettings(**job["settings"])
     system = build_system(params)
-    # the rate is a value, not a type: one loop serves every rate.  The first list comes from NumPy: the list
-    # build is compiled last, inside the loop, by when the equilibration has put it in the cache (a system
-    # too large for _pairs compiles it first, as a run does)
-    runner = Runner(system, settings, rate=1e-3, stride=1000, frame_every=10**18, guard=False,
-                    pairs=_pairs(system, settings.skin))
+    return Runner(system, settings, rate=1e-3, stride=1000, frame_every=10**18, guard=False,
+                  pairs=_pairs(system, settings.skin))
+
+
+def loop_arguments(runner):
+    """The arguments of ``runner``'s time loop by name (those of :func:`simcore.loop.run_loop`), for a stepper
+    module's ``AHEAD`` functions (:func:`ahead`)."""
+    from .settings import loop_params
+
+    r = runner
+    prm = loop_params(r.settings, r.geometry, r.rate, r.e_wall, r.stride, r.frame_every, r.extrema)
+    return types.SimpleNamespace(pos=r.pos, posb=r.posb, image=r.image, ref=r.ref, radius=r.radius, group=r.group,
+                                 pi=r.pi, pj=r.pj, prm=prm, st=r.state, grid=r.grid, buf=r.buffers, scheme=r.scheme)
+
+
+def _shares(runner):
+    """``(here, beside)``: the kernels that the run's process and the second one compile before the
+    equilibration and before the loop (the stepper module's ``AHEAD`` entry for ``runner``'s class; two
+    empty lists without one)."""
+    cls = type(runner.scheme)
+    split = getattr(importlib.import_module(cls.__module__), "AHEAD", {}).get(cls.__name__)
+    return split(loop_arguments(runner)) if split is not None else ([], [])
+
+
+def _compile(kernels) -> list:
+    """Compile each ``(kernel, arguments)`` for the arguments' types (a numba type stands for itself)."""
+    for kernel, args in kernels:
+        kernel.compile(tuple(a if isinstance(a, numba.types.Type) else numba.typeof(a) for a in args))
+    return [k for k, _ in kernels]
+
+
+def ahead(params, settings) -> list:
+    """Compile here, before the equilibration, the run's share of the time loop's kernels while the second
+    process compiles the loop; returns the kernels compiled.
+
+    A stepper module's ``AHEAD`` maps a class name to a function of :func:`loop_arguments` that returns two
+    lists of ``(kernel, arguments)``, the arguments of the loop's types (a numba type stands for itself, for
+    the literal flags of a call): what this process compiles (kernels that the second process reaches
+    late in the loop, and then loads from the cache) and what the second process compiles before the loop
+    (:func:`compile_loop`: kernels the equilibration also needs, such as the list build, which push back
+    the moment it reaches the first list).  Nothing is compiled for the vector steppers (their tables
+    compile in the second process) or for a class without an entry.
+    """
+    if settings.uses_vector_kernel(params.dim, params.alpha, params.n_total):
+        return []
+    return _compile(_shares(_scratch_runner(params, settings))[0])
+
+
+def compile_loop(job: dict) -> None:
+    """The second process: build the system, make its Runner (:func:`_scratch_runner`), compile its share of the
+    kernels (:func:`ahead`) and take one step (which compiles the loop)."""
+    from .runner import BlowUpError
+    from .settings import IntegratorSettings
+    from .system import SystemParams
+
+    runner = _scratch_runner(SystemParams(**job["params"]), IntegratorSettings(**job["settings"]))
+    if not runner.vector:
+        _compile(_shares(runner)[1])
     try:
         runner.advance(steps=1)
     except BlowUpError:  # the unequilibrated packing may blow up: the loop is compiled all the same

@@ -29,7 +29,7 @@ import time as _time
 import numpy as np
 
 from . import config, prewarm, runfile
-from .cells import build_pairs
+from .cells import pairs_builder
 from .forces import energy as _energy, forces, wall_stress
 from .interrupt import DeferredInterrupt
 from .runner import BlowUpError, Runner
@@ -74,7 +74,7 @@ def wall_energy(system) -> float:
     for lo in (p.n_bulk, p.n_bulk + p.n_wall):
         sub = np.ascontiguousarray(system.pos[lo:lo + p.n_wall])
         r = system.radius[lo:lo + p.n_wall]
-        pi, pj = build_pairs(sub, r, p.L, 0.0, np.zeros(p.n_wall, np.int8))
+        pi, pj = pairs_builder(sub.shape[1])(sub, r, p.L, 0.0, np.zeros(p.n_wall, np.int8))
         e += _energy(sub, r, pi, pj, p.L, p.alpha)
     return float(e)
 

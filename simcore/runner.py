@@ -9,7 +9,7 @@ import sys
 import numpy as np
 
 from . import config
-from .cells import build_pairs
+from .cells import pairs_builder
 from .forces import MAX_RELATIVE_OVERLAP
 from .loop import BLOWUP, BUFFER_FULL, SOLVER_FAILED, UNSTABLE, loop_for
 from .recorder import new_buffers
@@ -227,7 +227,7 @@ class Runner:
                     return build_pairs_lanes(*args)
             except Exception as exc:  # the vector backend failing on an llvmlite it was not written for
                 self._fall_back(exc)
-        return build_pairs(*args)
+        return pairs_builder(self.pos.shape[1])(*args)
 
     def _new_scheme(self):
         n, d = self.pos.shape
@@ -409,7 +409,7 @@ class Runner:
                              "instability"}
         bound = self.guard.bound
         if math.isnan(bound):  # not computed: the limit at the packing the run started from
-            bound = self.guard.bound_of(self._start, self.radius, *build_pairs(
+            bound = self.guard.bound_of(self._start, self.radius, *pairs_builder(self._start.shape[1])(
                 self._start, self.radius, self.geometry.L, self.settings.skin, self.group))
         cls = UnstableRunError if status == UNSTABLE else BlowUpError
         err = cls(self.step, self.time, self.settings.integrator, float(self.state["h"][0]), bound, reasons[status])

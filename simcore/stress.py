@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from . import runfile
-from .cells import build_pairs, wrap
+from .cells import pairs_builder, wrap
 from .forces import forces, wall_stress
 from .interrupt import DeferredInterrupt
 from .minimize import FireSettings, run_relax, wall_groups
@@ -95,7 +95,7 @@ def _frame(pos, L):
 def _measure(system, pos, e_wall):
     """E (with the walls' own springs), the measured wall stress and P of a configuration."""
     p = system.params
-    pi, pj = build_pairs(pos, system.radius, p.L, 0.3, system.role)
+    pi, pj = pairs_builder(pos.shape[1])(pos, system.radius, p.L, 0.3, system.role)
     f = np.zeros_like(pos)
     e = forces(pos, system.radius, pi, pj, p.L, p.alpha, f) + e_wall
     s, P, _, _ = wall_stress(f, system.role)

@@ -3,7 +3,8 @@
 With an empty numba cache, ``python -m simcore.prewarm`` for a system and settings must leave in the cache
 exactly the loop specialisation that a run of those settings calls: a fresh process making that run
 finds it there and compiles no loop.  ``start`` starts nothing once the equilibration is compiled (not a first
-run) or with ``SIMCORE_PREWARM=0``.
+run) or with ``SIMCORE_PREWARM=0``.  What the first process compiles ahead of the loop
+(``prewarm.ahead``) carries the types of the loop's own calls.
 """
 import dataclasses
 import json
@@ -103,3 +104,43 @@ def test_a_run_refuses_a_malformed_first_list(monkeypatch):
             Runner(s, IntegratorSettings(integrator="euler", kernel="scalar"), rate=1e-3, pairs=bad)
     monkeypatch.setattr(prewarm, "NUMPY_PAIRS_MAX", n - 1)  # a larger system: the run's builder makes the list
     assert prewarm._pairs(s, 0.3) is None
+
+
+AHEAD = """
+import json, sys
+from simcore import prewarm
+from simcore.minimize import equilibrate
+from simcore.settings import default_settings
+from simcore.system import SystemParams, build_system
+params = SystemParams(n=4, phi=1.0, seed=3)
+settings = default_settings(2, integrator=sys.argv[1], rate=1e-4)
+runner = prewarm._scratch_runner(params, settings)
+here, beside = prewarm._shares(runner)
+done = prewarm._compile(here) + prewarm._compile(beside)
+before = {k.__name__: len(k.signatures) for k in done}
+try:
+    runner.advance(steps=1)  # compiles the loop in this process, beside the kernels compiled ahead
+except Exception:
+    pass
+equilibrate(build_system(params))  # and the equilibration
+print(json.dumps([runner.stepper, len(here), len(beside), before, {k.__name__: len(k.signatures) for k in done}]))
+"""
+
+
+@pytest.mark.parametrize("integrator, stepper", [("rkc", "MFRKC"), ("rosenbrock3", "MFROS34")])
+def test_the_kernels_compiled_ahead_are_the_ones_the_loop_calls(tmp_path, integrator, stepper):
+    """What a first run's two processes compile ahead (``AHEAD``) has the types of the loop's and the
+    equilibration's calls: compiling those afterwards in the same process adds no specialisation of any of
+    them (else the other process, which finds them in the cache by their types, would compile them again)."""
+    out = subprocess.run([sys.executable, "-c", AHEAD, integrator], env=_env(tmp_path), capture_output=True,
+                         text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    ran, n_here, n_beside, before, after = json.loads(out.stdout.strip().splitlines()[-1])
+    assert ran == stepper and n_here, (ran, n_here, n_beside)
+    assert after == before, f"the loop or the equilibration compiled other specialisations: {before} -> {after}"
+
+
+def test_nothing_is_compiled_ahead_for_the_vector_steppers(monkeypatch):
+    settings = IntegratorSettings(integrator="euler", kernel="vector")
+    monkeypatch.setattr(prewarm, "_scratch_runner", lambda *a: pytest.fail("built a Runner"))
+    assert prewarm.ahead(SystemParams(n=12, seed=1), settings) == []

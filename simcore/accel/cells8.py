@@ -11,18 +11,18 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
-from ..cells import build_pairs_with
+from ..cells import pairs_2d_with
 from ..config import jit
 from .lanes import I32, I64, V8, VB, VI64, broadcast, require, splat
 
-#: selects :func:`run` in :func:`simcore.cells.build_pairs_with`
+#: selects :func:`run` in :func:`simcore.cells.pairs_2d_with`
 LaneCandidates = collections.namedtuple("LaneCandidates", ["width"])
 
 
 @jit
 def build_pairs_lanes(pos, radius, L, skin, exclude_group):
     """:func:`simcore.cells.build_pairs` with the candidates tested in vector lanes."""
-    return build_pairs_with(LaneCandidates(8), pos, radius, L, skin, exclude_group)
+    return pairs_2d_with(LaneCandidates(8), pos, radius, L, skin, exclude_group)
 
 
 @intrinsic

@@ -15,8 +15,9 @@ module, with three njit functions registered in that module's ``IMPL``:
     the new positions are in ``posb``.
 
 A stepper module may also name ``BUILD_PAIRS``, the Verlet-list builder its
-loop uses (the vector steppers test the candidates in lanes); the others use
-:func:`simcore.cells.build_pairs`.  Every builder gives the same list.
+loops use, or a dict of them by class name (the vector steppers test the
+candidates in lanes, the 2-D steppers use :func:`simcore.cells.build_pairs_2d`);
+the others use :func:`simcore.cells.build_pairs`.  Every builder gives the same list.
 
 :func:`simcore.loop.loop_for` binds the loop's calls of its list builder,
 ``refresh``, ``evaluate`` and ``advance`` to a class's functions
@@ -36,11 +37,14 @@ import importlib
 
 def functions(cls):
     """``(build_pairs, refresh, evaluate, advance)`` of the stepper class ``cls``: its module's ``IMPL`` entry,
-    and its ``BUILD_PAIRS`` or :func:`simcore.cells.build_pairs`."""
+    and its ``BUILD_PAIRS`` (the class's entry, when that is a dict) or :func:`simcore.cells.build_pairs`."""
     from ..cells import build_pairs
 
     mod = importlib.import_module(cls.__module__)
-    return (getattr(mod, "BUILD_PAIRS", build_pairs),) + tuple(mod.IMPL[cls.__name__])
+    builder = getattr(mod, "BUILD_PAIRS", build_pairs)
+    if isinstance(builder, dict):
+        builder = builder.get(cls.__name__, build_pairs)
+    return (builder,) + tuple(mod.IMPL[cls.__name__])
 
 
 def refresh(scheme, pos, radius, pi, pj, prm):

@@ -40,11 +40,11 @@ import collections
 
 import numpy as np
 
-from ..cells import copy_into
+from ..cells import build_pairs_2d, copy_into
 from ..config import jit, jit_glue
-from .common import RUNNING, inverse_contact_distance, wall_observables
+from .common import RUNNING, inverse_contact_distance, largest, wall_observables
 from .meanfield import mf_pass_2d
-from .rosenbrock import control_with
+from .rosenbrock import control_kernels, control_with
 
 #: the damping of the Chebyshev polynomial (the published code's)
 EPS = 2.0 / 13.0
@@ -86,7 +86,7 @@ def refreshed(s, radius, pi, pj, prm):
     """The fields of an :class:`MFRKC` for a new list (the spectral radius marked stale), in order."""
     s.rho[1] = 0.0
     return (s.f, s.f2, s.g0, s.dr, s.drprev, s.vel, s.k0, s.work, s.pos2, inverse_contact_distance(radius, pi, pj),
-            s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)), radius, 2.0 * radius.max() + prm.skin,
+            s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)), radius, 2.0 * largest(radius) + prm.skin,
             np.zeros(6), s.rho, s.coef, s.pvec)
 
 
@@ -429,3 +429,19 @@ def rkc_advance(s, pos, posb, ref, pi, pj, prm, st, h, clipped):
 _control = control_with(rkc_attempt, "MFRKC", keeps_margin=True, warm_start=False)
 
 IMPL = {"MFRKC": (rkc_refresh, rkc_evaluate, rkc_advance)}
+
+
+def ahead(a):
+    """The shares of this stepper's loop that a first run's two processes compile first (``a``: the loop's
+    arguments; :func:`simcore.prewarm.ahead`): the run's process the try (with the force pass in it), the
+    observables and the step control's kernels, which the loop's compilation reaches after the spectral
+    radius; the second process nothing before the loop."""
+    s, prm = a.scheme, a.prm
+    return [(rkc_attempt, (s, a.pos, a.pi, a.pj, prm, 0.1)), (copy_rows2, (s.f, s.f2)),
+            (wall_observables, (s.f, prm.nb, prm.nw))] + control_kernels(s, a.pos, prm), []
+
+
+AHEAD = {"MFRKC": ahead}
+
+#: the list build of this stepper's loop (2-D only: compiles no 3-D code)
+BUILD_PAIRS = build_pairs_2d

@@ -12,7 +12,7 @@ import collections
 
 import numpy as np
 
-from ..cells import min_image
+from ..cells import build_pairs_2d, min_image
 from ..config import jit, jit_glue
 from ..forces import reciprocal_block_2d, reciprocal_terms
 from .common import inverse_contact_distance, move, wall_observables
@@ -213,3 +213,6 @@ def _block_step(pos, pi, pj, kp, f, du, dr, drprev, tmp, bxx, bxy, byy, cx, cy, 
 
 IMPL = {"MFExplicit": (explicit_refresh, explicit_evaluate, explicit_advance),
         "MFBlock": (block_refresh, block_evaluate, block_advance)}
+
+#: the list build of these steppers' loops (2-D only: compiles no 3-D code)
+BUILD_PAIRS = build_pairs_2d

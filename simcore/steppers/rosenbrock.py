@@ -38,11 +38,11 @@ import math
 
 import numpy as np
 
-from ..cells import copy_into, list_margin
+from ..cells import build_pairs_2d, copy_into, list_margin
 from ..config import jit, jit_glue, rebind
 from ..forces import forces
 from ..solvers import bulk_contacts_2d, diagonal_blocks_2d, pcg, pcg_blocks_2d, precondition_one_2d, preconditioner
-from .common import BLOWUP, RUNNING, SOLVER_FAILED, inverse_contact_distance, move, wall_observables
+from .common import BLOWUP, RUNNING, SOLVER_FAILED, inverse_contact_distance, largest, move, wall_observables
 from .meanfield import mf_pass_2d
 from .sparse import drag, pair_tables, sparse_evaluate
 
@@ -89,7 +89,7 @@ def mf_refresh(s, pos, radius, pi, pj, prm):
     m = pi.size
     return MFROS2(s.f, s.dr, s.drprev, s.vel, s.k0, s.k2, s.f2, s.pos2, s.rhs, s.work,
                   inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, m)),
-                  radius, 2.0 * radius.max() + prm.skin, np.zeros(m, np.int64), np.zeros(m, np.int64),
+                  radius, 2.0 * largest(radius) + prm.skin, np.zeros(m, np.int64), np.zeros(m, np.int64),
                   np.zeros((3, m)), s.pc)
 
 
@@ -166,7 +166,7 @@ def mf_attempt(s, pos, pi, pj, prm, h):
 @jit
 def ros2_refresh(s, pos, radius, pi, pj, prm):
     kb, contact = pair_tables(s, pi)
-    ycut = 2.0 * radius.max() + prm.skin
+    ycut = 2.0 * largest(radius) + prm.skin
     return ROS2(s.f, kb, contact, s.rhs, s.dr, s.vel, s.drprev, s.k0, s.k2, s.f2, s.pos2, s.pinv, s.work, radius,
                 ycut)
 
@@ -330,7 +330,7 @@ def mf3_refresh(s, pos, radius, pi, pj, prm):
     m = pi.size
     return MFROS34(s.f, s.dr, s.drprev, s.vel, s.k0, s.k2, s.f2, s.pos2, s.rhs, s.work,
                    inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, m)),
-                   radius, 2.0 * radius.max() + prm.skin, np.zeros(m, np.int64), np.zeros(m, np.int64),
+                   radius, 2.0 * largest(radius) + prm.skin, np.zeros(m, np.int64), np.zeros(m, np.int64),
                    np.zeros((3, m)), s.pc, s.u)
 
 
@@ -516,6 +516,15 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
 KEEPS_MARGIN, WARM_START = False, True
 
 
+def control_kernels(s, pos, prm):
+    """The kernels :func:`control` calls besides the stepper's try, with arguments of the loop's types (``s``:
+    the stepper, ``pos`` the positions, ``prm`` the loop's parameters), for :func:`simcore.prewarm.ahead`."""
+    x = 0.1
+    return [(list_margin, (pos, pos, x, x, x, x)), (_move_limit, (x, x, prm, x, x)),
+            (move, (pos, s.dr, s.drprev, prm, x)), (_margin_step, (x, x, prm, x)), (_quarter_step, (x, x)),
+            (_fitting_step, (x, x, x, x, prm, x))]
+
+
 def control_with(try_fn, name, keeps_margin=False, warm_start=True):
     """:func:`control` with its ``attempt`` bound to the stepper's try ``try_fn``, as glue: one copy per
     stepper class, which calls its try directly.  ``keeps_margin``: the stepper's ``cache`` holds in
@@ -530,6 +539,23 @@ def control_with(try_fn, name, keeps_margin=False, warm_start=True):
 _control_sparse = control_with(sparse_attempt, "ROS2")
 _control_mf2 = control_with(mf_attempt, "MFROS2")
 _control_mf3 = control_with(mf3_attempt, "MFROS34")
+
+def _ahead_with(try_fn, two_d=True):
+    """The ``AHEAD`` entry (:func:`simcore.prewarm.ahead`) of a class whose try is ``try_fn``: the try in the
+    run's process (the loop's compilation reaches it inside the class's ``advance``); the 2-D list build in
+    the second one, which the equilibration then loads and which gives the run's process the time to
+    finish the try before the loop's compilation reaches it."""
+    def shares(a):
+        here = [(try_fn, (a.scheme, a.pos, a.pi, a.pj, a.prm, 0.1))]
+        beside = [(build_pairs_2d, (a.pos, a.radius, a.prm.L, a.prm.skin, a.group))] if two_d else []
+        return here, beside
+    return shares
+
+
+#: the list build of the 2-D mean-field classes' loops (no 3-D code); ``ROS2`` takes the general one
+BUILD_PAIRS = {"MFROS2": build_pairs_2d, "MFROS34": build_pairs_2d}
+
+AHEAD = {"ROS2": _ahead_with(sparse_attempt, two_d=False), "MFROS2": _ahead_with(mf_attempt), "MFROS34": _ahead_with(mf3_attempt)}
 
 IMPL = {"ROS2": (ros2_refresh, sparse_evaluate, ros2_advance),
         "MFROS2": (mf_refresh, mf_evaluate, mf2_advance),
