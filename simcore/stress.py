@@ -9,7 +9,7 @@ measured wall stress) and move
   bulk neighbours, with the drag of its ``m`` members: its velocity is the mean force per
   member.
 
-The stepper is :func:`simcore.minimize.relax`.  Its method ``overdamped`` (the default here,
+The stepper is :func:`simcore.minimize.relax` (its copy ``relax_2d`` in 2-D).  Its method ``overdamped`` (the default here,
 the paper's dynamics) is explicit Euler of exactly these equations at the step
 ``FireSettings.dt0``; ``fire`` (FIRE 2.0) reaches static states of the same forces by an
 inertial path, faster, but it can carry a packing through a slip that the overdamped
