@@ -80,13 +80,19 @@ def pairs_builder(d):
 
 
 @jit_glue
+def largest(a):
+    """The largest entry of the 1-D array ``a`` (a loop: ``a.max()`` compiles NumPy's generic reduction)."""
+    m = a[0]
+    for i in range(1, a.size):
+        m = max(m, a[i])
+    return m
+
+
+@jit_glue
 def _cell_grid(pos, radius, L, skin):
     """The cell grid of a list build: cells per periodic axis and along y, their widths, the lowest y."""
     n = pos.shape[0]
-    rmax = 0.0
-    for i in range(n):
-        rmax = max(rmax, radius[i])
-    cell = 2.0 * rmax + skin
+    cell = 2.0 * largest(radius) + skin
     ymin, ymax = pos[0, 1], pos[0, 1]
     for i in range(n):
         ymin = min(ymin, pos[i, 1])

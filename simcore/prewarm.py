@@ -196,8 +196,7 @@ def compile_loop(job: dict) -> None:
     from .system import SystemParams
 
     runner = _scratch_runner(SystemParams(**job["params"]), IntegratorSettings(**job["settings"]))
-    if not runner.vector:
-        _compile(_shares(runner)[1])
+    _compile(_shares(runner)[1])  # the vector classes name no AHEAD
     try:
         runner.advance(steps=1)
     except BlowUpError:  # the unequilibrated packing may blow up: the loop is compiled all the same

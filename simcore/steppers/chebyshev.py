@@ -40,9 +40,9 @@ import collections
 
 import numpy as np
 
-from ..cells import build_pairs_2d, copy_into
+from ..cells import build_pairs_2d, copy_into, largest
 from ..config import jit, jit_glue
-from .common import RUNNING, inverse_contact_distance, largest, wall_observables
+from .common import RUNNING, inverse_contact_distance, wall_observables
 from .meanfield import mf_pass_2d
 from .rosenbrock import control_kernels, control_with
 

@@ -36,15 +36,6 @@ def inverse_contact_distance(radius, pi, pj):
 
 
 @jit_glue
-def largest(a):
-    """The largest entry of the 1-D array ``a`` (a loop: ``a.max()`` compiles NumPy's generic reduction)."""
-    m = a[0]
-    for i in range(1, a.size):
-        m = max(m, a[i])
-    return m
-
-
-@jit_glue
 def all_finite(a, nb):
     """Whether the first ``nb`` rows of ``a`` are finite: a sum of ``|a|`` is NaN or inf iff some entry is,
     taken as four partial sums so that the test is not one chain of dependent additions."""

@@ -38,11 +38,11 @@ import math
 
 import numpy as np
 
-from ..cells import build_pairs_2d, copy_into, list_margin
+from ..cells import build_pairs_2d, copy_into, largest, list_margin
 from ..config import jit, jit_glue, rebind
 from ..forces import forces
 from ..solvers import bulk_contacts_2d, diagonal_blocks_2d, pcg, pcg_blocks_2d, precondition_one_2d, preconditioner
-from .common import BLOWUP, RUNNING, SOLVER_FAILED, inverse_contact_distance, largest, move, wall_observables
+from .common import BLOWUP, RUNNING, SOLVER_FAILED, inverse_contact_distance, move, wall_observables
 from .meanfield import mf_pass_2d
 from .sparse import drag, pair_tables, sparse_evaluate
 
@@ -540,6 +540,7 @@ _control_sparse = control_with(sparse_attempt, "ROS2")
 _control_mf2 = control_with(mf_attempt, "MFROS2")
 _control_mf3 = control_with(mf3_attempt, "MFROS34")
 
+
 def _ahead_with(try_fn, two_d=True):
     """The ``AHEAD`` entry (:func:`simcore.prewarm.ahead`) of a class whose try is ``try_fn``: the try in the
     run's process (the loop's compilation reaches it inside the class's ``advance``); the 2-D list build in
@@ -555,7 +556,8 @@ def _ahead_with(try_fn, two_d=True):
 #: the list build of the 2-D mean-field classes' loops (no 3-D code); ``ROS2`` takes the general one
 BUILD_PAIRS = {"MFROS2": build_pairs_2d, "MFROS34": build_pairs_2d}
 
-AHEAD = {"ROS2": _ahead_with(sparse_attempt, two_d=False), "MFROS2": _ahead_with(mf_attempt), "MFROS34": _ahead_with(mf3_attempt)}
+AHEAD = {"ROS2": _ahead_with(sparse_attempt, two_d=False), "MFROS2": _ahead_with(mf_attempt),
+         "MFROS34": _ahead_with(mf3_attempt)}
 
 IMPL = {"ROS2": (ros2_refresh, sparse_evaluate, ros2_advance),
         "MFROS2": (mf_refresh, mf_evaluate, mf2_advance),
