@@ -104,6 +104,46 @@ def jit_inner(fn):
     return numba.njit(**NJIT_INNER)(fn)
 
 
+#: the qualified names of the functions :func:`jit_entry` made: numba links their callees' optimised code in
+#: as it is, without optimising the whole module again (:func:`_install_link_only`)
+LINK_ONLY: set = set()
+
+
+def jit_entry(fn):
+    """Like :func:`jit`, for a compiled entry point that calls one large compiled function (a time loop's
+    steps): numba does not run LLVM's module passes again over the linked module, whose functions its
+    callees' compilations optimised already.  The entry's own code is optimised function by function as
+    any kernel's, and calls its callees instead of inlining them.  Without fast-math the passes change no
+    results, only the machine code's layout, so the bits are the same either way; the saving is a first
+    run's compile time (``benchmarks/compile_profile.py``)."""
+    LINK_ONLY.add(fn.__qualname__)
+    return jit(fn)
+
+
+def _install_link_only():
+    """Make numba skip the final module passes of :data:`LINK_ONLY`'s functions (``CPUCodeLibrary``'s
+    ``_optimize_final_module``, keyed by the library's name, which numba takes from the function's
+    qualified name).  A numba without that method keeps its own behaviour: the entry then compiles as
+    :func:`jit` would, a little slower."""
+    try:
+        from numba.core.codegen import CPUCodeLibrary
+    except ImportError:
+        return
+    optimize = getattr(CPUCodeLibrary, "_optimize_final_module", None)
+    if optimize is None or getattr(optimize, "link_only", False):
+        return
+
+    def _optimize_final_module(self):
+        if self.name not in LINK_ONLY:
+            optimize(self)
+
+    _optimize_final_module.link_only = True
+    CPUCodeLibrary._optimize_final_module = _optimize_final_module
+
+
+_install_link_only()
+
+
 def rebind(fn, name, **names):
     """A copy of the Python function ``fn`` called ``name``, with the globals ``names`` bound anew.
 

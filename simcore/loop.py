@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .cells import build_pairs, copy_into, largest, rebuild_due, wrap
-from .config import jit, jit_glue, jit_inner, rebind
+from .config import jit_entry, jit_glue, jit_inner, rebind
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
 from .stability import unstable
@@ -162,7 +162,7 @@ _LOOPS = {}
 def loop_for(cls):
     """The compiled time loop of the stepper class ``cls`` (made once per process).
 
-    :func:`run_loop` (cached, ``run_loop_<module>_<class>``) inlining :func:`loop`, which
+    :func:`run_loop` (cached, ``run_loop_<module>_<class>``, :func:`simcore.config.jit_entry`) inlining :func:`loop`, which
     inlines :func:`_refresh_list` and calls :func:`_steps` (compiled into it, not
     cached apart), with ``build_pairs``, ``refresh``, ``evaluate`` and ``advance``
     bound to the class's functions (:func:`simcore.steppers.functions`).
@@ -178,7 +178,7 @@ def loop_for(cls):
         steps = jit_inner(rebind(_steps, f"_steps_{name}", evaluate=eval_fn, advance=adv_fn))
         rl = jit_glue(rebind(_refresh_list, f"_refresh_list_{name}", build_pairs=pairs))
         lp = jit_glue(rebind(loop, f"loop_{name}", refresh=ref_fn, _steps=steps, _refresh_list=rl))
-        _LOOPS[key] = jit(rebind(run_loop, f"run_loop_{name}", loop=lp))
+        _LOOPS[key] = jit_entry(rebind(run_loop, f"run_loop_{name}", loop=lp))
     return _LOOPS[key]
 
 

@@ -10,7 +10,9 @@ equilibrates.  The caller first compiles kernels of the loop that the second pro
 loads from the cache, and the second process first compiles kernels that the equilibration
 then loads (:func:`ahead`, the stepper module's ``AHEAD``: for ``rkc`` the caller takes its try and its
 step control's kernels; for the Rosenbrock steppers the caller takes their step, the second
-process the list build), so that the two shares of the work come out closer to even.  :meth:`Prewarm.wait`, called before the run's
+process the list build), so that the two shares of the work come out closer to even.  The second
+process does not race the caller for the caller's share: when its loop's compilation reaches one of
+those kernels, it waits for the caller's mark that the kernel is in the cache (:class:`Handoff`).  :meth:`Prewarm.wait`, called before the run's
 :class:`simcore.runner.Runner` is made, waits for it; the Runner then loads
 the loop from the cache.  The physics does not depend on it: the second
 process only fills the cache, and if it fails, is slow or compiles another
@@ -28,8 +30,11 @@ import dataclasses
 import importlib
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
+import time
 import types
 
 import numba
@@ -40,6 +45,46 @@ from . import config
 #: seconds :meth:`Prewarm.wait` waits for the second process before going on without it
 WAIT_S = 900.0
 
+#: seconds the second process waits for one of the caller's marks before it compiles the kernel itself
+HANDOFF_WAIT_S = 120.0
+
+
+class Handoff:
+    """The marks by which the run's process tells the second one that a kernel of its share is in the cache:
+    an empty file per kernel (its index in the share) in a directory of its own, and ``all`` once the share
+    is done, compiled or not."""
+
+    ALL = "all"
+
+    def __init__(self, path):
+        self.path = path
+
+    def mark(self, name) -> None:
+        with open(os.path.join(self.path, str(name)), "w"):
+            pass
+
+    def wait(self, index) -> None:
+        """Wait until kernel ``index`` or the whole share is marked (at most :data:`HANDOFF_WAIT_S`)."""
+        marks = [os.path.join(self.path, str(index)), os.path.join(self.path, self.ALL)]
+        end = time.monotonic() + HANDOFF_WAIT_S
+        while not any(os.path.exists(m) for m in marks) and time.monotonic() < end:
+            time.sleep(0.002)
+
+    def await_share(self, kernels) -> None:
+        """In the second process: make each kernel of the caller's share ``kernels`` (``(kernel, arguments)``,
+        :func:`ahead`'s list) wait for its mark when numba first asks it to compile, and then load from the
+        cache what the caller compiled."""
+        for i, (kernel, _) in enumerate(kernels):
+            if "compile" in vars(kernel):
+                continue  # the same kernel twice in the share: its first entry's mark comes first
+
+            def compile(sig, _kernel=kernel, _i=i):
+                del _kernel.compile  # the class's method again
+                self.wait(_i)
+                return _kernel.compile(sig)
+
+            kernel.compile = compile
+
 
 #: what :func:`simcore.protocols.prepare` compiles (:func:`simcore.config.compiling`): a prewarm starts only
 #: while it is not yet compiled
@@ -47,15 +92,17 @@ EQUILIBRATION = "the equilibration kernels"
 
 
 class Prewarm:
-    """The second process of :func:`start`."""
+    """The second process of :func:`start`, and the :class:`Handoff` between the two."""
 
-    def __init__(self, proc):
+    def __init__(self, proc, handoff):
         self.proc = proc
+        self.handoff = handoff
 
     def cancel(self):
         """Stop the second process (the run failed or was interrupted before it needed the loop)."""
         self.proc.kill()
         self.proc.wait()
+        self._clean()
 
     def wait(self):
         """Wait for the second process (at most :data:`WAIT_S`)."""
@@ -66,6 +113,10 @@ class Prewarm:
         except BaseException:
             self.cancel()
             raise
+        self._clean()
+
+    def _clean(self):
+        shutil.rmtree(self.handoff.path, ignore_errors=True)
 
 
 def start(params, settings) -> Prewarm | None:
@@ -76,7 +127,9 @@ def start(params, settings) -> Prewarm | None:
     """
     if os.environ.get("SIMCORE_PREWARM", "1") == "0" or (os.cpu_count() or 1) < 2 or config.compiled(EQUILIBRATION):
         return None
-    job = json.dumps({"params": dataclasses.asdict(params), "settings": dataclasses.asdict(settings)})
+    handoff = Handoff(tempfile.mkdtemp(prefix="simcore-handoff-"))
+    job = json.dumps({"params": dataclasses.asdict(params), "settings": dataclasses.asdict(settings),
+                      "handoff": handoff.path})
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, NUMBA_CACHE_DIR=os.path.dirname(config.CACHE_DIR),
                PYTHONPATH=os.pathsep.join([root] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
@@ -84,8 +137,9 @@ def start(params, settings) -> Prewarm | None:
         proc = subprocess.Popen([sys.executable, "-m", "simcore.prewarm", job], env=env, stdin=subprocess.DEVNULL,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:
+        shutil.rmtree(handoff.path, ignore_errors=True)
         return None
-    return Prewarm(proc)
+    return Prewarm(proc, handoff)
 
 
 @contextlib.contextmanager
@@ -97,9 +151,11 @@ def beside(params, settings):
     try:
         if pre is not None:
             try:
-                ahead(params, settings)
+                ahead(params, settings, pre.handoff)
             except Exception:  # noqa: BLE001 - only the cache is at stake: the run compiles what it needs itself
                 pass
+            finally:
+                pre.handoff.mark(Handoff.ALL)
         yield
     except BaseException:
         if pre is not None:
@@ -164,14 +220,17 @@ def _shares(runner):
     return split(loop_arguments(runner)) if split is not None else ([], [])
 
 
-def _compile(kernels) -> list:
-    """Compile each ``(kernel, arguments)`` for the arguments' types (a numba type stands for itself)."""
-    for kernel, args in kernels:
+def _compile(kernels, handoff=None) -> list:
+    """Compile each ``(kernel, arguments)`` for the arguments' types (a numba type stands for itself), marking
+    each one in ``handoff`` once it is done."""
+    for i, (kernel, args) in enumerate(kernels):
         kernel.compile(tuple(a if isinstance(a, numba.types.Type) else numba.typeof(a) for a in args))
+        if handoff is not None:
+            handoff.mark(i)
     return [k for k, _ in kernels]
 
 
-def ahead(params, settings) -> list:
+def ahead(params, settings, handoff=None) -> list:
     """Compile here, before the equilibration, the run's share of the time loop's kernels while the second
     process compiles the loop; returns the kernels compiled.
 
@@ -179,24 +238,29 @@ def ahead(params, settings) -> list:
     lists of ``(kernel, arguments)``, the arguments of the loop's types (a numba type stands for itself, for
     the literal flags of a call): what this process compiles (kernels that the second process reaches
     late in the loop, and then loads from the cache) and what the second process compiles before the loop
-    (:func:`compile_loop`: kernels the equilibration also needs, such as the list build, which push back
-    the moment it reaches the first list).  Nothing is compiled for the vector steppers (their tables
-    compile in the second process) or for a class without an entry.
+    (:func:`compile_loop`: kernels the equilibration also needs, such as the list build).  The first list is
+    best ordered as the second process's loop reaches it, each kernel marked in ``handoff`` as it is done.
+    Nothing is compiled for the vector steppers (their tables compile in the second process) or for a
+    class without an entry.
     """
     if settings.uses_vector_kernel(params.dim, params.alpha, params.n_total):
         return []
-    return _compile(_shares(_scratch_runner(params, settings))[0])
+    return _compile(_shares(_scratch_runner(params, settings))[0], handoff)
 
 
 def compile_loop(job: dict) -> None:
     """The second process: build the system, make its Runner (:func:`_scratch_runner`), compile its share of the
-    kernels (:func:`ahead`) and take one step (which compiles the loop)."""
+    kernels (:func:`ahead`) and take one step (which compiles the loop, waiting for the run's process's share
+    by the job's :class:`Handoff`)."""
     from .runner import BlowUpError
     from .settings import IntegratorSettings
     from .system import SystemParams
 
     runner = _scratch_runner(SystemParams(**job["params"]), IntegratorSettings(**job["settings"]))
-    _compile(_shares(runner)[1])  # the vector classes name no AHEAD
+    here, there = _shares(runner)  # the vector classes name no AHEAD
+    if job.get("handoff"):
+        Handoff(job["handoff"]).await_share(here)
+    _compile(there)
     try:
         runner.advance(steps=1)
     except BlowUpError:  # the unequilibrated packing may blow up: the loop is compiled all the same

@@ -40,3 +40,44 @@ def test_time_loop_loads_from_the_cache():
     hits, misses, names = _run()
     assert names and all(n.startswith("Vector") for n in names)  # one loop per vector stepper class
     assert misses == 0 and hits == len(names), f"a loop compiled again in a fresh process: {hits} hits, {misses} misses"
+
+
+def test_an_entry_links_its_callees_without_the_module_passes():
+    """``jit_entry`` (the time loops' entry points) keeps numba from running LLVM's module passes over the
+    linked module again: a small callee that a plain compile inlines stays a call, and the results agree."""
+    import re
+
+    import numba
+
+    from simcore import config
+
+    assert getattr(numba.core.codegen.CPUCodeLibrary._optimize_final_module, "link_only", False)
+
+    @numba.njit(cache=False)
+    def callee(x):
+        return x * 3.0 + 1.0
+
+    def entry_linked(x):
+        return callee(x) - 2.0
+
+    def entry_plain(x):
+        return callee(x) - 2.0
+
+    config.LINK_ONLY.add(entry_linked.__qualname__)
+    try:
+        linked, plain = numba.njit(cache=False)(entry_linked), numba.njit(cache=False)(entry_plain)
+        assert linked(2.5) == plain(2.5) == 6.5
+        ir = {name: f.inspect_llvm(f.signatures[0]) for name, f in (("linked", linked), ("plain", plain))}
+    finally:
+        config.LINK_ONLY.discard(entry_linked.__qualname__)
+    calls = {name: len(re.findall(r" call \S+ @_ZN\S*6callee", text)) for name, text in ir.items()}
+    assert calls["linked"] >= 1 and calls["plain"] == 0, calls
+
+
+def test_the_time_loops_are_entries():
+    from simcore import config
+    from simcore.loop import loop_for
+    from simcore.steppers.meanfield import MFExplicit
+
+    loop_for(MFExplicit)
+    assert "run_loop_meanfield_MFExplicit" in config.LINK_ONLY

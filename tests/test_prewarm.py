@@ -4,14 +4,18 @@ With an empty numba cache, ``python -m simcore.prewarm`` for a system and settin
 exactly the loop specialisation that a run of those settings calls: a fresh process making that run
 finds it there and compiles no loop.  ``start`` starts nothing once the equilibration is compiled (not a first
 run) or with ``SIMCORE_PREWARM=0``.  What the first process compiles ahead of the loop
-(``prewarm.ahead``) carries the types of the loop's own calls.
+(``prewarm.ahead``) carries the types of the loop's own calls, and the second process waits for it
+(``prewarm.Handoff``) instead of compiling it too.
 """
 import dataclasses
 import json
 import os
 import subprocess
 import sys
+import threading
+import time
 
+import numba
 import pytest
 
 from simcore import prewarm
@@ -68,6 +72,59 @@ def test_a_cancelled_prewarm_stops(monkeypatch):
     assert pre is not None
     pre.cancel()
     assert pre.proc.returncode is not None
+    assert not os.path.exists(pre.handoff.path)
+
+
+def _kernels():
+    """Two fresh kernels (not cached) and their arguments, as a share of :func:`prewarm.ahead`'s form."""
+    f = numba.njit(lambda x: x + 1.0)
+    g = numba.njit(lambda x: 2 * x)
+    return [(f, (1.0,)), (g, (3,))]
+
+
+def test_the_second_process_waits_for_each_kernel_of_the_runs_share(tmp_path):
+    """A kernel of the run's share that the loop reaches compiles (loads, in a real second process) only
+    once the run's process has marked it; the wait ends at its own mark, not at the whole share's."""
+    share = _kernels()
+    prewarm.Handoff(str(tmp_path)).await_share(share)
+    run = prewarm.Handoff(str(tmp_path))
+    timer = threading.Timer(0.3, run.mark, args=(1,))
+    timer.start()
+    t0 = time.monotonic()
+    share[1][0].compile((numba.int64,))
+    waited = time.monotonic() - t0
+    timer.join()
+    assert waited >= 0.25, waited
+    assert "compile" not in vars(share[1][0]) and share[1][0](3) == 6  # the class's compile again
+    run.mark(prewarm.Handoff.ALL)  # the share is done: the other kernel no longer waits
+    t0 = time.monotonic()
+    assert share[0][0](1.0) == 2.0
+    assert time.monotonic() - t0 < 5.0
+
+
+def test_the_wait_for_a_mark_is_bounded(tmp_path, monkeypatch):
+    """A run's process that never marks (it died) delays the second process by at most HANDOFF_WAIT_S."""
+    monkeypatch.setattr(prewarm, "HANDOFF_WAIT_S", 0.2)
+    share = _kernels()
+    prewarm.Handoff(str(tmp_path)).await_share(share)
+    t0 = time.monotonic()
+    assert share[0][0](1.0) == 2.0
+    assert 0.15 <= time.monotonic() - t0 < 5.0
+
+
+def test_beside_marks_the_share_even_when_ahead_fails(tmp_path, monkeypatch):
+    """The run's process marks its whole share before it equilibrates, whether ``ahead`` compiled it or
+    failed, so the second process never waits for a kernel that will not come."""
+    class FakePre:
+        handoff = prewarm.Handoff(str(tmp_path))
+
+        def wait(self):
+            pass
+
+    monkeypatch.setattr(prewarm, "start", lambda *a: FakePre())
+    monkeypatch.setattr(prewarm, "ahead", lambda *a: 1 / 0)
+    with prewarm.beside(SystemParams(n=4, seed=1), IntegratorSettings(integrator="rkc")):
+        assert os.path.exists(os.path.join(str(tmp_path), prewarm.Handoff.ALL))
 
 
 @pytest.mark.parametrize("n, phi", [(6, 1.0), (12, 0.9)])
