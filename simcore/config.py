@@ -113,9 +113,11 @@ def jit_entry(fn):
     """Like :func:`jit`, for a compiled entry point that calls one large compiled function (a time loop's
     steps): numba does not run LLVM's module passes again over the linked module, whose functions its
     callees' compilations optimised already.  The entry's own code is optimised function by function as
-    any kernel's, and calls its callees instead of inlining them.  Without fast-math the passes change no
-    results, only the machine code's layout, so the bits are the same either way; the saving is a first
-    run's compile time (``benchmarks/compile_profile.py``)."""
+    any kernel's, and calls its callees (and numba's reference counting) instead of inlining them, once
+    per call of theirs.  Without fast-math LLVM's passes may not change a floating-point result, so the
+    bits are the same either way (``benchmarks/bits.py`` compares whole runs); the saving is a first
+    run's compile time (``benchmarks/compile_profile.py``).  :data:`LINK_ONLY` holds bare qualified names:
+    a name that an entry uses is not to be used by another compiled function."""
     LINK_ONLY.add(fn.__qualname__)
     return jit(fn)
 

@@ -12,7 +12,8 @@ then loads (:func:`ahead`, the stepper module's ``AHEAD``: for ``rkc`` the calle
 step control's kernels; for the Rosenbrock steppers the caller takes their step, the second
 process the list build), so that the two shares of the work come out closer to even.  The second
 process does not race the caller for the caller's share: when its loop's compilation reaches one of
-those kernels, it waits for the caller's mark that the kernel is in the cache (:class:`Handoff`).  :meth:`Prewarm.wait`, called before the run's
+those kernels, it waits for the caller's mark that the kernel is in the cache (:class:`Handoff`;
+it compiles the kernel itself only once its wait has run out or the caller is gone).  :meth:`Prewarm.wait`, called before the run's
 :class:`simcore.runner.Runner` is made, waits for it; the Runner then loads
 the loop from the cache.  The physics does not depend on it: the second
 process only fills the cache, and if it fails, is slow or compiles another
@@ -45,7 +46,7 @@ from . import config
 #: seconds :meth:`Prewarm.wait` waits for the second process before going on without it
 WAIT_S = 900.0
 
-#: seconds the second process waits for one of the caller's marks before it compiles the kernel itself
+#: seconds the second process waits, in all, for the caller's marks before it compiles the rest itself
 HANDOFF_WAIT_S = 120.0
 
 
@@ -58,28 +59,36 @@ class Handoff:
 
     def __init__(self, path):
         self.path = path
+        self.parent = os.getppid()
+        self.deadline = None
 
     def mark(self, name) -> None:
-        with open(os.path.join(self.path, str(name)), "w"):
+        """Mark kernel ``name`` (or :attr:`ALL`); a directory gone (a temp cleaner) only costs the wait."""
+        try:
+            with open(os.path.join(self.path, str(name)), "w"):
+                pass
+        except OSError:
             pass
 
     def wait(self, index) -> None:
-        """Wait until kernel ``index`` or the whole share is marked (at most :data:`HANDOFF_WAIT_S`)."""
+        """In the second process: wait until kernel ``index`` or the whole share is marked, at most until
+        :data:`HANDOFF_WAIT_S` after the first wait, and not once the run's process is gone."""
         marks = [os.path.join(self.path, str(index)), os.path.join(self.path, self.ALL)]
-        end = time.monotonic() + HANDOFF_WAIT_S
-        while not any(os.path.exists(m) for m in marks) and time.monotonic() < end:
+        if self.deadline is None:
+            self.deadline = time.monotonic() + HANDOFF_WAIT_S
+        while not any(os.path.exists(m) for m in marks):
+            if time.monotonic() > self.deadline or os.getppid() != self.parent:
+                return
             time.sleep(0.002)
 
     def await_share(self, kernels) -> None:
         """In the second process: make each kernel of the caller's share ``kernels`` (``(kernel, arguments)``,
         :func:`ahead`'s list) wait for its mark when numba first asks it to compile, and then load from the
-        cache what the caller compiled."""
-        for i, (kernel, _) in enumerate(kernels):
-            if "compile" in vars(kernel):
-                continue  # the same kernel twice in the share: its first entry's mark comes first
-
-            def compile(sig, _kernel=kernel, _i=i):
-                del _kernel.compile  # the class's method again
+        cache what the caller compiled (a kernel listed twice waits for its last entry)."""
+        last = {id(kernel): i for i, (kernel, _) in enumerate(kernels)}
+        for kernel, _ in kernels:
+            def compile(sig, _kernel=kernel, _i=last[id(kernel)]):
+                vars(_kernel).pop("compile", None)  # the class's method again
                 self.wait(_i)
                 return _kernel.compile(sig)
 
@@ -127,7 +136,10 @@ def start(params, settings) -> Prewarm | None:
     """
     if os.environ.get("SIMCORE_PREWARM", "1") == "0" or (os.cpu_count() or 1) < 2 or config.compiled(EQUILIBRATION):
         return None
-    handoff = Handoff(tempfile.mkdtemp(prefix="simcore-handoff-"))
+    try:
+        handoff = Handoff(tempfile.mkdtemp(prefix="simcore-handoff-"))
+    except OSError:
+        return None
     job = json.dumps({"params": dataclasses.asdict(params), "settings": dataclasses.asdict(settings),
                       "handoff": handoff.path})
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -238,8 +250,9 @@ def ahead(params, settings, handoff=None) -> list:
     lists of ``(kernel, arguments)``, the arguments of the loop's types (a numba type stands for itself, for
     the literal flags of a call): what this process compiles (kernels that the second process reaches
     late in the loop, and then loads from the cache) and what the second process compiles before the loop
-    (:func:`compile_loop`: kernels the equilibration also needs, such as the list build).  The first list is
-    best ordered as the second process's loop reaches it, each kernel marked in ``handoff`` as it is done.
+    (:func:`compile_loop`: kernels the equilibration also needs, such as the list build).  Each kernel of
+    the first list is marked in ``handoff`` as it is done; the second process waits for a kernel's mark
+    when its loop reaches that kernel, so the list does best with the kernels it reaches first first.
     Nothing is compiled for the vector steppers (their tables compile in the second process) or for a
     class without an entry.
     """

@@ -79,5 +79,4 @@ def test_the_time_loops_are_entries():
     from simcore.loop import loop_for
     from simcore.steppers.meanfield import MFExplicit
 
-    loop_for(MFExplicit)
-    assert "run_loop_meanfield_MFExplicit" in config.LINK_ONLY
+    assert loop_for(MFExplicit).py_func.__qualname__ in config.LINK_ONLY

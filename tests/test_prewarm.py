@@ -82,9 +82,11 @@ def _kernels():
     return [(f, (1.0,)), (g, (3,))]
 
 
-def test_the_second_process_waits_for_each_kernel_of_the_runs_share(tmp_path):
+def test_the_second_process_waits_for_each_kernel_of_the_runs_share(tmp_path, monkeypatch):
     """A kernel of the run's share that the loop reaches compiles (loads, in a real second process) only
-    once the run's process has marked it; the wait ends at its own mark, not at the whole share's."""
+    once the run's process has marked it; the wait ends at its own mark, not at the whole share's or the
+    time limit."""
+    monkeypatch.setattr(prewarm, "HANDOFF_WAIT_S", 30.0)
     share = _kernels()
     prewarm.Handoff(str(tmp_path)).await_share(share)
     run = prewarm.Handoff(str(tmp_path))
@@ -94,7 +96,7 @@ def test_the_second_process_waits_for_each_kernel_of_the_runs_share(tmp_path):
     share[1][0].compile((numba.int64,))
     waited = time.monotonic() - t0
     timer.join()
-    assert waited >= 0.25, waited
+    assert 0.25 <= waited < 5.0, waited
     assert "compile" not in vars(share[1][0]) and share[1][0](3) == 6  # the class's compile again
     run.mark(prewarm.Handoff.ALL)  # the share is done: the other kernel no longer waits
     t0 = time.monotonic()
@@ -102,14 +104,30 @@ def test_the_second_process_waits_for_each_kernel_of_the_runs_share(tmp_path):
     assert time.monotonic() - t0 < 5.0
 
 
-def test_the_wait_for_a_mark_is_bounded(tmp_path, monkeypatch):
-    """A run's process that never marks (it died) delays the second process by at most HANDOFF_WAIT_S."""
-    monkeypatch.setattr(prewarm, "HANDOFF_WAIT_S", 0.2)
+def test_the_wait_for_the_marks_is_bounded_in_all(tmp_path, monkeypatch):
+    """A run's process that never marks delays the second process by at most HANDOFF_WAIT_S for its whole
+    share, not per kernel."""
+    monkeypatch.setattr(prewarm, "HANDOFF_WAIT_S", 0.5)
     share = _kernels()
     prewarm.Handoff(str(tmp_path)).await_share(share)
     t0 = time.monotonic()
-    assert share[0][0](1.0) == 2.0
-    assert 0.15 <= time.monotonic() - t0 < 5.0
+    assert share[0][0](1.0) == 2.0 and share[1][0](3) == 6
+    assert 0.4 <= time.monotonic() - t0 < 5.0
+
+
+def test_a_kernel_listed_twice_waits_for_its_last_entry(tmp_path, monkeypatch):
+    monkeypatch.setattr(prewarm, "HANDOFF_WAIT_S", 30.0)
+    f, g = _kernels()
+    share = [f, g, (f[0], (2,))]
+    handoff = prewarm.Handoff(str(tmp_path))
+    handoff.await_share(share)
+    handoff.mark(0)
+    timer = threading.Timer(0.3, handoff.mark, args=(2,))
+    timer.start()
+    t0 = time.monotonic()
+    f[0].compile((numba.float64,))
+    timer.join()
+    assert 0.25 <= time.monotonic() - t0 < 5.0
 
 
 def test_beside_marks_the_share_even_when_ahead_fails(tmp_path, monkeypatch):
