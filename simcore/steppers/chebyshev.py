@@ -309,8 +309,6 @@ def rkc_attempt(s, pos, pi, pj, prm, h):
     The stepper's arrays are read from its named tuple once, before the stages (numba counts a reference
     for each read), and handed to the glue one by one; the forces come from :func:`force_pass`, the array it
     returns holding them."""
-    n = pos.shape[0]
-    nb = prm.nb
     f, f2, pos2, tabs = s.f, s.f2, s.pos2, force_tables(s)
     m = min(MAX_STAGES, _stages_for(h * s.rho[0]))
     cf = s.coef
