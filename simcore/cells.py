@@ -89,10 +89,17 @@ def largest(a):
 
 
 @jit_glue
+def list_cut(radius, skin):
+    """``2 R_max + skin``: the farthest a listed pair may be apart at the build (the cells' edge, and the
+    ``ycut`` of the co-moving rebuild rule)."""
+    return 2.0 * largest(radius) + skin
+
+
+@jit_glue
 def _cell_grid(pos, radius, L, skin):
     """The cell grid of a list build: cells per periodic axis and along y, their widths, the lowest y."""
     n = pos.shape[0]
-    cell = 2.0 * largest(radius) + skin
+    cell = list_cut(radius, skin)
     ymin, ymax = pos[0, 1], pos[0, 1]
     for i in range(n):
         ymin = min(ymin, pos[i, 1])

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cells import build_pairs, copy_into, largest, rebuild_due, wrap
+from .cells import build_pairs, copy_into, list_cut, rebuild_due, wrap
 from .config import jit_entry, jit_glue, jit_inner, rebind
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
@@ -75,7 +75,7 @@ def loop(pos, posb, image, ref, radius, group, pi, pj, prm, st, grid, buf, schem
         the state is that of the step that failed, not yet advanced); the
         current list and the scheme's tables.
     """
-    ycut = 2.0 * largest(radius) + prm.skin
+    ycut = list_cut(radius, prm.skin)
     scheme = refresh(scheme, pos, radius, pi, pj, prm)
     caller = pos
     flips = 0

@@ -40,7 +40,7 @@ import collections
 
 import numpy as np
 
-from ..cells import build_pairs_2d, copy_into, largest
+from ..cells import build_pairs_2d, copy_into, list_cut
 from ..config import jit, jit_glue
 from .common import RUNNING, inverse_contact_distance, wall_observables
 from .meanfield import mf_pass_2d
@@ -86,7 +86,7 @@ def refreshed(s, radius, pi, pj, prm):
     """The fields of an :class:`MFRKC` for a new list (the spectral radius marked stale), in order."""
     s.rho[1] = 0.0
     return (s.f, s.f2, s.g0, s.dr, s.drprev, s.vel, s.k0, s.work, s.pos2, inverse_contact_distance(radius, pi, pj),
-            s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)), radius, 2.0 * largest(radius) + prm.skin,
+            s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, pi.size)), radius, list_cut(radius, prm.skin),
             np.zeros(6), s.rho, s.coef, s.pvec)
 
 

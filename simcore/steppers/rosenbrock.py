@@ -38,7 +38,7 @@ import math
 
 import numpy as np
 
-from ..cells import build_pairs_2d, copy_into, largest, list_margin
+from ..cells import build_pairs_2d, copy_into, list_cut, list_margin
 from ..config import jit, jit_glue, rebind
 from ..forces import forces
 from ..solvers import bulk_contacts_2d, diagonal_blocks_2d, pcg, pcg_blocks_2d, precondition_one_2d, preconditioner
@@ -89,7 +89,7 @@ def mf_refresh(s, pos, radius, pi, pj, prm):
     m = pi.size
     return MFROS2(s.f, s.dr, s.drprev, s.vel, s.k0, s.k2, s.f2, s.pos2, s.rhs, s.work,
                   inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, m)),
-                  radius, 2.0 * largest(radius) + prm.skin, np.zeros(m, np.int64), np.zeros(m, np.int64),
+                  radius, list_cut(radius, prm.skin), np.zeros(m, np.int64), np.zeros(m, np.int64),
                   np.zeros((3, m)), s.pc)
 
 
@@ -166,7 +166,7 @@ def mf_attempt(s, pos, pi, pj, prm, h):
 @jit
 def ros2_refresh(s, pos, radius, pi, pj, prm):
     kb, contact = pair_tables(s, pi)
-    ycut = 2.0 * largest(radius) + prm.skin
+    ycut = list_cut(radius, prm.skin)
     return ROS2(s.f, kb, contact, s.rhs, s.dr, s.vel, s.drprev, s.k0, s.k2, s.f2, s.pos2, s.pinv, s.work, radius,
                 ycut)
 
@@ -330,7 +330,7 @@ def mf3_refresh(s, pos, radius, pi, pj, prm):
     m = pi.size
     return MFROS34(s.f, s.dr, s.drprev, s.vel, s.k0, s.k2, s.f2, s.pos2, s.rhs, s.work,
                    inverse_contact_distance(radius, pi, pj), s.bxx, s.bxy, s.byy, s.cx, s.cy, np.zeros((3, m)),
-                   radius, 2.0 * largest(radius) + prm.skin, np.zeros(m, np.int64), np.zeros(m, np.int64),
+                   radius, list_cut(radius, prm.skin), np.zeros(m, np.int64), np.zeros(m, np.int64),
                    np.zeros((3, m)), s.pc, s.u)
 
 
