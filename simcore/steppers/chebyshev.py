@@ -266,13 +266,16 @@ def current_rho(s, ref, pi, pj, prm, rebuilds):
     return r[0]
 
 
-@jit
-def _velocity(f, pos, i, prm):
-    """Row ``i`` of ``g``: ``F + v_aff`` for a bulk bubble, the prescribed velocity for a wall bubble."""
-    nb, nw = prm.nb, prm.nw
-    if i < nb:
-        return f[i, 0] + prm.rate * (pos[i, 1] - 0.5 * prm.H), f[i, 1]
-    return (-0.5 if i < nb + nw else 0.5) * prm.rate * prm.H, 0.0
+@jit_glue
+def _bulk_velocity(f, pos, i, prm):
+    """Row ``i < nb`` of ``g``: ``F + v_aff``."""
+    return f[i, 0] + prm.rate * (pos[i, 1] - 0.5 * prm.H), f[i, 1]
+
+
+@jit_glue
+def _wall_velocity(i, prm):
+    """Row ``i >= nb`` of ``g``: the wall's prescribed velocity."""
+    return (-0.5 if i < prm.nb + prm.nw else 0.5) * prm.rate * prm.H, 0.0
 
 
 @jit
@@ -317,11 +320,12 @@ def rkc_attempt(s, pos, pi, pj, prm, h):
     # the rotating displacements D_{j-2}, D_{j-1}, D_j
     a, b, c = 0, 1, 2
     big = _first_stage(f, pos, w, a, b, g0, pos2, prm, h * cf[2, 1])
+    dr = s.dr
     for j in range(2, m + 1):
         forces = force_pass(tabs, pos2, pi, pj, prm, f2)[2]
-        big = max(big, _stage(pos, w, a, b, c, forces, g0, pos2, prm, cf[0, j], cf[1, j], h * cf[2, j], cf[3, j]))
+        big = max(big, _stage(pos, w, a, b, c, forces, g0, pos2, prm, cf[0, j], cf[1, j], h * cf[2, j], cf[3, j],
+                              dr, h, j == m))
         a, b, c = b, c, a
-    _end_positions(pos, w, b, s.dr, pos2, prm, h)
     e, worst, forces = force_pass(tabs, pos2, pi, pj, prm, f2)
     s.cache[1] = e
     s.cache[2] = worst
@@ -331,62 +335,70 @@ def rkc_attempt(s, pos, pi, pj, prm, h):
 @jit
 def _first_stage(f, pos, w, a, b, g0, pos2, prm, hm):
     """``g0 = g(r_n)`` from the kept forces ``f``, ``D_0 = w[a] = 0``, ``D_1 = w[b] = hm g0`` (``hm = h mut_1``) and
-    ``pos2 = pos + D_1`` in one sweep; returns the largest bulk move of ``D_1``."""
+    ``pos2 = pos + D_1`` in one sweep (the bulk, then the walls); returns the largest bulk move of ``D_1``."""
     n, nb = pos.shape[0], prm.nb
     big = 0.0
-    for i in range(n):
-        v0, v1 = _velocity(f, pos, i, prm)
-        g0[i, 0] = v0
-        g0[i, 1] = v1
-        d0 = hm * v0
-        d1 = hm * v1
-        w[a, i, 0] = 0.0
-        w[a, i, 1] = 0.0
-        w[b, i, 0] = d0
-        w[b, i, 1] = d1
-        pos2[i, 0] = pos[i, 0] + d0
-        pos2[i, 1] = pos[i, 1] + d1
-        if i < nb:
-            big = max(big, d0 * d0 + d1 * d1)
-    return np.sqrt(big)
-
-
-@jit
-def _stage(pos, w, a, b, c, forces, g0, pos2, prm, mu, nu, hm, ajm1):
-    """Stage ``j``: ``D_j = w[c]`` from ``D_{j-1} = w[b]``, ``D_{j-2} = w[a]`` and the forces at ``pos2 = pos + D_{j-1}``
-    (module docstring), then ``pos2 = pos + D_j``, the next stage's positions, in the same sweep; returns the largest
-    bulk move of ``D_j``."""
-    n, nb = pos.shape[0], prm.nb
-    big = 0.0
-    for i in range(n):
-        v0, v1 = _velocity(forces, pos2, i, prm)
-        d0 = mu * w[b, i, 0] + nu * w[a, i, 0] + hm * (v0 - ajm1 * g0[i, 0])
-        d1 = mu * w[b, i, 1] + nu * w[a, i, 1] + hm * (v1 - ajm1 * g0[i, 1])
-        w[c, i, 0] = d0
-        w[c, i, 1] = d1
-        pos2[i, 0] = pos[i, 0] + d0
-        pos2[i, 1] = pos[i, 1] + d1
-        if i < nb:
-            big = max(big, d0 * d0 + d1 * d1)
+    for i in range(nb):
+        v0, v1 = _bulk_velocity(f, pos, i, prm)
+        big = max(big, _first_row(pos, w, a, b, g0, pos2, hm, i, v0, v1))
+    for i in range(nb, n):
+        v0, v1 = _wall_velocity(i, prm)
+        _first_row(pos, w, a, b, g0, pos2, hm, i, v0, v1)
     return np.sqrt(big)
 
 
 @jit_glue
-def _end_positions(pos, w, k, dr, pos2, prm, h):
-    """The step ``dr = D_m = w[k]`` and the positions at its end into ``pos2`` (the walls exactly as
-    :func:`.common.move` moves them)."""
-    n = pos.shape[0]
-    nb, nw = prm.nb, prm.nw
+def _first_row(pos, w, a, b, g0, pos2, hm, i, v0, v1):
+    """Row ``i`` of :func:`_first_stage` from its velocity ``(v0, v1)``; returns its squared move."""
+    g0[i, 0] = v0
+    g0[i, 1] = v1
+    d0 = hm * v0
+    d1 = hm * v1
+    w[a, i, 0] = 0.0
+    w[a, i, 1] = 0.0
+    w[b, i, 0] = d0
+    w[b, i, 1] = d1
+    pos2[i, 0] = pos[i, 0] + d0
+    pos2[i, 1] = pos[i, 1] + d1
+    return d0 * d0 + d1 * d1
+
+
+@jit
+def _stage(pos, w, a, b, c, forces, g0, pos2, prm, mu, nu, hm, ajm1, dr, h, last):
+    """Stage ``j``: ``D_j = w[c]`` from ``D_{j-1} = w[b]``, ``D_{j-2} = w[a]`` and the forces at ``pos2 = pos + D_{j-1}``
+    (module docstring), then ``pos2 = pos + D_j``, the next stage's positions, in the same sweep (the bulk, then
+    the walls); returns the largest bulk move of ``D_j``.  The last stage (``last``) also writes the step
+    ``dr = D_m`` of the bulk, and puts the walls at the step's end exactly as :func:`.common.move` moves them."""
+    n, nb, nw = pos.shape[0], prm.nb, prm.nw
+    big = 0.0
+    for i in range(nb):
+        v0, v1 = _bulk_velocity(forces, pos2, i, prm)
+        d0, d1 = _stage_row(pos, w, a, b, c, g0, pos2, mu, nu, hm, ajm1, i, v0, v1)
+        if last:
+            dr[i, 0] = d0
+            dr[i, 1] = d1
+        big = max(big, d0 * d0 + d1 * d1)
     dw = 0.5 * prm.rate * prm.H * h
-    for i in range(n):
-        if i < nb:
-            dr[i, 0] = w[k, i, 0]
-            dr[i, 1] = w[k, i, 1]
-            pos2[i, 0] = pos[i, 0] + w[k, i, 0]
-            pos2[i, 1] = pos[i, 1] + w[k, i, 1]
-        else:
+    for i in range(nb, n):
+        v0, v1 = _wall_velocity(i, prm)
+        _stage_row(pos, w, a, b, c, g0, pos2, mu, nu, hm, ajm1, i, v0, v1)
+        if last:
             pos2[i, 0] = pos[i, 0] - dw if i < nb + nw else pos[i, 0] + dw
             pos2[i, 1] = pos[i, 1]
+    return np.sqrt(big)
+
+
+@jit_glue
+def _stage_row(pos, w, a, b, c, g0, pos2, mu, nu, hm, ajm1, i, v0, v1):
+    """Row ``i`` of :func:`_stage` from its velocity ``(v0, v1)`` at ``pos2``: ``D_j`` into ``w[c]`` and ``pos2``;
+    returns it."""
+    d0 = mu * w[b, i, 0] + nu * w[a, i, 0] + hm * (v0 - ajm1 * g0[i, 0])
+    d1 = mu * w[b, i, 1] + nu * w[a, i, 1] + hm * (v1 - ajm1 * g0[i, 1])
+    w[c, i, 0] = d0
+    w[c, i, 1] = d1
+    pos2[i, 0] = pos[i, 0] + d0
+    pos2[i, 1] = pos[i, 1] + d1
+    return d0, d1
 
 
 @jit_glue
@@ -395,7 +407,7 @@ def _error(w, k, g0, forces, pos2, prm, h):
     forces at its end: the largest bulk bubble's."""
     err = 0.0
     for i in range(prm.nb):
-        v0, v1 = _velocity(forces, pos2, i, prm)
+        v0, v1 = _bulk_velocity(forces, pos2, i, prm)
         e0 = -0.8 * w[k, i, 0] + 0.4 * h * (g0[i, 0] + v0)
         e1 = -0.8 * w[k, i, 1] + 0.4 * h * (g0[i, 1] + v1)
         err = max(err, e0 * e0 + e1 * e1)
