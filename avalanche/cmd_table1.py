@@ -30,9 +30,10 @@ from .progress import note
 __all__ = ["register", "run", "TABLE1_TOL"]
 
 #: the tolerance of an error-controlled integrator in Table I's runs when ``--tol`` is not given (the
-#: steady-shear default is ``simcore.settings.DEFAULT_TOL``): the one at which ``rkc`` follows the fixed-step
-#: record's trajectory (docs/numerics.md, "Table I with rkc")
-TABLE1_TOL = 1e-5
+#: steady-shear default is ``simcore.settings.DEFAULT_TOL``): the loosest tried at which ``rkc`` follows the
+#: fixed step's trajectory up to N = 18 as closely as at tighter ones, on three seeds (docs/numerics.md,
+#: "Table I with rkc")
+TABLE1_TOL = 2e-5
 
 
 def register(subparsers) -> None:

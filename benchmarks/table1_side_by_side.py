@@ -1,5 +1,5 @@
-"""``avalanche table1`` at the paper's strains with its default integrator, with the fixed step and with a loose
-tolerance, one command after the other on one machine.
+"""``avalanche table1`` at the paper's strains with its default integrator, with the fixed step and with a tighter
+and a looser tolerance, one command after the other on one machine.
 
 Each command runs into fresh run and output directories (so no run is skipped), after one short run that
 compiles the kernels; the wall time is the whole command's (runs and analysis), each run's own is its
@@ -18,15 +18,18 @@ import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))  # this checkout's packages, not an installed copy
 sys.path.insert(0, HERE)
 
+from avalanche.cmd_table1 import TABLE1_TOL  # noqa: E402
 from bench_step import cpu_model  # noqa: E402
 
 #: (label, integrator, tol or dt, extra arguments), in the order they run
-COMMANDS = [("avalanche table1 (default)", "rkc", "tol=1e-5", []),
+COMMANDS = [("avalanche table1 (default)", "rkc", f"tol={TABLE1_TOL:g}", []),
             ("avalanche table1 --integrator trapezoid-jacobi", "trapezoid-jacobi", "dt=0.1",
              ["--integrator", "trapezoid-jacobi"]),
-            ("avalanche table1 (default again)", "rkc", "tol=1e-5", []),
+            ("avalanche table1 (default again)", "rkc", f"tol={TABLE1_TOL:g}", []),
+            ("avalanche table1 --tol 1e-5", "rkc", "tol=1e-5", ["--tol", "1e-5"]),
             ("avalanche table1 --tol 1e-4", "rkc", "tol=1e-4", ["--tol", "1e-4"])]
 
 
