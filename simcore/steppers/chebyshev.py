@@ -267,6 +267,14 @@ def current_rho(s, ref, pi, pj, prm, rebuilds):
 
 
 @jit_glue
+def _velocity(f, pos, i, prm):
+    """Row ``i`` of ``g``: ``F + v_aff`` for a bulk bubble, the prescribed velocity for a wall bubble."""
+    if i < prm.nb:
+        return _bulk_velocity(f, pos, i, prm)
+    return _wall_velocity(i, prm)
+
+
+@jit_glue
 def _bulk_velocity(f, pos, i, prm):
     """Row ``i < nb`` of ``g``: ``F + v_aff``."""
     return f[i, 0] + prm.rate * (pos[i, 1] - 0.5 * prm.H), f[i, 1]
@@ -366,23 +374,21 @@ def _first_row(pos, w, a, b, g0, pos2, hm, i, v0, v1):
 @jit
 def _stage(pos, w, a, b, c, forces, g0, pos2, prm, mu, nu, hm, ajm1, dr, h, last):
     """Stage ``j``: ``D_j = w[c]`` from ``D_{j-1} = w[b]``, ``D_{j-2} = w[a]`` and the forces at ``pos2 = pos + D_{j-1}``
-    (module docstring), then ``pos2 = pos + D_j``, the next stage's positions, in the same sweep (the bulk, then
-    the walls); returns the largest bulk move of ``D_j``.  The last stage (``last``) also writes the step
-    ``dr = D_m`` of the bulk, and puts the walls at the step's end exactly as :func:`.common.move` moves them."""
+    (module docstring), then ``pos2 = pos + D_j``, the next stage's positions, in the same sweep; returns the largest
+    bulk move of ``D_j``.  The last stage (``last``) also writes the step ``dr = D_m`` of the bulk, and puts the
+    walls at the step's end exactly as :func:`.common.move` moves them."""
     n, nb, nw = pos.shape[0], prm.nb, prm.nw
-    big = 0.0
-    for i in range(nb):
-        v0, v1 = _bulk_velocity(forces, pos2, i, prm)
-        d0, d1 = _stage_row(pos, w, a, b, c, g0, pos2, mu, nu, hm, ajm1, i, v0, v1)
-        if last:
-            dr[i, 0] = d0
-            dr[i, 1] = d1
-        big = max(big, d0 * d0 + d1 * d1)
     dw = 0.5 * prm.rate * prm.H * h
-    for i in range(nb, n):
-        v0, v1 = _wall_velocity(i, prm)
-        _stage_row(pos, w, a, b, c, g0, pos2, mu, nu, hm, ajm1, i, v0, v1)
-        if last:
+    big = 0.0
+    for i in range(n):
+        v0, v1 = _velocity(forces, pos2, i, prm)
+        d0, d1 = _stage_row(pos, w, a, b, c, g0, pos2, mu, nu, hm, ajm1, i, v0, v1)
+        if i < nb:
+            big = max(big, d0 * d0 + d1 * d1)
+            if last:
+                dr[i, 0] = d0
+                dr[i, 1] = d1
+        elif last:
             pos2[i, 0] = pos[i, 0] - dw if i < nb + nw else pos[i, 0] + dw
             pos2[i, 1] = pos[i, 1]
     return np.sqrt(big)

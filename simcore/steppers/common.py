@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..cells import comoving_u2
 from ..config import jit, jit_glue
 
 # status codes (the same as simcore.loop's)
@@ -60,35 +59,19 @@ def all_finite(a, nb):
 def move(pos, dr, drprev, prm, h):
     """``pos += dr`` for the bulk (kept in ``drprev``), the walls at ``-+ rate H / 2``; BLOWUP if ``dr`` is not finite.
 
-    One pass over ``dr`` tests it (:func:`all_finite`), then the update (:func:`moved`).
+    One pass over ``dr`` tests it (:func:`all_finite`), then the update.
     """
-    return moved(pos, dr, drprev, prm, h, pos, 0.0, False)[0]
-
-
-@jit_glue
-def moved(pos, dr, drprev, prm, h, ref, dgamma, far):
-    """:func:`move`, returning ``(status, u2)``: with ``far``, ``u2`` is the largest co-moving squared displacement
-    since the list's build at ``ref`` (:func:`simcore.cells.comoving_u2`, ``dgamma`` the strain since it) of the
-    moved bubbles, taken in the update's sweep, the value :func:`simcore.cells.comoving_displacement2` gives after
-    it (0 without ``far``)."""
     n, d = pos.shape
-    nb, nw, H = prm.nb, prm.nw, prm.H
+    nb, nw = prm.nb, prm.nw
     if not all_finite(dr, nb):
-        return BLOWUP, 0.0
-    u2 = 0.0
+        return BLOWUP
     for i in range(nb):
         for a in range(d):
             pos[i, a] += dr[i, a]
             drprev[i, a] = dr[i, a]
-        if far:
-            u2 = max(u2, comoving_u2(pos, ref, i, dgamma, H))
-    dw = 0.5 * prm.rate * H * h
+    dw = 0.5 * prm.rate * prm.H * h
     for i in range(nb, nb + nw):
         pos[i, 0] -= dw
-        if far:
-            u2 = max(u2, comoving_u2(pos, ref, i, dgamma, H))
     for i in range(nb + nw, n):
         pos[i, 0] += dw
-        if far:
-            u2 = max(u2, comoving_u2(pos, ref, i, dgamma, H))
-    return RUNNING, u2
+    return RUNNING

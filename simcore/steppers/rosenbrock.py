@@ -38,11 +38,11 @@ import math
 
 import numpy as np
 
-from ..cells import build_pairs_2d, copy_into, list_cut, list_margin, rebuild_threshold
+from ..cells import build_pairs_2d, copy_into, list_cut, list_margin
 from ..config import jit, jit_glue, rebind
 from ..forces import forces
 from ..solvers import bulk_contacts_2d, diagonal_blocks_2d, pcg, pcg_blocks_2d, precondition_one_2d, preconditioner
-from .common import BLOWUP, RUNNING, SOLVER_FAILED, inverse_contact_distance, moved, wall_observables
+from .common import BLOWUP, RUNNING, SOLVER_FAILED, inverse_contact_distance, move, wall_observables
 from .meanfield import mf_pass_2d
 from .sparse import drag, pair_tables, sparse_evaluate
 
@@ -498,12 +498,11 @@ def control(s, pos, ref, pi, pj, prm, st, h, clipped, k):
         fac = min(1.0 if rejected else GROW, max(SHRINK, SAFETY * ratio ** (-K_I / k) * prev ** (K_P / k)))
         hn = min(prm.hmax, h * fac)
     rec.err_prev = ratio
-    dgamma = rec.strain + prm.rate * h - rec.strain_ref
-    status, u2 = moved(pos, s.dr, s.drprev, prm, h, ref, dgamma, True)  # the move and the list margin after it
+    status = move(pos, s.dr, s.drprev, prm, h)
     if status != RUNNING:
         return status, h, -1, False
     v = big / h
-    margin = rebuild_threshold(dgamma, prm.skin, s.ycut) - np.sqrt(u2)  # cells.list_margin, to the bit
+    margin = list_margin(pos, ref, rec.strain + prm.rate * h - rec.strain_ref, prm.H, prm.skin, s.ycut)
     if KEEPS_MARGIN:  # the next step's starting margin, to the bit (the loop adds the same rate h to the strain)
         s.cache[5] = margin
     due = 1 if _margin_step(v, margin, prm, s.ycut) < min(hn, _quarter_step(v, quarter)) else 0
@@ -522,7 +521,7 @@ def control_kernels(s, pos, prm):
     the stepper, ``pos`` the positions, ``prm`` the loop's parameters), for :func:`simcore.prewarm.ahead`."""
     x = 0.1
     return [(list_margin, (pos, pos, x, x, x, x)), (_move_limit, (x, x, prm, x, x)),
-            (rebuild_threshold, (x, x, x)), (_margin_step, (x, x, prm, x)), (_quarter_step, (x, x)),
+            (move, (pos, s.dr, s.drprev, prm, x)), (_margin_step, (x, x, prm, x)), (_quarter_step, (x, x)),
             (_fitting_step, (x, x, x, x, prm, x))]
 
 
