@@ -133,18 +133,17 @@ def test_vector_lanes_equal_scalar_twin_bit_for_bit(n_side, phi, w, seed, shift,
 @given(n_side=st.sampled_from([3, 4, 6, 9, 14]), phi=st.sampled_from([0.85, 1.0]),
        seed=st.integers(0, 10_000), shift=st.floats(0.0, 1.0, exclude_max=True), unwrap=st.booleans())
 def test_forces_pass_equals_scalar_twin_bit_for_bit(n_side, phi, seed, shift, unwrap):
-    """bubble_forces (the stages of rkc): every row's force and energy as the explicit sums of the scalar twin, zeros
-    between, and the deep-overlap count (the random placements overlap deeply)."""
+    """bubble_forces (the stages of rkc): every bubble's force and the energy as the explicit sums of the scalar
+    twin, and the deep-overlap count (the random placements overlap deeply)."""
     s, pos = random_system(n_side, phi, 0.75, seed, shift, unwrap)
     pi, pj = build_pairs(s.pos, s.radius, s.L, SKIN, s.role)
     tables, b, eb, db = sums(pos, s.radius, pi, pj, s.L, 0.0, "scalar", full=False)
     n = pos.shape[0]
     acc, e = np.full((n, 8), np.nan), np.full(1, np.nan)
     da = bp.bubble_forces(pos, *tables, s.L, acc, e, np.full(8, np.nan), np.full(3, -1, np.int64))
-    assert_bitwise(acc, b, "forces pass")
+    assert_bitwise(acc[:, :2], b[:, :2], "forces pass")
     assert_bitwise(float(e[0]), eb, "energy")
     assert da == db
-    assert np.all(acc[:, 2:7] == 0.0)
 
 
 @settings(max_examples=30, deadline=None, derandomize=True)

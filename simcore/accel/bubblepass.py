@@ -75,7 +75,7 @@ Entry points (``accel.GROUP_MIN_BUBBLES`` says where the vector steppers take th
   passes one after the other stream about 300 bytes per bubble per sweep
   from L3).  The same bits either way;
 - :func:`bubble_sums`: the sums alone (tests, analysis);
-- :func:`bubble_forces`: the force and the energy alone, every bubble's row
+- :func:`bubble_forces`: the force and the energy alone, every bubble's force
   stored (the stages of ``rkc``).
 
 Each has a scalar twin (``*_reference``) that the tests compare bit for bit.
@@ -88,8 +88,8 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from ..config import jit, jit_glue
-from .lanes import (I32, I64, V8, broadcast, fma, gather, gather_rows, require, scatter, splat, transpose8, vfma,
-                    vptr)
+from .lanes import (I32, I64, V2, V8, broadcast, fma, gather, gather_rows, require, scatter, shuffle, splat,
+                    transpose8, vfma, vptr)
 from .pairpass import (ROW_BXX, ROW_E, STEP_AFFINE, STEP_BLOCK, STEP_EULER, MoveLanes, PairLanes, block_solve,
                        group_terms_reference, lane_count, lane_total, step_move, step_move_lanes,
                        step_move_reference)
@@ -281,6 +281,19 @@ class _GroupCode:
         for k, row in enumerate(transpose8(builder, c)):
             builder.store(row, vptr(builder, acca.data, builder.extract_element(ii, ir.Constant(I32, k))), align=8)
 
+    def store_forces(self, acca, ii, c):
+        """Columns 0 and 1 of the rows ``ii`` of the (n, 8) sums: the force ``(c[0], c[1])`` of each bubble, as
+        eight 16-byte stores (the other columns are not written)."""
+        builder = self.builder
+        halves = (shuffle(builder, c[0], c[1], [0, 8, 1, 9, 2, 10, 3, 11]),
+                  shuffle(builder, c[0], c[1], [4, 12, 5, 13, 6, 14, 7, 15]))
+        for k in range(8):
+            src, j = halves[k // 4], 2 * (k % 4)
+            pair = builder.shuffle_vector(src, src, ir.Constant(ir.VectorType(I32, 2), [j, j + 1]))
+            row = builder.extract_element(ii, ir.Constant(I32, k))
+            ptr = builder.gep(acca.data, [builder.mul(row, ir.Constant(I64, 8))])
+            builder.store(pair, builder.bitcast(ptr, V2.as_pointer()), align=8)
+
 
 def load_i32(builder, arr, k):
     """Elements ``8k .. 8k+7`` of an int32 array (``nbr``, ``perm``: half the bytes of int64), as ``<8 x i32>``."""
@@ -333,7 +346,9 @@ def _group_codegen(kind):
         with cgutils.for_range(builder, ngv) as loop:
             g = loop.index
             c, x, y, ii = code.sums_of(g, kind not in (STEP_EULER, FORCES_ONLY))
-            if mv is None:
+            if kind == FORCES_ONLY:
+                code.store_forces(acca, ii, c)
+            elif mv is None:
                 code.store_sums(acca, ii, c)
             else:
                 with builder.if_else(builder.icmp_signed("<", g, gmove)) as (move, keep):
@@ -448,9 +463,9 @@ def bubble_sums(pos, off, nbr, S, iS, X, perm, L, hr, acc, eout):
 
 @jit_glue
 def bubble_forces(pos, off, nbr, S, iS, X, perm, L, acc, eout, elanes, counts):
-    """The force and the energy of every bubble, ``acc[i] = (F, 0, ..., 0, e_i)`` (the explicit step's sums,
-    stored for every row), ``eout[0]`` the energy; returns the deep-overlap count.  ``elanes`` (8,) and
-    ``counts`` (3,) are work arrays.  The same bits as ``bubble_sums_reference(..., full=False)``."""
+    """The force of every bubble in ``acc[i, :2]`` (the explicit step's sums; the other columns are left
+    unspecified), ``eout[0]`` the energy; returns the deep-overlap count.  ``elanes`` (8,) and ``counts`` (3,)
+    are work arrays.  The same bits as ``bubble_sums_reference(..., full=False)``."""
     _check(pos, off, nbr, S, iS, X, perm, acc)
     n = pos.shape[0]
     ngv = n // 8
