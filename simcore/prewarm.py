@@ -122,7 +122,8 @@ class Prewarm:
         except BaseException:
             self.cancel()
             raise
-        self._clean()
+        else:
+            self._clean()
 
     def _clean(self):
         shutil.rmtree(self.handoff.path, ignore_errors=True)

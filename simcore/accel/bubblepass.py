@@ -290,9 +290,8 @@ class _GroupCode:
         for k in range(8):
             src, j = halves[k // 4], 2 * (k % 4)
             pair = builder.shuffle_vector(src, src, ir.Constant(ir.VectorType(I32, 2), [j, j + 1]))
-            row = builder.extract_element(ii, ir.Constant(I32, k))
-            ptr = builder.gep(acca.data, [builder.mul(row, ir.Constant(I64, 8))])
-            builder.store(pair, builder.bitcast(ptr, V2.as_pointer()), align=8)
+            row = vptr(builder, acca.data, builder.extract_element(ii, ir.Constant(I32, k)))
+            builder.store(pair, builder.bitcast(row, V2.as_pointer()), align=8)
 
 
 def load_i32(builder, arr, k):
