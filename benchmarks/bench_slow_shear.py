@@ -1,7 +1,7 @@
 """Slow shear side by side: the fixed step against the error-controlled ``rosenbrock``, ``rosenbrock3`` and ``rkc``.
 
 For each size, one equilibrated packing is sheared at ``--rate`` to ``--strain`` by
-``trapezoid-jacobi`` at ``dt = 0.1``, by ``rosenbrock`` at each ``--tols``, by ``rosenbrock3`` at
+``trapezoid-jacobi`` at ``dt = 0.1`` (``--ref-dt``), by ``rosenbrock`` at each ``--tols``, by ``rosenbrock3`` at
 each ``--tols3``, by ``rkc`` at each ``--rkc`` and by each ``--fixed`` scheme and step, alternating
 on ``--seeds`` packings (the fastest of ``--repeats`` timings of each run).  The events of each
 scheme (:func:`avalanche.events.detect_events`), pooled over the seeds, are compared with the
@@ -12,6 +12,8 @@ and a two-sample Kolmogorov-Smirnov test of the sizes.
     python benchmarks/bench_slow_shear.py --sizes 12 --seeds 5 -o benchmarks/results/slow_shear_seeds.csv
     python benchmarks/bench_slow_shear.py --sizes 12 --seeds 5 --tols3 --fixed euler:0.25 trapezoid-block:0.5
     python benchmarks/bench_slow_shear.py --sizes 30 --tols --tols3 --rkc 1e-4:0.3 1e-4:0.6 1e-4:0.8
+    python benchmarks/bench_slow_shear.py --sizes 60 --strain 0.3 --ref-dt 0.05 --tols --tols3 --rkc 1e-4 2e-5 \
+        --fixed trapezoid-jacobi:0.1                            # is the fixed step at dt 0.1 converged?
 
 Writes ``benchmarks/results/slow_shear.csv`` (the CPU model on its first line).  Its
 ``cg_iterations`` column is the stepper's counter of that name: the CG iterations of the
@@ -68,7 +70,8 @@ def compare(x, ref, rng):
 
 def schemes(args):
     """The runs of one size: (name, parameter, settings)."""
-    runs = [("trapezoid-jacobi", "dt=0.1", IntegratorSettings(integrator="trapezoid-jacobi", dt=0.1))]
+    dt = args.ref_dt
+    runs = [("trapezoid-jacobi", f"dt={dt:g}", IntegratorSettings(integrator="trapezoid-jacobi", dt=dt))]
     runs += [("rosenbrock", f"tol={t:g}", IntegratorSettings(integrator="rosenbrock", tol=t)) for t in args.tols]
     runs += [("rosenbrock3", f"tol={t:g}", IntegratorSettings(integrator="rosenbrock3", tol=t)) for t in args.tols3]
     for spec in args.rkc:
@@ -117,6 +120,8 @@ def main(argv=None):
                     help="tolerances of 'rkc', each with its Verlet skin (default: the integrator's)")
     ap.add_argument("--fixed", nargs="*", default=[], metavar="SCHEME:DT",
                     help="more fixed-step runs, e.g. euler:0.25 trapezoid-block:0.5")
+    ap.add_argument("--ref-dt", type=float, default=0.1,
+                    help="step of the fixed-step reference, the first run (tau_d; default 0.1)")
     ap.add_argument("--repeats", type=int, default=1, help="timings per run (the fastest is kept)")
     ap.add_argument("--seed", type=int, default=0, help="first seed")
     ap.add_argument("--seeds", type=int, default=1, help="packings per size; events pooled over them")

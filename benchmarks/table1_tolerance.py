@@ -1,14 +1,17 @@
 """Table I's tolerance on several seeds: ``rkc`` at each ``--tols`` against the fixed step of the same seed.
 
 For every seed of ``--seeds``, ``avalanche table1 --sizes ... --seed0 SEED --no-figure`` runs once with
-``--integrator trapezoid-jacobi`` (the fixed step, dt 0.1) and once with each ``--tol``; each command's
-output goes to ``WORK/seed<SEED>_<label>/`` (``label``: ``fixed`` or ``tol<TOL>``), and a command whose
-``table1.csv`` is already there is not run again.  The rows of every table go to one CSV with the differences
+``--integrator trapezoid-jacobi`` (the fixed step, dt 0.1 or ``--ref-dt``) and once with each ``--tol``; each
+command's output goes to ``WORK/seed<SEED>_<label>/`` (``label``: ``fixed``, ``fixed_dt<DT>`` for another
+``--ref-dt``, or ``tol<TOL>``), and a command whose ``table1.csv`` is already there is not run again; a size
+missing from either table is left out.  The rows of every table go to one CSV with the differences
 from the fixed step of the same seed in units of the fixed step's standard errors (``z_<column>``), and the
 largest ``|z|`` per tolerance and seed over the sizes up to ``--upto`` is printed.
 
     python benchmarks/table1_tolerance.py --seeds 0 1 2 --tols 1e-5 2e-5 --work /tmp/t1tol
     python benchmarks/table1_tolerance.py --seeds 2 --sizes 18 --tols 3e-6 --work /tmp/t1tol -o extra.csv
+    python benchmarks/table1_tolerance.py --seeds 0 2 --sizes 18 30 --tols 2e-5 --ref-dt 0.05 --upto 30 \
+        --work /tmp/t1tol -o benchmarks/results/table1_reference_dt0.05.csv
 
 Writes ``benchmarks/results/table1_tolerance.csv`` (the CPU model on its first line).  The fixed-step runs
 take minutes each (about 200 s per size at the paper's strains on a 2-core AMD EPYC); ``rkc``'s seconds.
@@ -44,7 +47,7 @@ def table(work, seed, label, sizes, extra):
 
 def compare(t, ref, sizes):
     """``t``'s rows of ``sizes`` with ``z_<column>`` against ``ref`` (the fixed step of the same seed)."""
-    t = t.loc[[n for n in sizes if n in t.index]].copy()
+    t = t.loc[[n for n in sizes if n in t.index and n in ref.index]].copy()
     for c in COLUMNS:
         t[f"z_{c}"] = (t[c] - ref.loc[t.index, c]) / ref.loc[t.index, f"{c}_err"]
     return t
@@ -58,12 +61,15 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[6, 12, 18])
     ap.add_argument("--tols", type=float, nargs="+", default=[1e-5, 2e-5])
     ap.add_argument("--upto", type=int, default=18, help="largest N in the printed |z| summary (default 18)")
+    ap.add_argument("--ref-dt", type=float, default=0.1,
+                    help="step of the fixed-step reference (tau_d; default 0.1, the record's)")
     ap.add_argument("--work", required=True, help="folder of the commands' outputs (kept, and reused)")
     ap.add_argument("-o", "--output", default=os.path.join(HERE, "results", "table1_tolerance.csv"))
     args = ap.parse_args(argv)
     rows = []
     for seed in args.seeds:
-        ref = table(args.work, seed, "fixed", args.sizes, ["--integrator", "trapezoid-jacobi"])
+        label, extra = ("fixed", []) if args.ref_dt == 0.1 else (f"fixed_dt{args.ref_dt:g}", ["--dt", f"{args.ref_dt:g}"])
+        ref = table(args.work, seed, label, args.sizes, ["--integrator", "trapezoid-jacobi", *extra])
         rows.append(compare(ref, ref, args.sizes).assign(integrator="trapezoid-jacobi", tol=float("nan"), seed0=seed))
         for tol in args.tols:
             t = table(args.work, seed, f"tol{tol:g}", args.sizes, ["--tol", f"{tol:g}"])
@@ -74,8 +80,8 @@ def main(argv=None):
     os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
     with open(args.output, "w") as fh:
         fh.write(f"# CPU: {cpu_model()}; avalanche table1 --sizes {' '.join(map(str, args.sizes))} --seed0 SEED "
-                 f"--no-figure [--integrator trapezoid-jacobi | --tol TOL]; z_*: (rkc - fixed) / fixed's standard "
-                 f"error, same seed\n")
+                 f"--no-figure [--integrator trapezoid-jacobi --dt {args.ref_dt:g} | --tol TOL]; z_*: (rkc - fixed) / "
+                 f"fixed's standard error, same seed\n")
         out.to_csv(fh, index=False)
     small = out[(out.integrator == "rkc") & (out.n <= args.upto)]
     for (tol, seed), g in small.groupby(["tol", "seed0"]):
