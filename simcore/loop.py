@@ -17,6 +17,11 @@ from .cells import build_pairs, copy_into, list_cut, rebuild_due, wrap
 from .config import jit_entry, jit_glue, jit_inner, rebind
 from .forces import MAX_RELATIVE_OVERLAP
 from .recorder import buffers_full, record, record_frame
+from .recorder import MAX_INNER
+from .steppers import inner, no_inner
+
+#: the most rows one step's inner samples may write (rebound per stepper class by :func:`loop_for`)
+INNER_ROWS = 0
 from .stability import unstable
 from .steppers import advance, evaluate, functions, refresh
 
@@ -116,7 +121,7 @@ def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, yc
             due = 1 if rebuild_due(pos, ref, strain - s.strain_ref, prm.H, prm.skin, ycut) else 0
         if due == 1:
             break
-        if buffers_full(rec_step, frame_step, counts, prm.frame_every):
+        if buffers_full(rec_step, frame_step, counts, prm.frame_every, INNER_ROWS):
             status = BUFFER_FULL
             break
         h = s.h
@@ -150,9 +155,10 @@ def _steps(pos, posb, ref, radius, pi, pj, prm, st, grid, buf, scheme, image, yc
         if swapped:
             pos, posb = posb, pos
             flips += 1
+        k = inner(scheme, st, prm, grid, rec_step, rec_val, counts, t, strain, step)
         s.t = land if (land > 0.0 and h == land - t) else t + h
         s.strain = strain + prm.rate * h
-        s.step = step + 1
+        s.step = step + 1 + k
     return status, due, flips
 
 
@@ -172,10 +178,11 @@ def loop_for(cls):
         if any(n == cls.__name__ for _, n in _LOOPS):
             raise RuntimeError(f"two stepper classes named {cls.__name__}: loops() and the compile notices "
                                "name a loop by its class")
-        pairs, ref_fn, eval_fn, adv_fn = functions(cls)
+        pairs, ref_fn, eval_fn, adv_fn, inner_fn = functions(cls)
         # numba files a cached function under its name: the module's last part keeps the names apart
         name = f"{cls.__module__.rsplit('.', 1)[-1]}_{cls.__name__}"
-        steps = jit_inner(rebind(_steps, f"_steps_{name}", evaluate=eval_fn, advance=adv_fn))
+        steps = jit_inner(rebind(_steps, f"_steps_{name}", evaluate=eval_fn, advance=adv_fn,
+                                  inner=inner_fn, INNER_ROWS=0 if inner_fn is no_inner else 2 * MAX_INNER))
         rl = jit_glue(rebind(_refresh_list, f"_refresh_list_{name}", build_pairs=pairs))
         lp = jit_glue(rebind(loop, f"loop_{name}", refresh=ref_fn, _steps=steps, _refresh_list=rl))
         _LOOPS[key] = jit_entry(rebind(run_loop, f"run_loop_{name}", loop=lp))

@@ -261,7 +261,8 @@ def resume(path, progress=None):
                                   skin=float(params_attrs["skin"]), sweeps=int(params_attrs.get("sweeps", 2)),
                                   kernel=str(params_attrs.get("kernel", "auto")),
                                   stability=str(params_attrs.get("stability", "check")),
-                                  allow_deep_overlaps=bool(params_attrs.get("allow_deep_overlaps", False)))
+                                  allow_deep_overlaps=bool(params_attrs.get("allow_deep_overlaps", False)),
+                                  local_steps=bool(params_attrs.get("local_steps", False)))
     runfile.truncate_to_checkpoint(path, counts, SERIES, frames=True)
     system = build_system(params)
     t_end = float(params_attrs["t_end"])

@@ -20,6 +20,9 @@ from .config import jit_glue
 
 #: one chunk's output buffers: rec_step (M,), rec_val (M, 5) t, strain, E, sigma, P;
 #: frame_step (F,), frame_time (F,), frames (F, n, d) unwrapped positions; counts (2,) samples, frames
+#: most samples a step records within it (:mod:`simcore.steppers.localsteps`); each may write two rows
+MAX_INNER = 128
+
 Buffers = collections.namedtuple("Buffers", ["rec_step", "rec_val", "frame_step", "frame_time", "frames", "counts"])
 
 
@@ -31,9 +34,10 @@ def new_buffers(n, d, samples, frames, with_frames):
 
 
 @jit_glue
-def buffers_full(rec_step, frame_step, counts, frame_every):
-    """Whether the next step might not fit: flush first."""
-    return counts[0] >= rec_step.size - 3 or (frame_every > 0 and counts[1] >= frame_step.size)
+def buffers_full(rec_step, frame_step, counts, frame_every, inner_rows):
+    """Whether the next step might not fit: flush first (``inner_rows``: the most rows a step's inner samples
+    may write, 0 or ``2 MAX_INNER``)."""
+    return counts[0] >= rec_step.size - 3 - inner_rows or (frame_every > 0 and counts[1] >= frame_step.size)
 
 
 @jit_glue

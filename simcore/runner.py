@@ -12,7 +12,7 @@ from . import config
 from .cells import pairs_builder
 from .forces import MAX_RELATIVE_OVERLAP
 from .loop import BLOWUP, BUFFER_FULL, SOLVER_FAILED, UNSTABLE, loop_for
-from .recorder import new_buffers
+from .recorder import MAX_INNER, new_buffers
 from .settings import IntegratorSettings, check_count, check_positive, loop_params
 from .stability import Guard, check_every
 from .system import outside_walls
@@ -87,8 +87,8 @@ def scalar_scheme(settings, n, d, nb, m, vel, drprev, radius):
         from .steppers import block
         return block.new(n, d, m, nb, vel, drprev)
     if integ == "rkc":
-        from .steppers import chebyshev
-        return chebyshev.new(n, nb, vel, drprev, radius)
+        from .steppers import chebyshev, localsteps
+        return (localsteps if settings.local_steps else chebyshev).new(n, nb, vel, drprev, radius)
     if integ == "rosenbrock3":
         from .steppers import rosenbrock
         return rosenbrock.new_ros34_2d(n, nb, vel, drprev, radius)
@@ -114,8 +114,9 @@ def vector_scheme(settings, geometry, radius, vel, drprev):
     rmax = float(radius.max())
     grouped = fixed_images_valid(geometry.L, rmax, skin) and n >= GROUP_MIN_BUBBLES[integ]
     if integ == "rkc":
-        from .accel import chebyshev
-        return chebyshev.new(n, geometry.n_bulk, vel, drprev, radius) if grouped else None
+        from .accel import chebyshev, localsteps
+        mod = localsteps if settings.local_steps else chebyshev
+        return mod.new(n, geometry.n_bulk, vel, drprev, radius) if grouped else None
     from .accel import steppers
     return steppers.new(integ, grouped, n, geometry.n_bulk, 2.0 * rmax + skin)
 
@@ -193,6 +194,9 @@ class Runner:
         self.pos = np.ascontiguousarray(system.pos, dtype=np.float64).copy()
         n, d = self.pos.shape
         settings.check_dim(d)
+        if settings.local_steps and buffer < 2 * MAX_INNER + 8:
+            raise ValueError(f"buffer must hold at least {2 * MAX_INNER + 8} samples with local_steps (the samples "
+                             f"one step records within it), got {buffer}")
         _check_system(self.pos, system.radius, system.role, p)
         for name, v in (("e_wall", e_wall), ("strain0", strain0)):
             if not math.isfinite(float(v)):

@@ -124,6 +124,10 @@ class IntegratorSettings:
         falls (the command line's ``--dt auto``).  Both, and 'watch' alone,
         run the time loop's detector of a numerical instability
         (:func:`simcore.stability.unstable`); 'off' checks nothing.
+    local_steps : bool
+        'rkc' only: True takes short substeps for the few bubbles that rearrange while the rest of the foam
+        takes the long step (:mod:`simcore.steppers.localsteps`, ``docs/numerics.md``); False (default): one
+        global step.
     allow_deep_overlaps : bool
         False (default): a pair overlapping by more than
         ``forces.MAX_RELATIVE_OVERLAP`` of ``R_i + R_j`` stops the run as a
@@ -145,6 +149,7 @@ class IntegratorSettings:
     kernel: str = "auto"
     stability: str = "check"
     allow_deep_overlaps: bool = False
+    local_steps: bool = False
 
     def __post_init__(self):
         if (self.skin is None or isinstance(self.skin, _DefaultSkin)) and self.integrator in INTEGRATORS:
@@ -156,6 +161,10 @@ class IntegratorSettings:
             raise ValueError(f"{self.integrator} is defined for the mean-field drag only; "
                              "with the contact drag use the integrator 'trapezoid' (full sparse Jacobian), 'euler', "
                              "'adaptive' or 'rosenbrock'")
+        if not isinstance(self.local_steps, (bool, np.bool_)):
+            raise ValueError(f"local_steps must be True or False, got {self.local_steps!r}")
+        if self.local_steps and self.integrator != "rkc":
+            raise ValueError(f"local_steps applies to the integrator 'rkc' only, not {self.integrator!r}")
         check_count("sweeps", self.sweeps, 0, 20)
         check_count("cg_maxit", self.cg_maxit, 1, 10**7)
         for name in ("dt", "tol", "dt_max", "skin", "cg_tol", "beta"):
@@ -221,7 +230,7 @@ def _idle(settings: IntegratorSettings) -> dict:
     """The settings that ``settings`` leaves unused: the error control's outside the error-controlled schemes,
     ``beta`` outside the contact drag."""
     fixed = settings.integrator not in ADAPTIVE_INTEGRATORS
-    return {"tol": fixed, "dt_max": fixed, "beta": settings.drag != "contact"}
+    return {"tol": fixed, "dt_max": fixed, "beta": settings.drag != "contact", "local_steps": settings.integrator != "rkc"}
 
 
 def run_attributes(settings: IntegratorSettings) -> dict:
@@ -231,7 +240,8 @@ def run_attributes(settings: IntegratorSettings) -> dict:
     idle = _idle(settings)
     d = dict(drag=settings.drag, integrator=settings.integrator, dt=settings.dt, tolerance=settings.tol,
              dt_max=settings.dt_max, beta=settings.beta, skin=settings.skin, sweeps=settings.sweeps,
-             kernel=settings.kernel, stability=settings.stability, allow_deep_overlaps=settings.allow_deep_overlaps)
+             kernel=settings.kernel, stability=settings.stability, allow_deep_overlaps=settings.allow_deep_overlaps,
+             local_steps=settings.local_steps)
     return {k: v for k, v in d.items() if not idle.get("tol" if k == "tolerance" else k, False)}
 
 

@@ -14,6 +14,12 @@ module, with three njit functions registered in that module's ``IMPL``:
     rebuild verdict for the next step (-1: let the loop test it) and whether
     the new positions are in ``posb``.
 
+An ``IMPL`` entry may name a fourth function,
+
+``inner(scheme, st, prm, grid, rec_step, rec_val, counts, t, strain, step) -> k``
+    record the samples the step just taken holds within it (as the steps ``step + 1 .. step + k``; the
+    step's end becomes ``step + k + 1``): :mod:`.localsteps`' substeps.  The others take :func:`no_inner`.
+
 A stepper module may also name ``BUILD_PAIRS``, the Verlet-list builder its
 loops use, or a dict of them by class name (the vector steppers test the
 candidates in lanes, the 2-D steppers use :func:`simcore.cells.build_pairs_2d`);
@@ -34,9 +40,12 @@ from __future__ import annotations
 
 import importlib
 
+from ..config import jit_glue
+
 
 def functions(cls):
-    """``(build_pairs, refresh, evaluate, advance)`` of the stepper class ``cls``: its module's ``IMPL`` entry,
+    """``(build_pairs, refresh, evaluate, advance, inner)`` of the stepper class ``cls``: its module's ``IMPL`` entry
+    (:func:`no_inner` when it names no ``inner``),
     and its ``BUILD_PAIRS`` (the class's entry, when that is a dict) or :func:`simcore.cells.build_pairs`."""
     from ..cells import build_pairs
 
@@ -44,7 +53,8 @@ def functions(cls):
     builder = getattr(mod, "BUILD_PAIRS", build_pairs)
     if isinstance(builder, dict):
         builder = builder.get(cls.__name__, build_pairs)
-    return (builder,) + tuple(mod.IMPL[cls.__name__])
+    impl = tuple(mod.IMPL[cls.__name__])
+    return (builder,) + impl + ((no_inner,) if len(impl) == 3 else ())
 
 
 def refresh(scheme, pos, radius, pi, pj, prm):
@@ -60,3 +70,14 @@ def evaluate(scheme, pos, posb, ref, radius, pi, pj, prm, st, h):
 def advance(scheme, pos, posb, ref, pi, pj, prm, st, h, clipped):
     """See the module docstring (bound by :func:`simcore.loop.loop_for`)."""
     raise NotImplementedError
+
+
+def inner(scheme, st, prm, grid, rec_step, rec_val, counts, t, strain, step):
+    """See the module docstring (bound by :func:`simcore.loop.loop_for`)."""
+    raise NotImplementedError
+
+
+@jit_glue
+def no_inner(scheme, st, prm, grid, rec_step, rec_val, counts, t, strain, step):
+    """The ``inner`` of a stepper whose steps record nothing within them."""
+    return 0

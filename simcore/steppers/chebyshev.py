@@ -335,9 +335,18 @@ def rkc_attempt(s, pos, pi, pj, prm, h):
                               dr, h, j == m))
         a, b, c = b, c, a
     e, worst, forces = force_pass(tabs, pos2, pi, pj, prm, f2)
+    err = _error(w, b, g0, forces, pos2, prm, h)
+    e, worst, err, big, m = after_try(s, pos, pi, pj, prm, h, w, b, g0, forces, pos2, tabs, f2, e, worst, err, big, m)
     s.cache[1] = e
     s.cache[2] = worst
-    return m, _error(w, b, g0, forces, pos2, prm, h), big
+    return m, err, big
+
+
+@jit_glue
+def after_try(s, pos, pi, pj, prm, h, w, b, g0, forces, pos2, tabs, f2, e, worst, err, big, m):
+    """What a try does after its step (``w[b]``) and error: nothing here; :mod:`.localsteps` binds its refinement
+    in its place.  Returns ``(E, worst overlap, error, largest move, force passes)``."""
+    return e, worst, err, big, m
 
 
 @jit
