@@ -22,7 +22,7 @@ DEFAULTS = {"n": 12, "phi": 1.0, "w": 0.75, "dim": 2, "alpha": 2.0, "seed": 0, "
 SYSTEM = ("n", "phi", "w", "dim", "alpha", "seed")
 #: the options of the time-loop protocols (the stress ramp relaxes each stress level by its own overdamped
 #: steps, simcore.stress.RampSettings, and stores every static point)
-TIME_LOOP = ("drag", "integrator", "dt", "tol", "beta", "stride", "frame_every")
+TIME_LOOP = ("drag", "integrator", "dt", "tol", "beta", "local_steps", "stride", "frame_every")
 #: protocol -> the options that only it takes
 OWN = {"steady-shear": ("rate", "strain"), "step-strain": ("gamma", "t_end"),
        "stress-ramp": ("stress_step", "strain_limit")}
@@ -59,6 +59,9 @@ def register(sub):
                         "length units); default for rosenbrock, rosenbrock3 and rkc "
                         + ", ".join(f"{v:g} for {k}" for k, v in DEFAULT_TOL.items()) + " (times |gamma|)")
     d.add_argument("--beta", type=float, help=f"background drag of the contact closure ({_d('beta')})")
+    d.add_argument("--local-steps", action="store_true", default=None,
+                   help="rkc only: short substeps for the few rearranging bubbles, the long step for the rest "
+                        "(docs/numerics.md, 'Local substeps'); default: one global step")
     pr = p.add_argument_group("protocol")
     pr.add_argument("--rate", type=float, help=f"strain rate (steady-shear; {_d('rate')})")
     pr.add_argument("--strain", type=float, help=f"total strain (steady-shear; {_d('strain')})")
@@ -168,7 +171,8 @@ def _inputs(args):
                                     rate=None if step else (ShearDrive.rate if args.rate is None else args.rate),
                                     dt=None if auto else args.dt, tol=args.tol, beta=args.beta,
                                     stability="auto" if auto else "check",
-                                    **({"integrator": args.integrator} if args.integrator else {}))
+                                    **({"integrator": args.integrator} if args.integrator else {}),
+                                    **({"local_steps": True} if args.local_steps else {}))
         settings.check_dim(args.dim)
         if unused(settings, args.given):  # a tol is refused by default_settings; beta is checked here
             raise ValueError(f"--beta does not apply to drag {settings.drag!r} (only to --drag contact)")

@@ -56,6 +56,8 @@ def register(subparsers) -> None:
     p.add_argument("--dt", type=float, default=None,
                    help=f"step of a fixed-step --integrator (tau_d; default {DEFAULT_DT['steady-shear']}); each run's "
                         "stability guard refuses a step above its bound before the run starts")
+    p.add_argument("--local-steps", action="store_true",
+                   help="rkc with local substeps (docs/numerics.md, 'Local substeps'); default: one global step")
     p.add_argument("--tol", type=float, default=None,
                    help=f"tolerance of an error-controlled --integrator (rkc, rosenbrock, rosenbrock3; default {TABLE1_TOL:g})")
     p.add_argument("--skip-strain", type=float, default=0.0, metavar="S",
@@ -171,7 +173,7 @@ def _settings(args):
 
     try:
         st = default_settings(2, protocol="steady-shear", rate=args.rate, integrator=args.integrator, tol=args.tol,
-                              dt=args.dt)
+                              dt=args.dt, **({"local_steps": True} if args.local_steps else {}))
         if args.tol is None and st.integrator in TOLERANCE_INTEGRATORS:
             st = dataclasses.replace(st, tol=TABLE1_TOL)
         return st

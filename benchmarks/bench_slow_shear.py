@@ -2,7 +2,8 @@
 
 For each size, one equilibrated packing is sheared at ``--rate`` to ``--strain`` by
 ``trapezoid-jacobi`` at ``dt = 0.1`` (``--ref-dt``), by ``rosenbrock`` at each ``--tols``, by ``rosenbrock3`` at
-each ``--tols3``, by ``rkc`` at each ``--rkc`` and by each ``--fixed`` scheme and step, alternating
+each ``--tols3``, by ``rkc`` at each ``--rkc`` and, with local substeps, each ``--rkc-local``, and by each
+``--fixed`` scheme and step, alternating
 on ``--seeds`` packings (the fastest of ``--repeats`` timings of each run).  The events of each
 scheme (:func:`avalanche.events.detect_events`), pooled over the seeds, are compared with the
 fixed step's: their number, the mean and median of ``dE / E_b`` with bootstrap standard errors,
@@ -12,6 +13,7 @@ and a two-sample Kolmogorov-Smirnov test of the sizes.
     python benchmarks/bench_slow_shear.py --sizes 12 --seeds 5 -o benchmarks/results/slow_shear_seeds.csv
     python benchmarks/bench_slow_shear.py --sizes 12 --seeds 5 --tols3 --fixed euler:0.25 trapezoid-block:0.5
     python benchmarks/bench_slow_shear.py --sizes 30 --tols --tols3 --rkc 1e-4:0.3 1e-4:0.6 1e-4:0.8
+    python benchmarks/bench_slow_shear.py --sizes 30 --tols --tols3 --rkc 1e-4 --rkc-local 1e-4 --repeats 2
     python benchmarks/bench_slow_shear.py --sizes 60 --strain 0.3 --ref-dt 0.05 --tols --tols3 --rkc 1e-4 2e-5 \
         --fixed trapezoid-jacobi:0.1                            # is the fixed step at dt 0.1 converged?
 
@@ -78,6 +80,9 @@ def schemes(args):
         tol, _, skin = spec.partition(":")
         st = IntegratorSettings(integrator="rkc", tol=float(tol), skin=float(skin) if skin else None)
         runs.append(("rkc", f"tol={float(tol):g} skin={st.skin:g}", st))
+    for tol in args.rkc_local:
+        st = IntegratorSettings(integrator="rkc", tol=tol, local_steps=True)
+        runs.append(("rkc", f"tol={tol:g} local_steps", st))
     for spec in args.fixed:
         name, dt = spec.split(":")
         runs.append((name, f"dt={float(dt):g}", IntegratorSettings(integrator=name, dt=float(dt))))
@@ -118,6 +123,8 @@ def main(argv=None):
     ap.add_argument("--tols3", type=float, nargs="*", default=[1e-5, 1e-6], help="tolerances of 'rosenbrock3'")
     ap.add_argument("--rkc", nargs="*", default=[], metavar="TOL[:SKIN]",
                     help="tolerances of 'rkc', each with its Verlet skin (default: the integrator's)")
+    ap.add_argument("--rkc-local", type=float, nargs="*", default=[], metavar="TOL",
+                    help="tolerances of 'rkc' with local substeps (local_steps=True)")
     ap.add_argument("--fixed", nargs="*", default=[], metavar="SCHEME:DT",
                     help="more fixed-step runs, e.g. euler:0.25 trapezoid-block:0.5")
     ap.add_argument("--ref-dt", type=float, default=0.1,
