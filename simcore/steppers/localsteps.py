@@ -167,8 +167,8 @@ def sub_list(inA, pi, pj, sinv, n):
 
 @jit_glue
 def hermite(th):
-    """The cubic Hermite weights ``(h00 - 1 + h01 = 3 th^2 - 2 th^3, h10, h11)`` of the displacement ``D`` and the
-    end velocities ``H v0``, ``H v1`` at the fraction ``th`` of a step (``r = r0 + D h01 + H (v0 h10 + v1 h11)``)."""
+    """The cubic Hermite weights ``(h01, h10, h11)`` at the fraction ``th`` of a step: a curve through ``r0`` and
+    ``r0 + D`` with velocities ``v0`` and ``v1`` at its ends is ``r0 + D h01 + H (v0 h10 + v1 h11)``."""
     t2 = th * th
     t3 = t2 * th
     return 3.0 * t2 - 2.0 * t3, th - 2.0 * t2 + t3, t3 - t2
