@@ -173,7 +173,7 @@ def _settings(args):
 
     try:
         st = default_settings(2, protocol="steady-shear", rate=args.rate, integrator=args.integrator, tol=args.tol,
-                              dt=args.dt, **({"local_steps": True} if args.local_steps else {}))
+                              dt=args.dt, **({"local_steps": True} if getattr(args, "local_steps", False) else {}))
         if args.tol is None and st.integrator in TOLERANCE_INTEGRATORS:
             st = dataclasses.replace(st, tol=TABLE1_TOL)
         return st

@@ -121,6 +121,9 @@ def vector_scheme(settings, geometry, radius, vel, drprev):
     return steppers.new(integ, grouped, n, geometry.n_bulk, 2.0 * rmax + skin)
 
 
+#: a ``frame_every`` this large writes the first and last frames only (the protocols' "no frames between")
+FRAMES_AT_ENDS_ONLY = 10**18
+
 _VECTOR_FAILED = []  # the reason, once the vector backend failed to compile in this process
 _RAN = set()  # the stepper classes whose loop has run in this process: a later error of theirs is not a compile error
 
@@ -194,6 +197,9 @@ class Runner:
         self.pos = np.ascontiguousarray(system.pos, dtype=np.float64).copy()
         n, d = self.pos.shape
         settings.check_dim(d)
+        if settings.local_steps and 0 < frame_every < FRAMES_AT_ENDS_ONLY:
+            raise ValueError("frame_every does not combine with local_steps: a step's samples within it count as "
+                             "steps, so the steps that are multiples of frame_every are irregular in time")
         if settings.local_steps and buffer < 2 * MAX_INNER + 8:
             raise ValueError(f"buffer must hold at least {2 * MAX_INNER + 8} samples with local_steps (the samples "
                              f"one step records within it), got {buffer}")
@@ -317,7 +323,8 @@ class Runner:
                 raise ValueError(f"until = {until:g} is before the run's time {self.time:g}")
 
     def advance(self, steps: int | None = None, until: float | None = None, on_chunk=None, final: bool = True):
-        """Run ``steps`` more steps or up to time ``until``, whichever comes first.
+        """Run ``steps`` more steps or up to time ``until``, whichever comes first (with local steps a step's
+        samples within it count as steps, so the budget may be passed by up to ``recorder.MAX_INNER``).
 
         ``on_chunk(samples, frames)`` receives each flushed buffer:
         ``samples = (step (m,), values (m, 5): t, strain, E, sigma, P)`` and

@@ -163,6 +163,7 @@ class IntegratorSettings:
                              "'adaptive' or 'rosenbrock'")
         if not isinstance(self.local_steps, (bool, np.bool_)):
             raise ValueError(f"local_steps must be True or False, got {self.local_steps!r}")
+        object.__setattr__(self, "local_steps", bool(self.local_steps))  # a run file's numpy bool too
         if self.local_steps and self.integrator != "rkc":
             raise ValueError(f"local_steps applies to the integrator 'rkc' only, not {self.integrator!r}")
         check_count("sweeps", self.sweeps, 0, 20)

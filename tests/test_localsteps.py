@@ -46,9 +46,12 @@ def test_local_steps_are_refused_outside_rkc_and_unless_a_bool():
         IntegratorSettings(integrator="rkc", local_steps=1)
 
 
-def test_a_buffer_too_small_for_the_samples_within_a_step_is_refused(foam):
+def test_a_buffer_too_small_for_the_samples_within_a_step_and_frames_between_are_refused(foam):
     with pytest.raises(ValueError, match="buffer"):
         Runner(foam, IntegratorSettings(integrator="rkc", local_steps=True), rate=RATE, buffer=64)
+    with pytest.raises(ValueError, match="frame_every"):
+        Runner(foam, IntegratorSettings(integrator="rkc", local_steps=True), rate=RATE, frame_every=10)
+    assert IntegratorSettings(integrator="rkc", local_steps=np.True_).local_steps is True
 
 
 def test_local_steps_refine_and_keep_the_global_steps_events(foam):

@@ -15,9 +15,12 @@ The events are drops of the whole foam's energy, so the record needs it within t
 exactly, the rest's share on the cubic Hermite curve of its values and rates ``-sum F.v`` at the step's ends.
 That interpolation is good to about 1e-6 in E, which is not enough (a wiggle above the round-off floor
 counts as an event), so each sample that is an extremum of the interpolated series, its neighbours and those
-next to an increment below three times the largest interpolation error seen in the step take the exact
+next to an increment below ten times the largest interpolation error seen in the step take the exact
 energy of the whole foam at that time (one force pass each), and only those are recorded (through the loop's
-``inner`` hook, :func:`local_inner`); the others lie on monotonic stretches.
+``inner`` hook, :func:`local_inner`).  The curves of these exact states take their end velocities from the
+forces after the refinement, the next step's start.  A wiggle of the exact series smaller than the
+interpolation error, in a step whose interpolated series has no extremum, is not seen (up to 2e-7 in E at
+12 x 12, tol 1e-5).
 
 A step that cannot be refined (too many bubbles, a substep budget or the sample buffer exceeded) is rejected
 as the global step would be.  Everything of a try lives within the try, so the record and a resumed run do
