@@ -99,6 +99,10 @@ class TaskResult:
     run_wall_s: float = float("nan")
 
 
+#: what a run file written before an attribute existed did (``rkc`` files without ``local_steps``: one global step)
+OLDER_FILES = {"local_steps": False}
+
+
 def run_status(path, expected: dict | None = None) -> str:
     """State of a run file: ``"missing"``, ``"complete"``, ``"resumable"``, ``"stale"``, ``"broken"`` or
     ``"stopped"``.
@@ -118,8 +122,7 @@ def run_status(path, expected: dict | None = None) -> str:
         attrs = runfile.read_parameters(path)
     except (OSError, ValueError, KeyError):
         return "broken"
-    if expected is not None and (any(str(attrs.get(k)) != str(v) for k, v in expected.items())
-                                 or bool(attrs.get("local_steps", False)) != bool(expected.get("local_steps", False))):
+    if expected is not None and any(str(attrs.get(k, OLDER_FILES.get(k))) != str(v) for k, v in expected.items()):
         return "stale"  # made with other dynamics (another integrator or step, or local steps or not): rerun it
     if bool(attrs.get("complete", False)):
         return "complete"
@@ -200,10 +203,7 @@ def _dynamics(task: Task) -> dict:
     rate = None if protocol == "step-strain" else opts.get("rate", ShearDrive.rate)
     st = task.settings or default_settings(task.params.dim, protocol=protocol, gamma=opts.get("gamma"), rate=rate)
     d = run_attributes(st)
-    out = {k: d[k] for k in ("integrator", "dt", "drag", "tolerance", "dt_max", "skin") if k in d}
-    if d.get("local_steps"):  # a run file without the attribute took one global step
-        out["local_steps"] = True
-    return out
+    return {k: d[k] for k in ("integrator", "dt", "drag", "tolerance", "dt_max", "skin", "local_steps") if k in d}
 
 
 def _start(task: Task, overwrite: bool, resume: bool = False):

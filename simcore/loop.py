@@ -16,14 +16,12 @@ import numpy as np
 from .cells import build_pairs, copy_into, list_cut, rebuild_due, wrap
 from .config import jit_entry, jit_glue, jit_inner, rebind
 from .forces import MAX_RELATIVE_OVERLAP
-from .recorder import buffers_full, record, record_frame
-from .recorder import MAX_INNER
-from .steppers import inner, no_inner
+from .recorder import MAX_INNER, buffers_full, record, record_frame
+from .stability import unstable
+from .steppers import advance, evaluate, functions, inner, no_inner, refresh
 
 #: the most rows one step's inner samples may write (rebound per stepper class by :func:`loop_for`)
 INNER_ROWS = 0
-from .stability import unstable
-from .steppers import advance, evaluate, functions, refresh
 
 # status codes of run_loop
 RUNNING, DONE, BUFFER_FULL, BLOWUP, SOLVER_FAILED, UNSTABLE = 0, 1, 2, 3, 4, 5

@@ -227,8 +227,8 @@ def substeps(s, pos, pos2, g0, fend, prm, H, aidx, hidx, spi, spj, ssinv, q):
 
     ``q`` receives one row per substep (its end time, the refined pairs' E, sigma and P there) and, in its last
     row, the rest's rate of energy ``-sum (F - F_sub) . g`` and the refined pairs' E, sigma, P at the start.
-    Returns ``(ok, samples, sub passes, largest move, the refined positions per sample, the refined pairs'
-    forces at the end)``."""
+    ``fend``: the global step's end forces (the halo's end velocities).  Returns ``(ok, samples, largest move,
+    the refined positions per sample, the refined pairs' forces at the end)``."""
     n, na, nh = pos.shape[0], aidx.size, hidx.size
     tol, rho = prm.tol, s.rho[0]
     v1 = np.empty((nh, 2))
@@ -248,10 +248,10 @@ def substeps(s, pos, pos2, g0, fend, prm, H, aidx, hidx, spi, spj, ssinv, q):
         y[k, 0], y[k, 1] = pos[aidx[k], 0], pos[aidx[k], 1]
         ga[k, 0], ga[k, 1] = g0[aidx[k], 0], g0[aidx[k], 1]
     cf, ct = np.zeros((4, ch.MAX_STAGES + 1)), np.zeros(ch.MAX_STAGES + 1)
-    t, hs, nk, npass, big = 0.0, min(0.25 * H, SUB_MAX), 0, 0, 0.0
+    t, hs, nk, big = 0.0, min(0.25 * H, SUB_MAX), 0, 0.0
     for _ in range(MAX_SUBTRIES):
         if t >= H:
-            return True, nk, npass, np.sqrt(big), ya, fs
+            return True, nk, np.sqrt(big), ya, fs
         hs = min(hs, H - t)
         if H - t - hs < 1e-3 * hs:
             hs = H - t
@@ -260,14 +260,13 @@ def substeps(s, pos, pos2, g0, fend, prm, H, aidx, hidx, spi, spj, ssinv, q):
         stage_times(m, ct)
         b_, esub = _one_substep(pos, pos2, g0, prm, H, aidx, hidx, v1, p3, fs, y, ga, wk, cf, ct, m, t, hs, s, spi,
                                 spj, ssinv)
-        npass += m
         err, moved = _substep_error(pos, p3, fs, wk, b_, ga, g1, aidx, hidx, prm, hs)
         big = max(big, moved)
         if err <= tol:
             t += hs
             nk += 1
             if nk > MAX_INNER:
-                return False, nk, npass, np.sqrt(big), ya, fs
+                return False, nk, np.sqrt(big), ya, fs
             q[nk, 0], q[nk, 1] = t, esub
             q[nk, 2], q[nk, 3] = wall_observables(fs, prm.nb, prm.nw)
             for k in range(na):
@@ -277,7 +276,7 @@ def substeps(s, pos, pos2, g0, fend, prm, H, aidx, hidx, spi, spj, ssinv, q):
                 ga[k, 0], ga[k, 1] = g1[k, 0], g1[k, 1]
         fac = 5.0 if err == 0.0 else min(5.0, max(0.2, 0.9 * (tol / err) ** (1.0 / 3.0)))
         hs = min(hs * fac, SUB_MAX)
-    return t >= H, nk, npass, np.sqrt(big), ya, fs
+    return t >= H, nk, np.sqrt(big), ya, fs
 
 
 @jit
@@ -390,7 +389,7 @@ def state_at(px, pos, pos2, g0, fend, prm, inA, yk, th, H):
 @jit
 def refine(s, pos, pi, pj, prm, h, w, b, g0, forces, pos2):
     """The refinement of a try whose largest error exceeds ``tol`` (module docstring), up to the exact energies:
-    ``(ok, error for the step control, largest move, sub passes, samples, refined mask, refined positions)``;
+    ``(ok, error for the step control, largest move, samples, refined mask, refined positions)``;
     with ``ok`` the refined bubbles' step is in ``w[b]``, ``s.dr`` and ``pos2``, and ``s.inner`` holds the
     interpolated samples once :func:`interpolate_samples` has run."""
     nb, n = prm.nb, pos.shape[0]
@@ -398,16 +397,14 @@ def refine(s, pos, pi, pj, prm, h, w, b, g0, forces, pos2):
     e2 = errors_squared(w, b, g0, forces, pos2, prm, h)
     kth = np.sqrt(np.partition(e2, nb - K_TARGET)[nb - K_TARGET]) if nb > K_TARGET else np.inf
     if not kth <= prm.tol:
-        return False, kth, 0.0, 0, 0, np.zeros(0, np.bool_), none, s.k0
+        return False, kth, 0.0, 0, np.zeros(0, np.bool_), none
     inA, out = refined_set(e2, pos, s.radius, pi, pj, prm)
     spi, spj, ssinv, aidx, hidx = sub_list(inA, pi, pj, s.sinv, n)
     if aidx.size > K_MAX:
-        return False, kth, 0.0, 0, 0, inA, none, s.k0
-    fend = np.empty((n, 2))
-    ch.copy_rows2(fend, forces)
-    ok, nk, npass, big, ya, fsub = substeps(s, pos, pos2, g0, fend, prm, h, aidx, hidx, spi, spj, ssinv, s.inner)
+        return False, kth, 0.0, 0, inA, none
+    ok, nk, big, ya, fsub = substeps(s, pos, pos2, g0, forces, prm, h, aidx, hidx, spi, spj, ssinv, s.inner)
     if not ok:
-        return False, max(kth, out), 0.0, npass, 0, inA, none, s.k0
+        return False, max(kth, out), 0.0, 0, inA, none
     dr = s.dr
     for k in range(aidx.size):
         i = aidx[k]
@@ -417,7 +414,7 @@ def refine(s, pos, pi, pj, prm, h, w, b, g0, forces, pos2):
         # as steppers.common.move will move it, so that the end's forces are those at the new positions, to the bit
         pos2[i, 0], pos2[i, 1] = pos[i, 0] + dr[i, 0], pos[i, 1] + dr[i, 1]
     ch.copy_rows2(s.k0, fsub)
-    return True, max(kth, out), big, npass, nk, inA, ya, fend
+    return True, max(kth, out), big, nk, inA, ya
 
 
 @jit_glue
@@ -428,7 +425,7 @@ def local_after_try(s, pos, pi, pj, prm, h, w, b, g0, forces, pos2, tabs, f2, e,
     q[0, 0] = 0.0
     if not err > prm.tol:
         return e, worst, err, big, m
-    ok, ectl, moved, _, nk, inA, ya, fend = refine(s, pos, pi, pj, prm, h, w, b, g0, forces, pos2)
+    ok, ectl, moved, nk, inA, ya = refine(s, pos, pi, pj, prm, h, w, b, g0, forces, pos2)
     if not ok:
         return e, worst, max(err, ectl), big, m
     e, worst, forces = force_pass(tabs, pos2, pi, pj, prm, f2)
