@@ -6,7 +6,7 @@ import os
 import sys
 import time
 
-from simcore.settings import (DEFAULT_DT, DEFAULT_TOL, INTEGRATORS, SLOW_RATE, IntegratorSettings as _I, RampDrive,
+from simcore.settings import (DEFAULT_DT, DEFAULT_TOL, INTEGRATORS, LOCAL_STEPS_MIN_BUBBLES, SLOW_RATE, IntegratorSettings as _I, RampDrive,
                               ShearDrive, StepDrive)
 from simcore.stability import SAFETY
 
@@ -59,9 +59,11 @@ def register(sub):
                         "length units); default for rosenbrock, rosenbrock3 and rkc "
                         + ", ".join(f"{v:g} for {k}" for k, v in DEFAULT_TOL.items()) + " (times |gamma|)")
     d.add_argument("--beta", type=float, help=f"background drag of the contact closure ({_d('beta')})")
-    d.add_argument("--local-steps", action="store_true", default=None,
+    d.add_argument("--local-steps", action=argparse.BooleanOptionalAction, default=None,
                    help="rkc only: short substeps for the few rearranging bubbles, the long step for the rest "
-                        "(docs/numerics.md, 'Local substeps'); default: one global step")
+                        "(docs/numerics.md, 'Local substeps'); default: local steps for a steady shear of "
+                        f"{LOCAL_STEPS_MIN_BUBBLES} or more bulk bubbles (30 x 30) without --frame-every, one global "
+                        "step otherwise")
     pr = p.add_argument_group("protocol")
     pr.add_argument("--rate", type=float, help=f"strain rate (steady-shear; {_d('rate')})")
     pr.add_argument("--strain", type=float, help=f"total strain (steady-shear; {_d('strain')})")
@@ -172,10 +174,14 @@ def _inputs(args):
                                     dt=None if auto else args.dt, tol=args.tol, beta=args.beta,
                                     stability="auto" if auto else "check",
                                     **({"integrator": args.integrator} if args.integrator else {}),
-                                    **({"local_steps": True} if args.local_steps else {}))
+                                    local_steps=args.local_steps, bubbles=params.n_bulk,
+                                    frames=bool(args.frame_every))
         settings.check_dim(args.dim)
-        if unused(settings, args.given):  # a tol is refused by default_settings; beta is checked here
+        idle = unused(settings, args.given)  # a tol is refused by default_settings; beta and local_steps here
+        if "beta" in idle:
             raise ValueError(f"--beta does not apply to drag {settings.drag!r} (only to --drag contact)")
+        if idle:
+            raise ValueError(f"--no-local-steps does not apply to integrator {settings.integrator!r} (only to rkc)")
         stride = args.stride if args.stride is not None else (0 if step else 1000)
         return params, settings, Recording(stride=stride, frame_every=args.frame_every)
     except (TypeError, ValueError) as exc:

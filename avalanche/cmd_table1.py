@@ -17,12 +17,13 @@ Example::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import time
 
 import numpy as np
 
-from simcore.settings import DEFAULT_DT, INTEGRATORS, SLOW_RATE, ShearDrive, check_positive
+from simcore.settings import DEFAULT_DT, INTEGRATORS, LOCAL_STEPS_MIN_BUBBLES, SLOW_RATE, ShearDrive, check_positive
 
 from .cli import UsageError, add_overwrite_argument, check_output_dir, check_outputs, check_scheduler
 from .progress import note
@@ -56,8 +57,9 @@ def register(subparsers) -> None:
     p.add_argument("--dt", type=float, default=None,
                    help=f"step of a fixed-step --integrator (tau_d; default {DEFAULT_DT['steady-shear']}); each run's "
                         "stability guard refuses a step above its bound before the run starts")
-    p.add_argument("--local-steps", action="store_true",
-                   help="rkc with local substeps (docs/numerics.md, 'Local substeps'); default: one global step")
+    p.add_argument("--local-steps", action=argparse.BooleanOptionalAction, default=None,
+                   help="rkc with local substeps (docs/numerics.md, 'Local substeps'); default: local steps for "
+                        f"N >= 30 ({LOCAL_STEPS_MIN_BUBBLES} or more bulk bubbles), one global step below")
     p.add_argument("--tol", type=float, default=None,
                    help=f"tolerance of an error-controlled --integrator (rkc, rosenbrock, rosenbrock3; default {TABLE1_TOL:g})")
     p.add_argument("--skip-strain", type=float, default=0.0, metavar="S",
@@ -164,16 +166,14 @@ class _Analyse:
                 self._add(n, paths[n])
 
 
-def _settings(args):
-    """The integrator settings of the runs, checked before any work: the steady-shear default at ``--rate``, its
-    error-controlled schemes at :data:`TABLE1_TOL` unless ``--tol`` is given."""
-    import dataclasses
-
+def _settings(args, bubbles=None):
+    """The integrator settings of a run of ``bubbles`` bulk bubbles, checked before any work: the steady-shear
+    default at ``--rate``, its error-controlled schemes at :data:`TABLE1_TOL` unless ``--tol`` is given."""
     from simcore.settings import TOLERANCE_INTEGRATORS, default_settings
 
     try:
         st = default_settings(2, protocol="steady-shear", rate=args.rate, integrator=args.integrator, tol=args.tol,
-                              dt=args.dt, **({"local_steps": True} if getattr(args, "local_steps", False) else {}))
+                              dt=args.dt, local_steps=getattr(args, "local_steps", None), bubbles=bubbles)
         if args.tol is None and st.integrator in TOLERANCE_INTEGRATORS:
             st = dataclasses.replace(st, tol=TABLE1_TOL)
         return st
@@ -189,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
     seeds = list(range(args.seed0, args.seed0 + args.seeds))
     tasks = rp.shear_tasks(args.runs_dir, args.sizes, seeds=seeds, strain_scale=args.strain_scale,
                            rate=args.rate, settings=settings)
+    tasks = [dataclasses.replace(t, settings=_settings(args, t.params.n_bulk)) for t in tasks]  # local steps by size
     t0 = time.perf_counter()
     print(f"table1: {len(tasks)} steady-shear runs (N = {', '.join(map(str, sorted(args.sizes)))}; "
           f"seeds {seeds[0]}..{seeds[-1]}; strain scale {args.strain_scale:g}) in {args.runs_dir}",

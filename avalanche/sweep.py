@@ -201,7 +201,10 @@ def _dynamics(task: Task) -> dict:
     protocol = "step-strain" if task.protocol == "step-strain" else "steady-shear"
     opts = dict(task.options)
     rate = None if protocol == "step-strain" else opts.get("rate", ShearDrive.rate)
-    st = task.settings or default_settings(task.params.dim, protocol=protocol, gamma=opts.get("gamma"), rate=rate)
+    record = opts.get("record")
+    st = task.settings or default_settings(task.params.dim, protocol=protocol, gamma=opts.get("gamma"), rate=rate,
+                                           bubbles=task.params.n_bulk,
+                                           frames=record is not None and record.frame_every > 0)
     d = run_attributes(st)
     return {k: d[k] for k in ("integrator", "dt", "drag", "tolerance", "dt_max", "skin", "local_steps") if k in d}
 

@@ -201,8 +201,8 @@ def steady_shear(path, params: SystemParams, settings: IntegratorSettings | None
     those of the full-resolution series.
     """
     ShearDrive(rate, strain)
-    settings = settings or default_settings(params.dim, rate=rate)
     record = record or Recording()
+    settings = settings or default_settings(params.dim, rate=rate, bubbles=params.n_bulk, frames=record.frame_every > 0)
     return _runner_protocol(path, params, settings, "steady-shear", rate, strain / rate, 0.0, record, overwrite,
                             progress, fire, extra_attrs={"strain_total": strain})
 

@@ -43,6 +43,10 @@ DEFAULT_DT = {"steady-shear": 0.1, "step-strain": 0.01}
 #: 50 tau_d; at rate 0 (step strain) nothing drives the foam once it has relaxed and the output grid cuts the
 #: steps anyway, so 1000 tau_d (a tenth of the default relaxation, docs/numerics.md "Step strain")
 DEFAULT_DT_MAX = {"steady-shear": 50.0, "step-strain": 1000.0}
+#: steady shear by 'rkc' takes local substeps (``local_steps=True``) by default from this many bulk bubbles on (30 x 30,
+#: Table I's largest N): from there it takes less wall time than one global step at both tolerances of
+#: benchmarks/results/local_steps_sizes.csv; below it more (docs/numerics.md, "Local substeps")
+LOCAL_STEPS_MIN_BUBBLES = 840
 
 
 def check_count(name, value, low=0, high=None):
@@ -126,8 +130,9 @@ class IntegratorSettings:
         (:func:`simcore.stability.unstable`); 'off' checks nothing.
     local_steps : bool
         'rkc' only: True takes short substeps for the few bubbles that rearrange while the rest of the foam
-        takes the long step (:mod:`simcore.steppers.localsteps`, ``docs/numerics.md``); False (default): one
-        global step.
+        takes the long step (:mod:`simcore.steppers.localsteps`, ``docs/numerics.md``); False: one global
+        step.  The dataclass's default is False; :func:`default_settings` takes True for a steady shear of
+        :data:`LOCAL_STEPS_MIN_BUBBLES` or more bulk bubbles (:func:`default_local_steps`).
     allow_deep_overlaps : bool
         False (default): a pair overlapping by more than
         ``forces.MAX_RELATIVE_OVERLAP`` of ``R_i + R_j`` stops the run as a
@@ -220,6 +225,14 @@ def default_integrator(dim: int, drag: str, protocol: str, rate: float | None = 
     return "rkc" if rate is not None and rate <= SLOW_RATE else "trapezoid-jacobi"
 
 
+def default_local_steps(integrator: str, protocol: str, bubbles: int | None, frames: bool = False) -> bool:
+    """Whether a scene takes local substeps by default: 'rkc' in a steady shear of at least
+    :data:`LOCAL_STEPS_MIN_BUBBLES` bulk bubbles (``bubbles``; None: not known, one global step) that stores no
+    frames between its first and last (``frames``: local steps do not combine with them)."""
+    return (integrator == "rkc" and protocol == "steady-shear" and bubbles is not None
+            and bubbles >= LOCAL_STEPS_MIN_BUBBLES and not frames)
+
+
 def unused(settings: IntegratorSettings, given) -> list[str]:
     """Which of the settings named in ``given`` (those a user set) ``settings`` does not use: ``tol`` and
     ``dt_max`` outside the error-controlled schemes, ``beta`` outside the contact drag."""
@@ -247,7 +260,8 @@ def run_attributes(settings: IntegratorSettings) -> dict:
 
 
 def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "steady-shear", gamma: float | None = None,
-                     rate: float | None = None, **kw) -> IntegratorSettings:
+                     rate: float | None = None, bubbles: int | None = None, frames: bool = False,
+                     **kw) -> IntegratorSettings:
     """The recommended settings for a scene: :func:`default_integrator` (for a shear at ``rate``) unless
     ``integrator`` is given.
 
@@ -257,7 +271,9 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
     :data:`DEFAULT_DT` unless ``dt`` is given, their longest step its
     :data:`DEFAULT_DT_MAX` unless ``dt_max`` is given; the tolerance of
     'rosenbrock', 'rosenbrock3' and 'rkc' is :data:`DEFAULT_TOL` (times ``|gamma|``, default
-    ``StepDrive.gamma``, for a step strain) unless ``tol`` is given.
+    ``StepDrive.gamma``, for a step strain) unless ``tol`` is given; ``local_steps`` is
+    :func:`default_local_steps` of the scene's ``bubbles`` (its bulk bubbles) and ``frames`` (whether it
+    stores frames between its first and last) unless ``local_steps`` is given (None: by that rule).
     """
     if protocol not in DEFAULT_DT:
         raise ValueError(f"protocol must be one of {sorted(DEFAULT_DT)}, got {protocol!r}")
@@ -274,6 +290,8 @@ def default_settings(dim: int = 2, drag: str = "mean-field", protocol: str = "st
         if name in TOLERANCE_INTEGRATORS:
             step = abs(StepDrive.gamma if gamma is None else gamma) if protocol == "step-strain" else 1.0
             kw["tol"] = DEFAULT_TOL[protocol] * step
+    if kw.get("local_steps") is None:
+        kw["local_steps"] = default_local_steps(name, protocol, bubbles, frames)
     settings = IntegratorSettings(**{"integrator": name, "drag": drag, **kw})
     if unused(settings, given):
         raise ValueError(f"tol does not apply to integrator {name!r} (only to the error-controlled schemes: "

@@ -119,6 +119,9 @@ def test_options_of_another_protocol_are_refused(tmp_path, argv, named, owner):
 @pytest.mark.parametrize("argv, named", [
     (["--integrator", "euler", "--tol", 1e-5], "tol does not apply to integrator 'euler'"),
     (["--beta", 0.1], "--beta does not apply to drag 'mean-field'"),
+    (["--integrator", "trapezoid-jacobi", "--no-local-steps"],
+     "--no-local-steps does not apply to integrator 'trapezoid-jacobi'"),
+    (["--integrator", "euler", "--local-steps"], "local_steps applies to the integrator 'rkc' only"),
 ])
 def test_settings_the_run_would_ignore_are_refused(tmp_path, argv, named):
     line = one_error_line(cli("simulate", "steady-shear", "--n", 5, *argv, "-o", tmp_path / "r.h5"))

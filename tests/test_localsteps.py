@@ -141,3 +141,30 @@ def test_the_vector_pass_gives_the_scalar_passs_path():
     assert type(runs["vector"].scheme).__name__ == "VectorLocalRKC"
     assert type(runs["scalar"].scheme).__name__ == "LocalRKC"
     assert np.abs(runs["vector"].pos - runs["scalar"].pos).max() < 1e-8
+
+
+def test_the_default_takes_local_steps_in_a_slow_shear_from_30_x_30_without_frames():
+    from simcore.settings import LOCAL_STEPS_MIN_BUBBLES as M, default_settings
+
+    assert SystemParams(n=30).n_bulk == M and SystemParams(n=29).n_bulk < M
+    assert default_settings(2, rate=1e-5, bubbles=M).local_steps
+    assert not default_settings(2, rate=1e-5, bubbles=M - 1).local_steps
+    assert not default_settings(2, rate=1e-5).local_steps  # the size not known
+    assert not default_settings(2, rate=1e-5, bubbles=M, frames=True).local_steps
+    assert not default_settings(2, rate=1e-5, bubbles=M, local_steps=False).local_steps
+    assert default_settings(2, rate=1e-5, bubbles=100, local_steps=True).local_steps
+    fast = default_settings(2, rate=1e-3, bubbles=M)
+    assert fast.integrator == "trapezoid-jacobi" and not fast.local_steps
+    assert not default_settings(2, protocol="step-strain", bubbles=M).local_steps
+    assert not default_settings(2, rate=1e-5, dt=0.1, bubbles=M).local_steps  # a step asks for the fixed step
+
+
+def test_a_30_x_30_shear_run_file_records_the_default_local_steps(tmp_path):
+    from simcore import protocols, runfile
+
+    params = SystemParams(n=30, phi=1.0, w=0.75, seed=0)
+    protocols.steady_shear(tmp_path / "a.h5", params, rate=1e-5, strain=1e-5)
+    protocols.steady_shear(tmp_path / "b.h5", params, rate=1e-5, strain=1e-5,
+                           record=protocols.Recording(frame_every=5))
+    assert runfile.read_parameters(tmp_path / "a.h5")["local_steps"]
+    assert not runfile.read_parameters(tmp_path / "b.h5")["local_steps"]
