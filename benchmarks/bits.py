@@ -37,6 +37,8 @@ CASES = [
     ("rosenbrock-contact-n8", dict(n=8, seed=3), dict(integrator="rosenbrock", drag="contact", tol=1e-5), 1e-3, 0.02),
     ("rkc-n12", dict(n=12, seed=3), dict(integrator="rkc", tol=1e-4, skin=0.6), 1e-4, 0.05),
     ("rkc-n30", dict(n=30, seed=3), dict(integrator="rkc", tol=1e-4, skin=0.6), 1e-4, 0.01),
+    ("rkc-local-n12", dict(n=12, seed=3), dict(integrator="rkc", tol=1e-5, local_steps=True), 1e-4, 0.05),
+    ("rkc-local-n30", dict(n=30, seed=3), dict(integrator="rkc", tol=1e-4, local_steps=True), 1e-4, 0.02),
 ]
 
 

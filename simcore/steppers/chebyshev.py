@@ -286,15 +286,22 @@ def _wall_velocity(i, prm):
     return (-0.5 if i < prm.nb + prm.nw else 0.5) * prm.rate * prm.H, 0.0
 
 
-@jit
-def stage_coefficients(m, out):
-    """The coefficients of an ``m``-stage step into ``out`` (4, m + 1): rows ``mu, nu, mut, a_{j-1}`` of stage
-    ``j`` (column ``j``, from 2), and ``mut_1 = b_1 w1`` in ``out[2, 1]``."""
+
+@jit_glue
+def damped_arguments(m):
+    """``(w0, w1)`` of the damped Chebyshev polynomial of an ``m``-stage step: ``w0 = 1 + EPS / m^2`` and
+    ``w1 = T_m'(w0) / T_m''(w0)``."""
     w0 = 1.0 + EPS / (m * m)
     t1 = w0 * w0 - 1.0
     t2 = np.sqrt(t1)
     arg = m * np.log(w0 + t2)
-    w1 = np.sinh(arg) * t1 / (np.cosh(arg) * m * t2 - w0 * np.sinh(arg))
+    return w0, np.sinh(arg) * t1 / (np.cosh(arg) * m * t2 - w0 * np.sinh(arg))
+
+@jit
+def stage_coefficients(m, out):
+    """The coefficients of an ``m``-stage step into ``out`` (4, m + 1): rows ``mu, nu, mut, a_{j-1}`` of stage
+    ``j`` (column ``j``, from 2), and ``mut_1 = b_1 w1`` in ``out[2, 1]``."""
+    w0, w1 = damped_arguments(m)
     bjm1 = 1.0 / (4.0 * w0 * w0)
     bjm2 = bjm1
     out[2, 1] = w1 * bjm1
@@ -417,15 +424,22 @@ def _stage_row(pos, w, a, b, c, g0, pos2, mu, nu, hm, ajm1, i, v0, v1):
 
 
 @jit_glue
+def error2(dx, dy, gx, gy, vx, vy, h):
+    """One bubble's squared error estimate (module docstring) of a step ``(dx, dy)`` of size ``h`` from its
+    velocities at the step's start ``(gx, gy)`` and end ``(vx, vy)``."""
+    e0 = -0.8 * dx + 0.4 * h * (gx + vx)
+    e1 = -0.8 * dy + 0.4 * h * (gy + vy)
+    return e0 * e0 + e1 * e1
+
+
+@jit_glue
 def _error(w, k, g0, forces, pos2, prm, h):
-    """The error estimate of the step ``w[k]`` (module docstring) from the velocities at its start ``g0`` and the
-    forces at its end: the largest bulk bubble's."""
+    """The error estimate of the step ``w[k]`` from the velocities at its start ``g0`` and the forces at its end:
+    the largest bulk bubble's."""
     err = 0.0
     for i in range(prm.nb):
         v0, v1 = _bulk_velocity(forces, pos2, i, prm)
-        e0 = -0.8 * w[k, i, 0] + 0.4 * h * (g0[i, 0] + v0)
-        e1 = -0.8 * w[k, i, 1] + 0.4 * h * (g0[i, 1] + v1)
-        err = max(err, e0 * e0 + e1 * e1)
+        err = max(err, error2(w[k, i, 0], w[k, i, 1], g0[i, 0], g0[i, 1], v0, v1, h))
     return np.sqrt(err)
 
 

@@ -106,13 +106,11 @@ def local_inner(s, st, prm, grid, rec_step, rec_val, counts, t, strain, step):
 
 @jit
 def errors_squared(w, b, g0, forces, pos2, prm, H):
-    """Each bulk bubble's squared error estimate of the step ``w[b]`` (:func:`.chebyshev._error`)."""
+    """Each bulk bubble's squared error estimate of the step ``w[b]`` (:func:`.chebyshev.error2`)."""
     e2 = np.empty(prm.nb)
     for i in range(prm.nb):
         v0, v1 = ch._bulk_velocity(forces, pos2, i, prm)
-        e0 = -0.8 * w[b, i, 0] + 0.4 * H * (g0[i, 0] + v0)
-        e1 = -0.8 * w[b, i, 1] + 0.4 * H * (g0[i, 1] + v1)
-        e2[i] = e0 * e0 + e1 * e1
+        e2[i] = ch.error2(w[b, i, 0], w[b, i, 1], g0[i, 0], g0[i, 1], v0, v1, H)
     return e2
 
 
@@ -197,11 +195,7 @@ def on_curve(px, pos, pos2, g0, v1, i, th, H):
 def stage_times(m, out):
     """The times ``c_j`` (j = 0 .. m, fractions of the step) of an ``m``-stage RKC step: ``c_1 = b_1 w1``,
     ``c_j = w1 T_j''(w0) / T_j'(w0)``, ``c_m = 1`` (:func:`.chebyshev.stage_coefficients`)."""
-    w0 = 1.0 + ch.EPS / (m * m)
-    t1 = w0 * w0 - 1.0
-    t2 = np.sqrt(t1)
-    arg = m * np.log(w0 + t2)
-    w1 = np.sinh(arg) * t1 / (np.cosh(arg) * m * t2 - w0 * np.sinh(arg))
+    w0, w1 = ch.damped_arguments(m)
     out[0] = 0.0
     out[1] = w1 / (4.0 * w0 * w0)
     zjm1, zjm2, dzjm1, dzjm2, d2zjm1, d2zjm2 = w0, 1.0, 1.0, 0.0, 0.0, 0.0
@@ -316,9 +310,7 @@ def _substep_error(pos, p3, fs, wk, b_, ga, g1, aidx, hidx, prm, hs):
         i = aidx[k]
         v0, v1 = ch._bulk_velocity(fs, p3, i, prm)
         g1[k, 0], g1[k, 1] = v0, v1
-        e0 = -0.8 * wk[b_, k, 0] + 0.4 * hs * (ga[k, 0] + v0)
-        e1 = -0.8 * wk[b_, k, 1] + 0.4 * hs * (ga[k, 1] + v1)
-        err = max(err, e0 * e0 + e1 * e1)
+        err = max(err, ch.error2(wk[b_, k, 0], wk[b_, k, 1], ga[k, 0], ga[k, 1], v0, v1, hs))
         big = max(big, (p3[i, 0] - pos[i, 0]) ** 2 + (p3[i, 1] - pos[i, 1]) ** 2)
     for k in range(hidx.size):
         i = hidx[k]
