@@ -6,8 +6,8 @@ import os
 import sys
 import time
 
-from simcore.settings import (DEFAULT_DT, DEFAULT_TOL, INTEGRATORS, LOCAL_STEPS_MIN_BUBBLES, SLOW_RATE, IntegratorSettings as _I, RampDrive,
-                              ShearDrive, StepDrive)
+from simcore.settings import (DEFAULT_DT, DEFAULT_TOL, INTEGRATORS, LOCAL_STEPS_MIN_BUBBLES, SLOW_RATE, RampDrive,
+                              IntegratorSettings as _I, ShearDrive, StepDrive)
 from simcore.stability import SAFETY
 
 from .cli import UsageError, check_output
@@ -62,7 +62,7 @@ def register(sub):
     d.add_argument("--local-steps", action=argparse.BooleanOptionalAction, default=None,
                    help="rkc only: short substeps for the few rearranging bubbles, the long step for the rest "
                         "(docs/numerics.md, 'Local substeps'); default: local steps for a steady shear of "
-                        f"{LOCAL_STEPS_MIN_BUBBLES} or more bulk bubbles (30 x 30) without --frame-every, one global "
+                        f"{LOCAL_STEPS_MIN_BUBBLES} or more bulk bubbles (24 x 24) without --frame-every, one global "
                         "step otherwise")
     pr = p.add_argument_group("protocol")
     pr.add_argument("--rate", type=float, help=f"strain rate (steady-shear; {_d('rate')})")
@@ -180,8 +180,11 @@ def _inputs(args):
         idle = unused(settings, args.given)  # a tol is refused by default_settings; beta and local_steps here
         if "beta" in idle:
             raise ValueError(f"--beta does not apply to drag {settings.drag!r} (only to --drag contact)")
-        if idle:
+        if "local_steps" in idle:
             raise ValueError(f"--no-local-steps does not apply to integrator {settings.integrator!r} (only to rkc)")
+        if settings.local_steps and args.frame_every:
+            raise ValueError("--local-steps does not combine with --frame-every (the samples within a step count "
+                             "as steps); --no-local-steps takes one global step")
         stride = args.stride if args.stride is not None else (0 if step else 1000)
         return params, settings, Recording(stride=stride, frame_every=args.frame_every)
     except (TypeError, ValueError) as exc:

@@ -59,7 +59,7 @@ def register(subparsers) -> None:
                         "stability guard refuses a step above its bound before the run starts")
     p.add_argument("--local-steps", action=argparse.BooleanOptionalAction, default=None,
                    help="rkc with local substeps (docs/numerics.md, 'Local substeps'); default: local steps for "
-                        f"N >= 30 ({LOCAL_STEPS_MIN_BUBBLES} or more bulk bubbles), one global step below")
+                        f"N >= 24 ({LOCAL_STEPS_MIN_BUBBLES} or more bulk bubbles: N = 30 of the paper's), one global step below")
     p.add_argument("--tol", type=float, default=None,
                    help=f"tolerance of an error-controlled --integrator (rkc, rosenbrock, rosenbrock3; default {TABLE1_TOL:g})")
     p.add_argument("--skip-strain", type=float, default=0.0, metavar="S",
@@ -174,6 +174,8 @@ def _settings(args, bubbles=None):
     try:
         st = default_settings(2, protocol="steady-shear", rate=args.rate, integrator=args.integrator, tol=args.tol,
                               dt=args.dt, local_steps=getattr(args, "local_steps", None), bubbles=bubbles)
+        if getattr(args, "local_steps", None) is False and st.integrator != "rkc":
+            raise ValueError(f"--no-local-steps does not apply to integrator {st.integrator!r} (only to rkc)")
         if args.tol is None and st.integrator in TOLERANCE_INTEGRATORS:
             st = dataclasses.replace(st, tol=TABLE1_TOL)
         return st

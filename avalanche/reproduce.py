@@ -83,7 +83,8 @@ def shear_tasks(runs_dir, sizes=TABLE1_SIZES, *, seeds=(0,), strain_scale: float
     strain_scale : float
         Multiplies the paper's total strains.
     settings : IntegratorSettings or None
-        None: the protocol's default (``simcore.settings.default_settings``).
+        None: the protocol's default for each size (``simcore.settings.default_settings``, local substeps
+        from ``LOCAL_STEPS_MIN_BUBBLES`` on); settings given serve every size as they are.
     """
     tasks = []
     for n in sorted(sizes, reverse=True):

@@ -1,7 +1,7 @@
 """Where ``rkc``'s time goes in a slow shear: each kernel of its step timed alone, times how often a run calls it.
 
 One equilibrated packing (``--n`` x ``--n``, phi = 1, w = 0.75, seed 0) is sheared at rate 1e-5 to ``--strain``
-by the default ``rkc`` at ``--tol`` (the vector pass from ``settings.VECTOR_RKC_MIN_BUBBLES`` on), which gives
+by ``rkc`` with one global step at ``--tol`` (the vector pass from ``settings.VECTOR_RKC_MIN_BUBBLES`` on), which gives
 the wall time and the counters: force passes, tries (steps and rejected tries) and list builds.  Then each
 kernel is called ``--calls`` times in a compiled loop on the run's final state (the fastest of five such
 loops), and its cost per call times its count in the run is its share of the wall time:
@@ -138,7 +138,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     system = build_system(SystemParams(n=args.n, phi=1.0, w=0.75, seed=0))
     equilibrate(system)
-    r = Runner(system, default_settings(2, rate=RATE, tol=args.tol), rate=RATE, stride=0)
+    r = Runner(system, default_settings(2, rate=RATE, tol=args.tol, local_steps=False), rate=RATE, stride=0)
     r.advance(steps=10)  # compiles the loop
     a = r.state[0].copy()
     t0 = time.perf_counter()

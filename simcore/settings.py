@@ -43,10 +43,11 @@ DEFAULT_DT = {"steady-shear": 0.1, "step-strain": 0.01}
 #: 50 tau_d; at rate 0 (step strain) nothing drives the foam once it has relaxed and the output grid cuts the
 #: steps anyway, so 1000 tau_d (a tenth of the default relaxation, docs/numerics.md "Step strain")
 DEFAULT_DT_MAX = {"steady-shear": 50.0, "step-strain": 1000.0}
-#: steady shear by 'rkc' takes local substeps (``local_steps=True``) by default from this many bulk bubbles on (30 x 30,
-#: Table I's largest N): from there it takes less wall time than one global step at both tolerances of
-#: benchmarks/results/local_steps_sizes.csv; below it more (docs/numerics.md, "Local substeps")
-LOCAL_STEPS_MIN_BUBBLES = 840
+#: steady shear by 'rkc' takes local substeps (``local_steps=True``) by default from this many bulk bubbles on
+#: (24 x 24): the smallest measured size at which it takes less wall time than one global step on every packing
+#: and at both tolerances of benchmarks/results/local_steps_sizes.csv; at 20 x 20 and 21 x 21 the two are even
+#: (local_steps_sizes_n20_21.csv), below them one global step is faster (docs/numerics.md, "Local substeps")
+LOCAL_STEPS_MIN_BUBBLES = 528
 
 
 def check_count(name, value, low=0, high=None):
@@ -235,14 +236,15 @@ def default_local_steps(integrator: str, protocol: str, bubbles: int | None, fra
 
 def unused(settings: IntegratorSettings, given) -> list[str]:
     """Which of the settings named in ``given`` (those a user set) ``settings`` does not use: ``tol`` and
-    ``dt_max`` outside the error-controlled schemes, ``beta`` outside the contact drag."""
+    ``dt_max`` outside the error-controlled schemes, ``beta`` outside the contact drag, ``local_steps``
+    outside 'rkc'."""
     idle = _idle(settings)
     return [k for k in given if idle.get(k, False)]
 
 
 def _idle(settings: IntegratorSettings) -> dict:
     """The settings that ``settings`` leaves unused: the error control's outside the error-controlled schemes,
-    ``beta`` outside the contact drag."""
+    ``beta`` outside the contact drag, ``local_steps`` outside 'rkc'."""
     fixed = settings.integrator not in ADAPTIVE_INTEGRATORS
     return {"tol": fixed, "dt_max": fixed, "beta": settings.drag != "contact", "local_steps": settings.integrator != "rkc"}
 

@@ -122,6 +122,7 @@ def test_options_of_another_protocol_are_refused(tmp_path, argv, named, owner):
     (["--integrator", "trapezoid-jacobi", "--no-local-steps"],
      "--no-local-steps does not apply to integrator 'trapezoid-jacobi'"),
     (["--integrator", "euler", "--local-steps"], "local_steps applies to the integrator 'rkc' only"),
+    (["--integrator", "rkc", "--local-steps", "--frame-every", 5], "--local-steps does not combine with --frame-every"),
 ])
 def test_settings_the_run_would_ignore_are_refused(tmp_path, argv, named):
     line = one_error_line(cli("simulate", "steady-shear", "--n", 5, *argv, "-o", tmp_path / "r.h5"))

@@ -143,10 +143,10 @@ def test_the_vector_pass_gives_the_scalar_passs_path():
     assert np.abs(runs["vector"].pos - runs["scalar"].pos).max() < 1e-8
 
 
-def test_the_default_takes_local_steps_in_a_slow_shear_from_30_x_30_without_frames():
+def test_the_default_takes_local_steps_in_a_slow_shear_from_24_x_24_without_frames():
     from simcore.settings import LOCAL_STEPS_MIN_BUBBLES as M, default_settings
 
-    assert SystemParams(n=30).n_bulk == M and SystemParams(n=29).n_bulk < M
+    assert SystemParams(n=24).n_bulk == M and SystemParams(n=23).n_bulk < M
     assert default_settings(2, rate=1e-5, bubbles=M).local_steps
     assert not default_settings(2, rate=1e-5, bubbles=M - 1).local_steps
     assert not default_settings(2, rate=1e-5).local_steps  # the size not known

@@ -247,6 +247,33 @@ def test_table1_takes_a_step_and_refuses_a_bad_one_before_any_work(tmp_path, cap
     assert rc == 2 and "tol does not apply" in capsys.readouterr().err and not (tmp_path / "runs").exists()
 
 
+def test_table1_takes_local_steps_by_size_and_the_sweep_expects_them(tmp_path, capsys):
+    import argparse
+
+    from avalanche.cmd_table1 import _settings
+    from avalanche.sweep import Task, _dynamics
+    from simcore.protocols import Recording
+    from simcore.system import SystemParams
+
+    ns = dict(integrator=None, tol=None, dt=None, rate=1e-5)
+    n18, n30 = SystemParams(n=18).n_bulk, SystemParams(n=30).n_bulk
+    assert not _settings(argparse.Namespace(**ns, local_steps=None), n18).local_steps
+    assert _settings(argparse.Namespace(**ns, local_steps=None), n30).local_steps
+    assert not _settings(argparse.Namespace(**ns, local_steps=False), n30).local_steps
+    assert _settings(argparse.Namespace(**ns, local_steps=True), n18).local_steps
+    rc = main(["table1", "--sizes", "6", "--integrator", "euler", "--no-local-steps", "--runs-dir",
+               str(tmp_path / "runs"), "--out-dir", str(tmp_path)])
+    assert rc == 2 and "--no-local-steps does not apply" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()
+
+    def expected(n, **opts):
+        return _dynamics(Task(name="t", path=str(tmp_path / "t.h5"), protocol="steady-shear",
+                              params=SystemParams(n=n), settings=None,
+                              options=tuple({"rate": 1e-5, "strain": 1.0, **opts}.items())))["local_steps"]
+
+    assert expected(30) and not expected(18) and not expected(30, record=Recording(frame_every=10))
+
+
 def test_table1_builder_same_tables_whatever_the_order_of_the_sizes(tmp_path):
     """Each size draws its bootstraps from streams of its own: adding the sizes in another order (as the
     command line does, as their runs finish) gives the same tables to the bit, and so does table1()."""

@@ -286,7 +286,6 @@ def _wall_velocity(i, prm):
     return (-0.5 if i < prm.nb + prm.nw else 0.5) * prm.rate * prm.H, 0.0
 
 
-
 @jit_glue
 def damped_arguments(m):
     """``(w0, w1)`` of the damped Chebyshev polynomial of an ``m``-stage step: ``w0 = 1 + EPS / m^2`` and
@@ -296,6 +295,7 @@ def damped_arguments(m):
     t2 = np.sqrt(t1)
     arg = m * np.log(w0 + t2)
     return w0, np.sinh(arg) * t1 / (np.cosh(arg) * m * t2 - w0 * np.sinh(arg))
+
 
 @jit
 def stage_coefficients(m, out):
