@@ -90,6 +90,9 @@ def outputs(args) -> list[str]:
 
 
 def _check(args):
+    """Refuse bad options before any work; the integrator settings of each size N."""
+    from simcore.system import SystemParams
+
     if not args.sizes or any(n < 3 for n in args.sizes):
         raise UsageError("--sizes must list N >= 3")
     if len(set(args.sizes)) != len(args.sizes):
@@ -107,7 +110,7 @@ def _check(args):
     if args.bootstrap < 0 or args.fit_bootstrap < 0:
         raise UsageError("bootstrap replicates must be >= 0")
     check_positive("--skip-strain", args.skip_strain, allow_zero=True)
-    settings = _settings(args)
+    settings = {n: _settings(args, SystemParams(n=n).n_bulk) for n in args.sizes}  # local steps by size
     check_output_dir(args.out_dir)
     check_outputs(args.out_dir, outputs(args), args.overwrite)
     check_output_dir(args.runs_dir, "runs directory")
@@ -189,9 +192,9 @@ def run(args: argparse.Namespace) -> int:
 
     settings = _check(args)
     seeds = list(range(args.seed0, args.seed0 + args.seeds))
-    tasks = rp.shear_tasks(args.runs_dir, args.sizes, seeds=seeds, strain_scale=args.strain_scale,
-                           rate=args.rate, settings=settings)
-    tasks = [dataclasses.replace(t, settings=_settings(args, t.params.n_bulk)) for t in tasks]  # local steps by size
+    tasks = [dataclasses.replace(t, settings=settings[t.params.n])
+             for t in rp.shear_tasks(args.runs_dir, args.sizes, seeds=seeds, strain_scale=args.strain_scale,
+                                     rate=args.rate)]
     t0 = time.perf_counter()
     print(f"table1: {len(tasks)} steady-shear runs (N = {', '.join(map(str, sorted(args.sizes)))}; "
           f"seeds {seeds[0]}..{seeds[-1]}; strain scale {args.strain_scale:g}) in {args.runs_dir}",
